@@ -1,0 +1,33 @@
+# The README's two commands: `make demo` and `make test`. Both set up `.venv/` when it is missing.
+PY := .venv/bin/python
+STAMP := .venv/.installed
+
+.PHONY: setup demo test lint bench
+
+$(STAMP): pyproject.toml
+	@if ! ldconfig -p 2>/dev/null | grep -q libusb-1.0.so.0; then \
+		echo "installing libusb-1.0-0 (needed by open3d)"; \
+		(apt-get update -qq && apt-get install -y -qq libusb-1.0-0) || \
+		{ echo "error: open3d needs the Debian package libusb-1.0-0; install it as root: apt-get install libusb-1.0-0"; exit 1; }; \
+	fi
+	@test -x $(PY) || python3 -m venv .venv
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q torch==2.13.0
+	$(PY) -m pip install -q -e ".[dev]"
+	@touch $(STAMP)
+
+setup: $(STAMP)
+
+demo: $(STAMP)
+	PATH="$(CURDIR)/.venv/bin:$$PATH" dvc repro
+	@$(PY) -m psvnet.demo_summary
+
+test: $(STAMP)
+	PATH="$(CURDIR)/.venv/bin:$$PATH" $(PY) -m pytest -q
+
+lint: $(STAMP)
+	.venv/bin/ruff check .
+
+bench: $(STAMP)
+	.venv/bin/psvdata bench
+	.venv/bin/psvnet bench

@@ -1,0 +1,124 @@
+"""File I/O shared by readers, converters and the generator: checked reads, atomic writes.
+
+Every write goes to a temporary name in the destination folder and is then renamed, so an
+interrupted run never leaves a half-written file that a rerun would trust.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any, Iterator
+
+import cv2
+import numpy as np
+
+from psvdata.errors import DataError
+
+
+@contextmanager
+def atomic_path(path: str | Path, suffix: str | None = None) -> Iterator[Path]:
+    """Yield a temporary path beside ``path``; rename it onto ``path`` if the block succeeds."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(
+        prefix=f".{path.name}.", suffix=suffix if suffix is not None else path.suffix + ".tmp",
+        dir=path.parent,
+    )
+    os.close(fd)
+    tmp_path = Path(tmp)
+    try:
+        yield tmp_path
+        os.replace(tmp_path, path)
+    finally:
+        if tmp_path.exists():
+            tmp_path.unlink()
+
+
+def write_bytes(path: str | Path, data: bytes) -> None:
+    """Atomically write raw bytes."""
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(data)
+
+
+def write_text(path: str | Path, text: str) -> None:
+    """Atomically write UTF-8 text."""
+    write_bytes(path, text.encode("utf-8"))
+
+
+def write_json(path: str | Path, obj: Any) -> None:
+    """Atomically write ``obj`` as indented JSON."""
+    write_text(path, json.dumps(obj, indent=2, sort_keys=True) + "\n")
+
+
+def write_png(path: str | Path, image: np.ndarray, *, rgb: bool = True) -> None:
+    """Atomically write a PNG.
+
+    Args:
+        image: (H, W) uint8/uint16, or (H, W, 3) uint8/uint16 in RGB order when ``rgb``.
+    """
+    if image.dtype not in (np.uint8, np.uint16):
+        raise TypeError(f"write_png: expected uint8 or uint16, got {image.dtype} for {path}")
+    if image.ndim == 3 and rgb:
+        image = cv2.cvtColor(image, cv2.COLOR_RGB2BGR)
+    ok, buf = cv2.imencode(".png", image)
+    if not ok:
+        raise OSError(f"{path}: PNG encoding failed")
+    write_bytes(path, buf.tobytes())
+
+
+def write_npy(path: str | Path, array: np.ndarray) -> None:
+    """Atomically write a ``.npy`` array (lossless)."""
+    with atomic_path(path, suffix=".npy.tmp") as tmp:
+        with open(tmp, "wb") as f:
+            np.save(f, array)
+
+
+def read_png(path: str | Path, *, mode: str = "rgb") -> np.ndarray:
+    """Read a PNG with a clear error on a missing, corrupt or truncated file.
+
+    Args:
+        mode: ``"rgb"`` -> (H, W, 3) uint8 RGB; ``"gray"`` -> (H, W) uint8;
+            ``"unchanged"`` -> as stored (16-bit kept: never use the default cv2 flag for depth).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise DataError(path, "an existing PNG file", "no such file")
+    data = np.fromfile(path, dtype=np.uint8)
+    flags = {"rgb": cv2.IMREAD_COLOR, "gray": cv2.IMREAD_GRAYSCALE, "unchanged": cv2.IMREAD_UNCHANGED}
+    if mode not in flags:
+        raise ValueError(f"read_png: mode must be one of {sorted(flags)}, got {mode!r}")
+    image = cv2.imdecode(data, flags[mode]) if data.size else None
+    if image is None or not _png_complete(data):
+        raise DataError(path, "a readable PNG image", f"{data.size} bytes that do not decode as a complete PNG",
+                        "the file is corrupt or truncated; re-extract it from the dataset archive")
+    if mode == "rgb":
+        image = cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+    return image
+
+
+def _png_complete(data: np.ndarray) -> bool:
+    """True when a PNG byte stream ends with its IEND chunk (cv2 silently decodes truncated files)."""
+    return data.size >= 12 and data[-8:-4].tobytes() == b"IEND"
+
+
+def read_png_u16(path: str | Path) -> np.ndarray:
+    """Read a single-channel 16-bit PNG as (H, W) uint16; error if it is not 16-bit."""
+    image = read_png(path, mode="unchanged")
+    if image.dtype != np.uint16 or image.ndim != 2:
+        raise DataError(path, "a single-channel 16-bit PNG", f"{image.ndim}-D {image.dtype} with shape {image.shape}")
+    return image
+
+
+def read_json(path: str | Path) -> Any:
+    """Read JSON with a clear error naming the file."""
+    path = Path(path)
+    if not path.is_file():
+        raise DataError(path, "an existing JSON file", "no such file")
+    try:
+        return json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise DataError(path, "valid JSON", f"a parse error ({exc})") from exc

@@ -1,0 +1,133 @@
+"""The one prepared layout that every dataset is converted to, and its numpy readers.
+
+Decision (data-spec section 6)::
+
+    <prepared>/
+      manifest.json                    counts, parameters used, software version, skipped frames
+      index.csv                        one row per frame (columns: INDEX_COLUMNS)
+      <split>/rgb/<frame>.png          8-bit RGB, as in the raw image
+      <split>/depth/<frame>.png        uint16 depth actually used for the normals, metres = v / 256
+                                       (the KITTI depth-benchmark convention), 0 = no depth
+      <split>/normals/<frame>.npy      float32 (3, H, W) unit normals in camera axes, lossless
+      <split>/label/<frame>.png        uint8 1 navigable / 0 not / 255 ignore; absent when unlabelled
+      <split>/calib/<frame>.json       {"K": 3x3, optional "P2", "R0_rect", "Tr_velo_to_cam",
+                                        "Tr_cam_to_road" (3x4 each, KITTI), "camera_height_m",
+                                        "camera_pitch_rad"}
+
+``<split>`` is ``train``, ``test`` (KITTI: a seeded split of the raw training frames; Cityscapes:
+``val``; ORFD: ``testing``), ``val`` (ORFD ``validation``) or ``benchmark`` (KITTI's unlabelled
+testing frames). ``<frame>`` is unique within a split (KITTI ``um_000000``, Cityscapes
+``aachen_000000_000019``, ORFD ``<sequence>_<timestamp>``, INDOOR ``<sequence>_<stem>``).
+Paths inside ``index.csv`` are relative to ``<prepared>``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from psvdata.errors import DataError
+from psvdata.io import read_json, read_png, read_png_u16
+
+INDEX_FILE = "index.csv"
+MANIFEST_FILE = "manifest.json"
+DEPTH_SCALE = 256.0  # prepared depth PNG: metres = value / DEPTH_SCALE
+MODALITIES = ("rgb", "depth", "normals", "label", "calib")
+EXTENSIONS = {"rgb": ".png", "depth": ".png", "normals": ".npy", "label": ".png", "calib": ".json"}
+INDEX_COLUMNS = (
+    "frame", "split", "category", "sequence", "has_label", "height", "width",
+    "fx", "fy", "cx", "cy", "rgb", "depth", "normals", "label", "calib",
+    "src_image", "src_depth", "src_label", "src_calib",
+)
+
+
+def frame_path(split: str, modality: str, frame: str) -> str:
+    """Relative path of one modality of one frame inside a prepared folder."""
+    if modality not in EXTENSIONS:
+        raise ValueError(f"unknown modality {modality!r}; expected one of {MODALITIES}")
+    return f"{split}/{modality}/{frame}{EXTENSIONS[modality]}"
+
+
+def load_index(root: str | Path, split: str | None = None) -> pd.DataFrame:
+    """Read ``index.csv`` of a prepared folder, optionally keeping one split (sorted by frame)."""
+    root = Path(root)
+    path = root / INDEX_FILE
+    if not path.is_file():
+        raise DataError(path, f"a prepared dataset folder with {INDEX_FILE} (run `psvdata convert`)",
+                        "no index file")
+    index = pd.read_csv(path, dtype={"frame": str, "category": str, "sequence": str}, keep_default_na=False)
+    missing = [c for c in INDEX_COLUMNS if c not in index.columns]
+    if missing:
+        raise DataError(path, f"columns {list(INDEX_COLUMNS)}", f"missing {missing}")
+    if split is not None:
+        if split not in set(index["split"]):
+            raise DataError(path, f"frames in split {split!r}", f"splits {sorted(set(index['split']))}")
+        index = index[index["split"] == split]
+    return index.sort_values(["split", "frame"]).reset_index(drop=True)
+
+
+def load_manifest(root: str | Path) -> dict[str, Any]:
+    """Read ``manifest.json`` of a prepared folder."""
+    return read_json(Path(root) / MANIFEST_FILE)
+
+
+@dataclass(frozen=True)
+class PreparedFrame:
+    """One frame of a prepared folder, loaded lazily; arrays in numpy.
+
+    Attributes:
+        root: the prepared folder.
+        row: its row of ``index.csv`` as a dict.
+    """
+
+    root: Path
+    row: dict[str, Any]
+
+    @property
+    def frame(self) -> str:
+        return str(self.row["frame"])
+
+    @property
+    def has_label(self) -> bool:
+        return bool(self.row["has_label"])
+
+    def rgb(self) -> np.ndarray:
+        """(H, W, 3) uint8 RGB."""
+        return read_png(self.root / self.row["rgb"], mode="rgb")
+
+    def depth(self) -> np.ndarray:
+        """(H, W) float32 metres, 0 = no depth."""
+        return read_png_u16(self.root / self.row["depth"]).astype(np.float32) / DEPTH_SCALE
+
+    def normals(self) -> np.ndarray:
+        """(3, H, W) float32 unit normals (camera axes: x right, y down, z forward)."""
+        path = self.root / self.row["normals"]
+        if not path.is_file():
+            raise DataError(path, "a normals .npy file", "no such file")
+        normals = np.load(path)
+        expected = (3, int(self.row["height"]), int(self.row["width"]))
+        if normals.shape != expected or normals.dtype != np.float32:
+            raise DataError(path, f"float32 normals of shape {expected}", f"{normals.dtype} {normals.shape}")
+        return normals
+
+    def label(self) -> np.ndarray:
+        """(H, W) uint8 label 1 / 0 / 255; error if the frame has none."""
+        if not self.has_label:
+            raise DataError(self.root / INDEX_FILE, f"a label for frame {self.frame}",
+                            "has_label = False", "this split carries no ground truth")
+        return read_png(self.root / self.row["label"], mode="gray")
+
+    def calib(self) -> dict[str, np.ndarray]:
+        """Camera matrices of the frame: ``K`` (3, 3) always; KITTI adds P2, R0_rect, Tr_* ."""
+        raw = read_json(self.root / self.row["calib"])
+        return {k: np.asarray(v, dtype=np.float64) if isinstance(v, list) else v for k, v in raw.items()}
+
+
+def prepared_frames(root: str | Path, split: str | None = None) -> list[PreparedFrame]:
+    """All frames of a prepared folder (one split or all), sorted by split then frame."""
+    root = Path(root)
+    return [PreparedFrame(root, row) for row in load_index(root, split).to_dict("records")]

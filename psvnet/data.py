@@ -1,0 +1,108 @@
+"""Torch datasets over a prepared folder (see ``psvdata.layout``) and the seeded label subsets.
+
+Every sample is a dict of tensors at the training size (H, W):
+    ``normals`` (3, H, W) float32 in [-1, 1] (bilinear resize), ``rgb`` (3, H, W) float32 in [0, 1],
+    ``label`` (H, W) int64 with 1 / 0 / 255 ignore (nearest resize; all 255 when unlabelled or when
+    the frame is outside the labelled subset), ``has_label`` () bool, ``index`` () int64.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Literal
+
+import cv2
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from psvdata.labels import IGNORE
+from psvdata.layout import PreparedFrame, prepared_frames
+
+Fit = Literal["resize", "bottom_crop"]
+
+
+def labelled_subset(n_frames: int, fraction: float, seed: int) -> np.ndarray:
+    """Indices (sorted) of the labelled training frames for a label fraction.
+
+    Subsets are nested across fractions for one seed (the 1% subset lies inside the 30% subset):
+    one seeded permutation, of which the first ``n = max(1, round(fraction * n_frames))`` are taken
+    (none at fraction 0).
+    """
+    if not 0.0 <= fraction <= 1.0:
+        raise ValueError(f"label fraction must be in [0, 1], got {fraction}")
+    if fraction == 0.0 or n_frames == 0:
+        return np.zeros(0, dtype=np.int64)
+    n = min(n_frames, max(1, round(fraction * n_frames)))
+    order = np.random.default_rng(seed).permutation(n_frames)
+    return np.sort(order[:n])
+
+
+def crop_box(height: int, width: int, size: tuple[int, int], fit: Fit) -> tuple[int, int, int, int]:
+    """Source box (top, bottom, left, right) fed to the network for an image of (height, width).
+
+    ``resize`` takes the whole image; ``bottom_crop`` takes the full-width bottom band whose aspect
+    ratio equals that of ``size`` (H, W): how ORFD (16:9) meets a KITTI-trained (3.3:1) network.
+    """
+    if fit == "resize":
+        return 0, height, 0, width
+    if fit == "bottom_crop":
+        band = min(height, round(width * size[0] / size[1]))
+        return height - band, height, 0, width
+    raise ValueError(f"fit must be 'resize' or 'bottom_crop', got {fit!r}")
+
+
+class PreparedDataset(Dataset):
+    """Frames of one split of a prepared folder, resized to ``size`` = (H, W).
+
+    Args:
+        root: prepared folder (``psvdata convert --out``).
+        split: ``train``, ``test``, ...
+        size: network input size (H, W) in pixels.
+        labelled: indices (into this split) whose labels are exposed; None = all labelled frames.
+        fit: how the image is brought to ``size`` (see :func:`crop_box`).
+        cache: keep resized samples in memory after the first read (small demo sets).
+    """
+
+    def __init__(self, root: str | Path, split: str, size: tuple[int, int], *, labelled: np.ndarray | None = None,
+                 fit: Fit = "resize", cache: bool = False) -> None:
+        self.root = Path(root)
+        self.split = split
+        self.size = (int(size[0]), int(size[1]))
+        self.frames: list[PreparedFrame] = prepared_frames(self.root, split)
+        self.labelled = None if labelled is None else set(int(i) for i in labelled)
+        self.fit = fit
+        self._cache: dict[int, dict[str, torch.Tensor]] | None = {} if cache else None
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    def exposes_label(self, i: int) -> bool:
+        """True when frame ``i`` has a label and lies in the labelled subset."""
+        return self.frames[i].has_label and (self.labelled is None or i in self.labelled)
+
+    def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
+        if self._cache is not None and i in self._cache:
+            return self._cache[i]
+        frame = self.frames[i]
+        h, w = self.size
+        rgb = frame.rgb()
+        top, bottom, left, right = crop_box(rgb.shape[0], rgb.shape[1], self.size, self.fit)
+        rgb = cv2.resize(rgb[top:bottom, left:right], (w, h), interpolation=cv2.INTER_AREA)
+        normals = frame.normals()[:, top:bottom, left:right].transpose(1, 2, 0)
+        normals = cv2.resize(np.ascontiguousarray(normals), (w, h), interpolation=cv2.INTER_LINEAR)
+        has_label = self.exposes_label(i)
+        if has_label:
+            label = cv2.resize(frame.label()[top:bottom, left:right], (w, h), interpolation=cv2.INTER_NEAREST)
+        else:
+            label = np.full((h, w), IGNORE, np.uint8)
+        sample = {
+            "normals": torch.from_numpy(np.clip(normals, -1.0, 1.0).transpose(2, 0, 1).copy()),
+            "rgb": torch.from_numpy(rgb.transpose(2, 0, 1).astype(np.float32) / 255.0),
+            "label": torch.from_numpy(label.astype(np.int64)),
+            "has_label": torch.tensor(has_label),
+            "index": torch.tensor(i, dtype=torch.int64),
+        }
+        if self._cache is not None:
+            self._cache[i] = sample
+        return sample

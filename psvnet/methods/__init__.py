@@ -1,0 +1,33 @@
+"""Registry of trainable methods: build by name, with a helpful error for an unknown one."""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+import numpy as np
+
+from psvdata.config import build_config
+from psvnet.methods.base import Method
+
+METHODS = {
+    "psv": "psvnet.methods.psv:PSVMethod",
+    "sne": "psvnet.methods.sne:SNERoadSegMethod",
+    "off": "psvnet.methods.off:OFFNetMethod",
+}
+
+
+def method_class(name: str) -> type[Method]:
+    """The Method subclass registered as ``name``."""
+    if name not in METHODS:
+        raise ValueError(f"unknown method {name!r}; choose one of {sorted(METHODS)}")
+    module, attribute = METHODS[name].split(":")
+    return getattr(importlib.import_module(module), attribute)
+
+
+def build_method(name: str, params: dict[str, Any], input_size: tuple[int, int],
+                 prior: np.ndarray | None = None) -> Method:
+    """Build method ``name`` from its ``params`` (a dict validated against its ``Config``)."""
+    cls = method_class(name)
+    config = build_config(cls.Config, params, where=f"train.{name}")
+    return cls(config, input_size, prior)

@@ -1,0 +1,59 @@
+"""The one interface every trainable method (PSV-Net, SNE-RoadSeg, OFF-Net) implements, so that
+training, checkpoints, inference, evaluation and DDP treat them alike."""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import numpy as np
+import torch
+from torch import nn
+
+
+class Method(nn.Module):
+    """A trainable navigable-space segmentation method.
+
+    Subclasses set ``name`` (the registry key) and ``Config`` (a frozen dataclass of their
+    hyper-parameters, demo-profile defaults) and implement the methods below. Batches are dicts as
+    produced by :class:`psvnet.data.PreparedDataset` (``normals``, ``rgb``, ``label``, ``has_label``).
+
+    Args:
+        config: an instance of ``Config``.
+        input_size: network input (H, W) in pixels.
+        prior: optional (H, W) float32 per-pixel navigable probability at ``input_size`` (Net-I prior).
+    """
+
+    name: ClassVar[str]
+    Config: ClassVar[type]
+
+    def __init__(self, config: Any, input_size: tuple[int, int], prior: np.ndarray | None = None) -> None:
+        super().__init__()
+        self.config = config
+        self.input_size = (int(input_size[0]), int(input_size[1]))
+
+    def forward(self, batch: dict[str, torch.Tensor], epoch: int) -> dict[str, torch.Tensor]:
+        """Training losses for one batch; key ``loss`` is the total to back-propagate."""
+        raise NotImplementedError
+
+    def make_optimizers(self) -> list[torch.optim.Optimizer]:
+        """Optimisers over this method's parameters (the paper's settings from ``config``)."""
+        raise NotImplementedError
+
+    def make_schedulers(self, optimizers: list[torch.optim.Optimizer]) -> list[Any]:
+        """Learning-rate schedulers, stepped once per epoch (default none)."""
+        return []
+
+    def on_epoch_start(self, epoch: int) -> None:
+        """Hook for per-epoch state: freezing, temperature schedules (0-based epoch)."""
+
+    def trains_on(self, label_fraction: float) -> str:
+        """``"all"`` (uses unlabelled frames too), ``"labelled"`` (labelled subset only) or
+        ``"none"`` (nothing to train at this fraction: the untrained network is evaluated)."""
+        return "all"
+
+    @torch.no_grad()
+    def predict(self, batch: dict[str, torch.Tensor], head: str | None = None) -> dict[str, torch.Tensor]:
+        """Inference. Returns ``prob`` (B, H, W) float32 navigable probability at the input size;
+        PSV-Net adds ``polyline`` (B, T, 2) vertex (x, y) pixel coordinates. ``head`` selects a
+        sub-network where a method has several (PSV-Net: ``"net2"`` default, ``"net1"``)."""
+        raise NotImplementedError
