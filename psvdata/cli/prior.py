@@ -1,0 +1,42 @@
+"""``psvdata prior --dataset D --prepared P``: thin CLI over :func:`psvdata.prior.make_prior`."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from psvdata.readers import DATASETS
+
+
+@click.command()
+@click.option("--dataset", required=True, type=click.Choice(DATASETS), help="dataset (params section prior.<dataset>)")
+@click.option("--prepared", required=True, type=click.Path(path_type=Path), help="prepared folder")
+@click.option("--n", type=int, help="number of labelled frames averaged")
+@click.option("--seed", type=int, help="seed of the frame draw")
+@click.option("--alpha", type=float, help="smoothing: (count + alpha) / (n + 2 alpha)")
+@click.option("--size", type=(int, int), default=None, help="prior size H W (default: most common frame size)")
+@click.option("--split", help="prepared split the frames come from (default train)")
+@click.option("--parametric/--from-labels", default=None, help="parametric lower-middle prior (no labels needed)")
+@click.option("--out", type=click.Path(path_type=Path), help="output .npy (default <prepared>/prior.npy)")
+@click.option("--params", "params_path", default="params.yaml", show_default=True, type=click.Path(path_type=Path))
+def prior(dataset: str, prepared: Path, n: int | None, seed: int | None, alpha: float | None,
+          size: tuple[int, int] | None, split: str | None, parametric: bool | None, out: Path | None,
+          params_path: Path) -> None:
+    """Write the Net-I prior (.npy, .png preview, .json sidecar) of a prepared folder."""
+    from psvdata.config import build_config, merge, read_params
+    from psvdata.errors import ConfigError, DataError
+    from psvdata.prior import PriorConfig, make_prior
+
+    flags = {"n": n, "seed": seed, "alpha": alpha, "size": list(size) if size else None, "split": split,
+             "parametric": parametric}
+    try:
+        config = build_config(PriorConfig, merge(read_params(params_path, "prior", dataset), flags),
+                              where=f"prior.{dataset}")
+        result = make_prior(prepared, config, out=out, dataset=dataset)
+    except (DataError, ConfigError) as exc:
+        raise click.ClickException(str(exc)) from exc
+    h, w = result.prior.shape
+    mode = "parametric" if config.parametric else f"{len(result.frames)} labelled {config.split} frames"
+    click.echo(f"prior {dataset}: {h}x{w} from {mode}, range [{result.prior.min():.3f}, {result.prior.max():.3f}] "
+               f"-> {result.out} (+ .png, .json)")

@@ -1,0 +1,562 @@
+"""``psvdata convert``: a raw dataset -> the one prepared layout of :mod:`psvdata.layout`.
+
+Per frame: read the raw files (:mod:`psvdata.readers`), compute the depth used (KITTI: the velodyne
+scan projected with ``lidar_to_depth`` then densified, or SNE-RoadSeg's ``depth_u16``; Cityscapes:
+disparity -> depth; ORFD: ``dense_depth``; INDOOR: depth / ``depth_scale``), SNE normals from that
+depth (``horizon_mask`` on for KITTI only), the label (1 / 0 / 255), and write them atomically.
+
+Splits (prepared <- raw):
+    KITTI: ``train`` / ``test`` <- a seeded split of ``training`` that is stratified per category: for
+    each category the frames (sorted by name) are permuted by ``np.random.default_rng([split_seed,
+    crc32(category)])`` and the first ``floor(test_fraction * n_category + 0.5)`` go to ``test``. A
+    category's split thus depends only on its own frames and the seed, not on the other categories
+    kept. ``benchmark`` <- ``testing`` (no GT) when ``include_testing``.
+    Cityscapes: ``train`` <- train, ``test`` <- val (raw test has no usable GT and is not converted).
+    ORFD: ``train`` <- training, ``val`` <- validation, ``test`` <- testing (a flat folder -> ``test``).
+    INDOOR: ``train`` <- all sequences, unlabelled.
+
+Re-runs (decision): a frame is *up to date*, and neither read nor written, when the previous
+``manifest.json`` has the same dataset, raw root, software version and ``parameters`` (the resolved
+config without the run options ``jobs`` / ``on_error``, which do not change outputs), the previous
+``index.csv`` lists the frame in the same split, and every output file of the frame exists and is at
+least as new as every raw file of the frame. Frames of the previous index that are no longer produced
+(other parameters, skipped) have their files removed after a successful run.
+
+Failures: every frame is computed fully in memory before its first file is written, and each file is
+written atomically, so no frame is ever half-written. With ``on_error="fail"`` the first bad frame
+stops the run: the frames already finished are indexed (manifest ``status: "failed"`` with the error)
+and the error is raised; with ``on_error="skip"`` the frame is left out and recorded under
+``skipped`` with its error text. ``index.csv`` and ``manifest.json`` are written last.
+
+Paths in ``index.csv``: prepared files relative to the prepared folder, ``src_*`` relative to the raw
+root (recorded in the manifest), ``""`` where a frame has no such file.
+"""
+
+from __future__ import annotations
+
+import os
+import zlib
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import pandas as pd
+from tqdm import tqdm
+
+from psvdata import __version__
+from psvdata.config import build_config, to_dict
+from psvdata.errors import ConfigError, DataError
+from psvdata.io import write_json, write_npy, write_png, write_text
+from psvdata.layout import DEPTH_SCALE, INDEX_COLUMNS, INDEX_FILE, MANIFEST_FILE, frame_path
+from psvdata.readers import DATASETS, get_reader
+from psvdata.readers.base import RawFrame, check_same_size
+
+OnError = Literal["fail", "skip"]
+RUN_KEYS = ("jobs", "on_error")  # run options: recorded in the manifest, do not affect outputs
+
+
+def _check_run(config: Any) -> None:
+    if config.jobs < 1:
+        raise ConfigError(f"jobs must be >= 1, got {config.jobs}")
+
+
+@dataclass(frozen=True)
+class KittiConvertConfig:
+    """KITTI road conversion.
+
+    Attributes:
+        categories: categories converted (paper: um, umm).
+        test_fraction: share of each category's training frames put in ``test`` (see module docstring).
+        split_seed: seed of the train/test split.
+        depth_source: ``velodyne`` (scan projected + densified) or ``depth_u16`` (metres = v / 1000, used as is).
+        densify: densification of the projected scan (``linear`` | ``nearest`` | ``none``); velodyne only.
+        horizon_mask: SNE's KITTI horizon mask (Y <= 0 -> invalid).
+        include_testing: also convert ``testing`` (no GT) as split ``benchmark``.
+        jobs: worker processes. on_error: ``fail`` or ``skip`` a bad frame.
+    """
+
+    categories: tuple[str, ...] = ("um", "umm")
+    test_fraction: float = 0.25
+    split_seed: int = 0
+    depth_source: Literal["velodyne", "depth_u16"] = "velodyne"
+    densify: Literal["linear", "nearest", "none"] = "linear"
+    horizon_mask: bool = True
+    include_testing: bool = False
+    jobs: int = 1
+    on_error: OnError = "fail"
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.test_fraction <= 1.0:
+            raise ConfigError(f"convert.kitti.test_fraction must be in [0, 1], got {self.test_fraction}")
+        if not self.categories:
+            raise ConfigError("convert.kitti.categories must name at least one category")
+        _check_run(self)
+
+
+@dataclass(frozen=True)
+class CityscapesConvertConfig:
+    """Cityscapes conversion.
+
+    Attributes:
+        cities: cities converted (empty: all).
+        max_depth: depths beyond this (metres; tiny disparities) are dropped to 0 = invalid.
+        ignore_void: label ids 0-3 (unlabeled, ego vehicle, rectification border, out of roi) -> 255.
+        horizon_mask: SNE horizon mask (off: it is KITTI-specific).
+    """
+
+    cities: tuple[str, ...] = ()
+    max_depth: float = 80.0
+    ignore_void: bool = False
+    horizon_mask: bool = False
+    jobs: int = 1
+    on_error: OnError = "fail"
+
+    def __post_init__(self) -> None:
+        if self.max_depth <= 0:
+            raise ConfigError(f"convert.cityscapes.max_depth must be > 0, got {self.max_depth}")
+        _check_run(self)
+
+
+@dataclass(frozen=True)
+class OrfdConvertConfig:
+    """ORFD conversion (depth from ``dense_depth``).
+
+    Attributes:
+        ignore_sky: GT 128 (sky, "unreachable") -> 255 instead of non-navigable.
+        require_gt: a frame without ``gt_image`` is an error; when False it is converted unlabelled.
+    """
+
+    ignore_sky: bool = False
+    require_gt: bool = True
+    horizon_mask: bool = False
+    jobs: int = 1
+    on_error: OnError = "fail"
+
+    def __post_init__(self) -> None:
+        _check_run(self)
+
+
+@dataclass(frozen=True)
+class IndoorConvertConfig:
+    """INDOOR conversion (unlabelled; depth = value / ``depth_scale`` of camera.json)."""
+
+    horizon_mask: bool = False
+    jobs: int = 1
+    on_error: OnError = "fail"
+
+    def __post_init__(self) -> None:
+        _check_run(self)
+
+
+CONFIGS: dict[str, type] = {
+    "kitti": KittiConvertConfig, "cityscapes": CityscapesConvertConfig,
+    "orfd": OrfdConvertConfig, "indoor": IndoorConvertConfig,
+}
+
+
+def make_config(dataset: str, values: dict[str, Any] | None = None) -> Any:
+    """The frozen convert config of ``dataset`` from a ``convert.<dataset>`` mapping (unknown keys rejected)."""
+    if dataset not in CONFIGS:
+        raise ValueError(f"unknown dataset {dataset!r}; expected one of {list(DATASETS)}")
+    return build_config(CONFIGS[dataset], dict(values or {}), where=f"convert.{dataset}")
+
+
+def make_reader(dataset: str, root: str | Path, config: Any) -> Any:
+    """The reader of ``dataset`` opened with the reader options of ``config``."""
+    cls = get_reader(dataset)
+    if dataset == "kitti":
+        return cls(root, categories=config.categories)
+    if dataset == "cityscapes":
+        return cls(root, cities=config.cities or None)
+    return cls(root)
+
+
+@dataclass(frozen=True)
+class FrameJob:
+    """One raw frame and the prepared split it goes to."""
+
+    frame: RawFrame
+    split: str
+    labelled: bool
+
+
+def _kitti_test_members(frames: list[RawFrame], fraction: float, seed: int) -> set[str]:
+    test: set[str] = set()
+    for cat in sorted({f.category for f in frames}):
+        names = sorted(f.frame for f in frames if f.category == cat)
+        rng = np.random.default_rng([seed, zlib.crc32(cat.encode())])
+        order = rng.permutation(len(names))
+        test |= {names[i] for i in order[: int(fraction * len(names) + 0.5)]}  # halves round up
+    return test
+
+
+def plan(dataset: str, reader: Any, config: Any) -> list[FrameJob]:
+    """Every frame to convert with its prepared split, sorted by split then frame (see module docstring)."""
+    jobs: list[FrameJob] = []
+    if dataset == "kitti":
+        training = reader.frames("training")
+        test = _kitti_test_members(training, config.test_fraction, config.split_seed)
+        jobs += [FrameJob(f, "test" if f.frame in test else "train", True) for f in training]
+        if config.include_testing:
+            jobs += [FrameJob(f, "benchmark", False) for f in reader.frames("testing")]
+    elif dataset == "cityscapes":
+        jobs += [FrameJob(f, "train", True) for f in reader.frames("train")]
+        jobs += [FrameJob(f, "test", True) for f in reader.frames("val")]
+    elif dataset == "orfd":
+        names = {"training": "train", "validation": "val", "testing": "test", "flat": "test"}
+        for raw in reader.splits:
+            for f in reader.frames(raw):
+                labelled = config.require_gt or f.gt_path.is_file()
+                jobs.append(FrameJob(f, names[raw], labelled))
+    elif dataset == "indoor":
+        jobs += [FrameJob(f, "train", False) for f in reader.frames("all")]
+    else:
+        raise ValueError(f"unknown dataset {dataset!r}; expected one of {list(DATASETS)}")
+    return sorted(jobs, key=lambda j: (j.split, j.frame.frame))
+
+
+@dataclass
+class PreparedArrays:
+    """One frame computed in memory: (H, W, 3) uint8 rgb, (H, W) float32 depth (m), (3, H, W) float32
+    normals (None when not computed), (H, W) uint8 label or None, calib dict (JSON-ready), and the raw
+    source paths by role."""
+
+    rgb: np.ndarray
+    depth: np.ndarray
+    normals: np.ndarray | None
+    label: np.ndarray | None
+    calib: dict[str, Any]
+    sources: dict[str, Path | None] = field(default_factory=dict)
+
+
+def check_depth(depth: np.ndarray, path: Path) -> np.ndarray:
+    """``depth`` when it is finite with some positive pixels, else a DataError naming ``path``."""
+    bad = ~np.isfinite(depth)
+    if bad.any():
+        raise DataError(path, "finite depth values", f"{int(bad.sum())} NaN or infinite depth pixels")
+    if not (depth > 0).any():
+        raise DataError(path, "some pixels with depth > 0", "an all-zero depth map")
+    return depth
+
+
+def _normals(depth: np.ndarray, K: np.ndarray, horizon_mask: bool, wanted: bool) -> np.ndarray | None:
+    if not wanted:
+        return None
+    from psvdata.geometry.normals import sne_normals
+
+    return sne_normals(depth, K, horizon_mask=horizon_mask)
+
+
+def _matrix(a: np.ndarray) -> list[list[float]]:
+    return [[float(x) for x in row] for row in np.asarray(a)]
+
+
+def _compute_kitti(job: FrameJob, cfg: KittiConvertConfig, with_normals: bool) -> PreparedArrays:
+    f = job.frame
+    rgb = f.image()
+    h, w = rgb.shape[:2]
+    calib = f.calib()
+    if cfg.depth_source == "velodyne":
+        from psvdata.geometry.densify import densify_depth
+        from psvdata.geometry.projection import lidar_to_depth
+
+        scan = f.scan()
+        sparse = lidar_to_depth(scan, calib.P2, calib.R0_rect, calib.Tr_velo_to_cam, h, w)
+        if not (sparse > 0).any():
+            raise DataError(f.velodyne_path, f"a scan with points in front of the camera inside the {h}x{w} image",
+                            f"{len(scan)} points, none projecting into the image (all behind the camera or outside)")
+        depth, src_depth = densify_depth(sparse, method=cfg.densify), f.velodyne_path
+    else:
+        depth, src_depth = f.depth_u16(), f.depth_u16_path
+        check_same_size(src_depth, depth.shape, rgb.shape, "depth_u16 map")
+    check_depth(depth, src_depth)
+    label = f.label(rgb.shape) if job.labelled else None
+    K = calib.K
+    out = {"K": _matrix(K), "P2": _matrix(calib.P2), "R0_rect": _matrix(calib.R0_rect),
+           "Tr_velo_to_cam": _matrix(calib.Tr_velo_to_cam)}
+    pose = calib.camera_height_pitch()
+    if pose is not None:
+        out |= {"Tr_cam_to_road": _matrix(calib.Tr_cam_to_road), "camera_height_m": pose[0],
+                "camera_pitch_rad": pose[1]}
+    return PreparedArrays(rgb, depth, _normals(depth, K, cfg.horizon_mask, with_normals), label, out,
+                          {"depth": src_depth, "label": f.gt_path if job.labelled else None, "calib": f.calib_path})
+
+
+def _compute_cityscapes(job: FrameJob, cfg: CityscapesConvertConfig, with_normals: bool) -> PreparedArrays:
+    from psvdata.geometry.disparity import disparity_to_depth
+
+    f = job.frame
+    rgb = f.image()
+    cam = f.camera()
+    disparity = f.disparity()
+    check_same_size(f.disparity_path, disparity.shape, rgb.shape, "disparity map")
+    depth = check_depth(disparity_to_depth(disparity, cam.baseline, cam.fx, max_depth=cfg.max_depth), f.disparity_path)
+    label = f.label(rgb.shape, ignore_void=cfg.ignore_void) if job.labelled else None
+    calib = {"K": _matrix(cam.K), "camera_height_m": cam.z, "camera_pitch_rad": cam.pitch}
+    return PreparedArrays(rgb, depth, _normals(depth, cam.K, cfg.horizon_mask, with_normals), label, calib,
+                          {"depth": f.disparity_path, "label": f.gt_path, "calib": f.camera_path})
+
+
+def _compute_orfd(job: FrameJob, cfg: OrfdConvertConfig, with_normals: bool) -> PreparedArrays:
+    f = job.frame
+    rgb = f.image()
+    calib = f.calib()
+    depth = f.depth()
+    check_same_size(f.dense_depth_path, depth.shape, rgb.shape, "dense depth map")
+    check_depth(depth, f.dense_depth_path)
+    has_gt = job.labelled and (cfg.require_gt or f.gt_path.is_file())
+    label = f.label(rgb.shape, ignore_sky=cfg.ignore_sky) if has_gt else None
+    normals = _normals(depth, calib.K, cfg.horizon_mask, with_normals)
+    return PreparedArrays(rgb, depth, normals, label, {"K": _matrix(calib.K)},
+                          {"depth": f.dense_depth_path, "label": f.gt_path if has_gt else None, "calib": f.calib_path})
+
+
+def _compute_indoor(job: FrameJob, cfg: IndoorConvertConfig, with_normals: bool) -> PreparedArrays:
+    f = job.frame
+    rgb = f.image()
+    cam = f.camera()
+    depth = f.depth(cam.depth_scale)
+    check_same_size(f.depth_path, depth.shape, rgb.shape, "depth map")
+    check_depth(depth, f.depth_path)
+    calib: dict[str, Any] = {"K": _matrix(cam.K)}
+    if cam.camera_height_m is not None:
+        calib["camera_height_m"] = cam.camera_height_m
+    if cam.camera_pitch_rad is not None:
+        calib["camera_pitch_rad"] = cam.camera_pitch_rad
+    return PreparedArrays(rgb, depth, _normals(depth, cam.K, cfg.horizon_mask, with_normals), None, calib,
+                          {"depth": f.depth_path, "label": None, "calib": f.camera_path})
+
+
+_COMPUTE = {"kitti": _compute_kitti, "cityscapes": _compute_cityscapes, "orfd": _compute_orfd,
+            "indoor": _compute_indoor}
+
+
+def compute_frame(dataset: str, job: FrameJob, config: Any, *, with_normals: bool = True) -> PreparedArrays:
+    """Read and compute one frame in memory (no file written); DataError on bad input.
+
+    Args:
+        with_normals: False skips the SNE normals (``normals`` is None): what ``psvdata check`` validates.
+    """
+    return _COMPUTE[dataset](job, config, with_normals)
+
+
+def depth_to_png(depth: np.ndarray) -> np.ndarray:
+    """(H, W) float32 metres -> uint16 ``round(depth * 256)`` clipped to 65535 (255.996 m)."""
+    return np.clip(np.rint(depth.astype(np.float64) * DEPTH_SCALE), 0, 65535).astype(np.uint16)
+
+
+def _rel(path: Path | None, root: Path) -> str:
+    if path is None:
+        return ""
+    try:
+        return str(Path(path).relative_to(root))
+    except ValueError:
+        return str(path)
+
+
+def _output_paths(job: FrameJob) -> dict[str, str]:
+    mods = ("rgb", "depth", "normals", "calib") + (("label",) if job.labelled else ())
+    return {m: frame_path(job.split, m, job.frame.frame) for m in mods}
+
+
+def write_frame(out: Path, root: Path, job: FrameJob, arrays: PreparedArrays) -> dict[str, Any]:
+    """Write one computed frame atomically (file by file) and return its ``index.csv`` row."""
+    paths = _output_paths(job)
+    if arrays.label is None:
+        paths.pop("label", None)
+    write_png(out / paths["rgb"], arrays.rgb)
+    write_png(out / paths["depth"], depth_to_png(arrays.depth))
+    write_npy(out / paths["normals"], np.ascontiguousarray(arrays.normals, dtype=np.float32))
+    if arrays.label is not None:
+        write_png(out / paths["label"], arrays.label)
+    write_json(out / paths["calib"], arrays.calib)
+    K = np.asarray(arrays.calib["K"])
+    f = job.frame
+    return {
+        "frame": f.frame, "split": job.split, "category": f.category, "sequence": f.sequence,
+        "has_label": arrays.label is not None, "height": arrays.rgb.shape[0], "width": arrays.rgb.shape[1],
+        "fx": K[0, 0], "fy": K[1, 1], "cx": K[0, 2], "cy": K[1, 2],
+        "rgb": paths["rgb"], "depth": paths["depth"], "normals": paths["normals"], "label": paths.get("label", ""),
+        "calib": paths["calib"], "src_image": _rel(f.image_path, root),
+        "src_depth": _rel(arrays.sources.get("depth"), root), "src_label": _rel(arrays.sources.get("label"), root),
+        "src_calib": _rel(arrays.sources.get("calib"), root),
+    }
+
+
+def _process(dataset: str, job: FrameJob, config: Any, root: Path, out: Path) -> tuple[str, Any]:
+    """Worker: ("ok", row) or ("error", DataError fields) (DataError does not survive pickling)."""
+    try:
+        return "ok", write_frame(out, root, job, compute_frame(dataset, job, config))
+    except DataError as exc:
+        return "error", (str(exc.path), exc.expected, exc.found, exc.hint)
+
+
+def _init_worker() -> None:
+    import torch
+
+    torch.set_num_threads(1)
+
+
+@dataclass
+class ConvertResult:
+    """What a conversion did: frames written, up to date and skipped (with reasons), counts per split."""
+
+    dataset: str
+    out: Path
+    written: int
+    up_to_date: int
+    skipped: list[dict[str, str]]
+    counts: dict[str, int]
+
+    def summary(self) -> str:
+        """One line: written / up to date / skipped -> where (counts per split)."""
+        counts = ", ".join(f"{k} {v}" for k, v in sorted(self.counts.items()))
+        return (f"convert {self.dataset}: {self.written} frames written, {self.up_to_date} up to date, "
+                f"{len(self.skipped)} skipped -> {self.out} ({counts or 'no frames'})")
+
+
+def _previous_rows(out: Path, dataset: str, root: Path, params: dict[str, Any]) -> dict[tuple[str, str], dict]:
+    """Rows of the previous run that may be reused: same dataset, root, version and parameters."""
+    import json
+
+    try:
+        manifest = json.loads((out / MANIFEST_FILE).read_text())
+        index = pd.read_csv(out / INDEX_FILE, dtype=str, keep_default_na=False)
+    except (OSError, ValueError):
+        return {}
+    same = (manifest.get("dataset") == dataset and manifest.get("root") == str(root)
+            and manifest.get("psvdata_version") == __version__ and manifest.get("parameters") == params)
+    if not same or not set(INDEX_COLUMNS) <= set(index.columns):
+        return {}
+    return {(r["split"], r["frame"]): r for r in index.to_dict("records")}
+
+
+def _up_to_date(out: Path, job: FrameJob, row: dict[str, Any] | None) -> bool:
+    if row is None:
+        return False
+    outputs = [out / row[m] for m in ("rgb", "depth", "normals", "calib", "label") if row[m]]
+    try:
+        oldest = min(p.stat().st_mtime_ns for p in outputs)
+        newest = max(p.stat().st_mtime_ns for p in job.frame.sources())
+    except OSError:
+        return False
+    return oldest >= newest
+
+
+def _typed_row(row: dict[str, Any]) -> dict[str, Any]:
+    """A reused (all-string) index row with its numeric and boolean columns restored."""
+    out = dict(row)
+    out["has_label"] = str(row["has_label"]) == "True"
+    for key in ("height", "width"):
+        out[key] = int(row[key])
+    for key in ("fx", "fy", "cx", "cy"):
+        out[key] = float(row[key])
+    return out
+
+
+def convert(dataset: str, root: str | Path, out: str | Path, config: Any = None, *,
+            progress: bool = True) -> ConvertResult:
+    """Convert the raw tree ``root`` of ``dataset`` into the prepared folder ``out``.
+
+    Args:
+        dataset: one of ``DATASETS``.
+        root: raw tree (layout in the reader's docstring).
+        out: prepared folder (created; layout in :mod:`psvdata.layout`).
+        config: the dataset's ``*ConvertConfig`` (None: defaults).
+        progress: show a tqdm bar.
+    Returns:
+        A :class:`ConvertResult`.
+    Raises:
+        DataError: bad raw input (``on_error="fail"``) or a root in the wrong layout.
+    """
+    config = make_config(dataset) if config is None else config
+    if not isinstance(config, CONFIGS[dataset]):
+        raise TypeError(f"config for {dataset} must be a {CONFIGS[dataset].__name__}, got {type(config).__name__}")
+    root, out = Path(root).resolve(), Path(out).resolve()
+    reader = make_reader(dataset, root, config)
+    jobs = plan(dataset, reader, config)
+    if not jobs:
+        raise DataError(root, f"at least one {dataset} frame to convert ({reader.__class__.__doc__.splitlines()[0]})",
+                        "no frames (check the layout and the category / city filters)")
+    out.mkdir(parents=True, exist_ok=True)
+    full = to_dict(config)
+    params = {k: v for k, v in full.items() if k not in RUN_KEYS}
+    previous = _previous_rows(out, dataset, root, params)
+
+    rows: dict[tuple[str, str], dict[str, Any]] = {}
+    todo: list[FrameJob] = []
+    for job in jobs:
+        key = (job.split, job.frame.frame)
+        if _up_to_date(out, job, previous.get(key)):
+            rows[key] = _typed_row(previous[key])
+        else:
+            todo.append(job)
+    up_to_date = len(rows)
+    skipped: list[dict[str, str]] = []
+    failure: DataError | None = None
+    bar = tqdm(total=len(jobs), initial=up_to_date, desc=f"convert {dataset}", unit="frame", disable=not progress)
+
+    def take(job: FrameJob, status: str, value: Any) -> None:
+        nonlocal failure
+        if status == "ok":
+            rows[(job.split, job.frame.frame)] = value
+        elif config.on_error == "skip":
+            skipped.append({"frame": job.frame.frame, "split": job.split, "error": str(DataError(*value))})
+        elif failure is None:
+            failure = DataError(*value)
+        bar.update(1)
+
+    try:
+        if config.jobs == 1 or len(todo) <= 1:
+            for job in todo:
+                take(job, *_process(dataset, job, config, root, out))
+                if failure is not None:
+                    break
+        else:
+            with ProcessPoolExecutor(max_workers=min(config.jobs, len(todo)), mp_context=get_context("spawn"),
+                                     initializer=_init_worker) as pool:
+                futures = [pool.submit(_process, dataset, job, config, root, out) for job in todo]
+                for job, future in zip(todo, futures, strict=True):
+                    if failure is not None:
+                        future.cancel()
+                        continue
+                    take(job, *future.result())
+            # leaving the pool waited for the frames still running when a failure stopped the run
+            for job, future in zip(todo, futures, strict=True):
+                if not future.cancelled() and (job.split, job.frame.frame) not in rows:
+                    status, value = future.result()
+                    if status == "ok":
+                        rows[(job.split, job.frame.frame)] = value
+    finally:
+        bar.close()
+
+    index = pd.DataFrame(sorted(rows.values(), key=lambda r: (r["split"], r["frame"])), columns=list(INDEX_COLUMNS))
+    counts = {str(k): int(v) for k, v in index["split"].value_counts().sort_index().items()}
+    labelled = {str(k): int(v) for k, v in index[index["has_label"]]["split"].value_counts().sort_index().items()}
+    manifest = {
+        "dataset": dataset, "root": str(root), "psvdata_version": __version__, "parameters": params,
+        "run": {k: full[k] for k in RUN_KEYS}, "counts": counts, "labelled": labelled, "frames": len(index),
+        "skipped": skipped, "status": "failed" if failure is not None else "complete",
+    }
+    if failure is not None:
+        manifest["error"] = str(failure)
+    write_text(out / INDEX_FILE, index.to_csv(index=False))
+    write_json(out / MANIFEST_FILE, manifest)
+    if failure is not None:
+        raise failure
+    _remove_stale(out, previous, rows)
+    return ConvertResult(dataset, out, len(rows) - up_to_date, up_to_date, skipped, counts)
+
+
+def _remove_stale(out: Path, previous: dict[tuple[str, str], dict], rows: dict[tuple[str, str], dict]) -> None:
+    """Delete the files of previously indexed frames that this run did not produce."""
+    keep = {row[m] for row in rows.values() for m in ("rgb", "depth", "normals", "label", "calib") if row[m]}
+    for row in previous.values():
+        for m in ("rgb", "depth", "normals", "label", "calib"):
+            rel = row.get(m, "")
+            if rel and rel not in keep and (out / rel).is_file():
+                os.remove(out / rel)
+

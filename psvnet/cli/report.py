@@ -1,0 +1,36 @@
+"""``psvnet report``: figures, tables and README from the metrics files (see psvnet.report)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+
+@click.command()
+@click.option("--runs", "runs", multiple=True, required=True, type=click.Path(path_type=Path),
+              help="A runs folder (searched recursively for metrics files) or a metrics.json; repeatable.")
+@click.option("--out", required=True, type=click.Path(path_type=Path), help="Reports folder to write.")
+@click.option("--speed", type=click.Path(path_type=Path), default=None,
+              help="`psvnet bench --json` output (optional; absence is reported).")
+@click.option("--dataflow-checkpoint", type=click.Path(path_type=Path), default=None,
+              help="PSV-Net model.pt for the data-flow figure.")
+@click.option("--dataflow-prepared", type=click.Path(path_type=Path), default=None,
+              help="Prepared folder holding the data-flow figure's frame.")
+@click.option("--data-source", type=click.Choice(["synthetic", "real", "unknown"]), default=None,
+              help="Which data produced the numbers [from the metrics files].")
+@click.option("--params", "params_path", type=click.Path(path_type=Path), default=Path("params.yaml"),
+              show_default=True, help="params.yaml whose section `report` gives the defaults.")
+def report(runs: tuple[Path, ...], out: Path, speed: Path | None, dataflow_checkpoint: Path | None,
+           dataflow_prepared: Path | None, data_source: str | None, params_path: Path) -> None:
+    """Write the paper's figures and tables, and reports/README.md, from evaluation metrics."""
+    from psvdata.config import build_config, merge, read_params
+    from psvnet.report import ReportConfig
+    from psvnet.report import report as run_report
+
+    values = merge(read_params(params_path, "report"), {"data_source": data_source})
+    config = build_config(ReportConfig, values, where=f"{params_path}:report")
+    summary = run_report(list(runs), out, config, speed=speed, dataflow_checkpoint=dataflow_checkpoint,
+                         dataflow_prepared=dataflow_prepared)
+    for line in summary["missing"]:
+        click.echo(f"missing: {line}", err=True)

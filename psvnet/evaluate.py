@@ -1,0 +1,291 @@
+"""Evaluate a trained checkpoint on one split of a prepared folder (model-spec section 5).
+
+Per frame: the method's navigable probability at its input size is brought back to the label's
+original resolution (:func:`to_label_size`: bilinear upsampling of the fed box; with ``fit =
+bottom_crop`` the pixels above the fed bottom band are predicted non-navigable, probability 0; this is
+the decided ORFD handling for KITTI-trained networks: score at ORFD's full label resolution, never
+shrinking the evaluated area), thresholded (``prob >= threshold``, 0.5), and counted over the valid
+pixels (:mod:`psvnet.metrics`). The same probability map feeds the KITTI benchmark scores (MaxF, AP)
+in the perspective view and, when every frame's calib holds ``P2``, ``R0_rect`` and
+``Tr_cam_to_road``, in the bird's-eye view (prediction and label both resampled into the BEV grid of
+:mod:`psvdata.geometry.bev`; BEV cells outside the image are ignored).
+
+Outputs (paths derived from ``out``):
+    ``out``                       metrics.json (flat: ``dvc metrics show``), see :func:`evaluate`
+    ``<stem>_per_image.csv``      frame, tp, fp, fn, tn, iou, accuracy, precision, recall, f
+    ``<stem>_pr.csv``             threshold, precision/recall per view (the KITTI P/R curves)
+    ``examples_dir/<frame>_{rgb,label,normals,prob}.png`` + ``<frame>.json`` (polyline at the
+    original size) for the first ``examples`` frames of the split (qualitative figures).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import cv2
+import numpy as np
+import pandas as pd
+from torch.utils.data import DataLoader
+from tqdm import tqdm
+
+from psvdata.config import to_dict
+from psvdata.errors import DataError
+from psvdata.io import write_json, write_png, write_text
+from psvdata.labels import IGNORE
+from psvdata.layout import INDEX_FILE, PreparedFrame
+from psvnet.checkpoint import load_method
+from psvnet.data import PreparedDataset, crop_box
+from psvnet.metrics import (
+    COUNT_NAMES,
+    METRIC_NAMES,
+    N_THRESHOLDS,
+    confusion_counts,
+    kitti_scores,
+    metrics_from_counts,
+    quantise,
+    reduce_counts,
+    threshold_counts,
+)
+
+SCHEMA = "psvnet.metrics/1"
+DEFAULT_HEADS = {"psv": "net2"}  # PSV-Net's predict() default (psvnet.methods.base.Method.predict)
+BEV_CALIB_KEYS = ("P2", "R0_rect", "Tr_cam_to_road")
+
+
+@dataclass(frozen=True)
+class EvaluateConfig:
+    """Parameters of ``psvnet evaluate`` (params.yaml section ``evaluate``).
+
+    Attributes:
+        split: split of the prepared folder to score.
+        head: sub-network to evaluate (PSV-Net ``net2`` / ``net1``); None = the method's default.
+        fit: how frames are brought to the network input size (``resize`` or ``bottom_crop``).
+        threshold: a pixel is navigable when its probability is >= threshold.
+        batch_size: frames per forward pass.
+        examples: save prediction examples for the first N frames of the split.
+        kitti_bev: also score in the bird's-eye view when the calib allows.
+        device: torch device for inference.
+        data_source: ``synthetic``, ``real`` or ``unknown``: which data produced the numbers (reports).
+    """
+
+    split: str = "test"
+    head: str | None = None
+    fit: Literal["resize", "bottom_crop"] = "resize"
+    threshold: float = 0.5
+    batch_size: int = 4
+    examples: int = 0
+    kitti_bev: bool = True
+    device: str = "cpu"
+    data_source: Literal["synthetic", "real", "unknown"] = "unknown"
+
+
+def side_paths(out: str | Path) -> dict[str, Path]:
+    """Paths written beside ``out``: ``per_image`` CSV, ``pr`` CSV, default ``examples`` folder."""
+    out = Path(out)
+    return {"per_image": out.with_name(out.stem + "_per_image.csv"), "pr": out.with_name(out.stem + "_pr.csv"),
+            "examples": out.with_name(out.stem + "_examples")}
+
+
+def to_label_size(prob: np.ndarray, label_shape: tuple[int, int], input_size: tuple[int, int],
+                  fit: str) -> np.ndarray:
+    """Bring a probability map at the network input size back to the label's original size.
+
+    Args:
+        prob: (h, w) float probability at the input size ``input_size`` = (h, w).
+        label_shape: (H, W) of the original label (= original image).
+        fit: ``resize`` (whole image was fed) or ``bottom_crop`` (the bottom band of aspect h/w was fed).
+
+    Returns:
+        (H, W) float32: bilinear upsampling (half-pixel centres) of ``prob`` over the fed box; 0
+        (non-navigable) outside it.
+    """
+    prob = np.asarray(prob, dtype=np.float32)
+    if prob.shape != tuple(input_size):
+        raise ValueError(f"to_label_size: prediction of shape {prob.shape} is not at the input size "
+                         f"{tuple(input_size)}")
+    height, width = int(label_shape[0]), int(label_shape[1])
+    top, bottom, left, right = crop_box(height, width, input_size, fit)  # type: ignore[arg-type]
+    out = np.zeros((height, width), np.float32)
+    out[top:bottom, left:right] = cv2.resize(prob, (right - left, bottom - top), interpolation=cv2.INTER_LINEAR)
+    return out
+
+
+def polyline_to_label_size(polyline: np.ndarray, label_shape: tuple[int, int], input_size: tuple[int, int],
+                           fit: str) -> np.ndarray:
+    """(T, 2) vertex (x, y) pixel coordinates at the input size -> at the original size (pixel centres
+    at integer coordinates, as everywhere in the project)."""
+    top, bottom, left, right = crop_box(int(label_shape[0]), int(label_shape[1]), input_size, fit)  # type: ignore[arg-type]
+    sx = (right - left) / input_size[1]
+    sy = (bottom - top) / input_size[0]
+    poly = np.asarray(polyline, dtype=np.float64)
+    return np.stack([left + (poly[:, 0] + 0.5) * sx - 0.5, top + (poly[:, 1] + 0.5) * sy - 0.5], axis=1)
+
+
+def normals_image(normals: np.ndarray) -> np.ndarray:
+    """(3, H, W) unit normals in [-1, 1] -> (H, W, 3) uint8 picture ``(n + 1) / 2 * 255``."""
+    return np.rint((np.clip(normals, -1, 1).transpose(1, 2, 0) + 1.0) * 127.5).astype(np.uint8)
+
+
+class _BevScorer:
+    """Resamples prediction and label into the KITTI BEV grid of a frame (cached per calib)."""
+
+    def __init__(self) -> None:
+        from psvdata.geometry import bev  # the geometry module is only needed for KITTI-style calib
+
+        self._bev = bev
+        self._maps: dict[bytes, Any] = {}
+
+    def __call__(self, calib: dict[str, np.ndarray], prob: np.ndarray, label: np.ndarray) -> np.ndarray:
+        key = b"".join(np.asarray(calib[k], np.float64).tobytes() for k in BEV_CALIB_KEYS) + bytes(str(label.shape),
+                                                                                                   "ascii")
+        if key not in self._maps:
+            self._maps[key] = self._bev.bev_pixel_map(calib["P2"], calib["R0_rect"], calib["Tr_cam_to_road"],
+                                                      label.shape[0], label.shape[1])
+        pixel_map = self._maps[key]
+        bev_label = self._bev.to_bev(label, pixel_map).astype(np.uint8)
+        bev_label[~np.asarray(pixel_map.valid)] = IGNORE
+        return threshold_counts(self._bev.to_bev(quantise(prob), pixel_map).astype(np.uint8), bev_label)
+
+
+def _scores_without_curve(scores: dict) -> dict:
+    return {k: v for k, v in scores.items() if k != "curve"}
+
+
+def evaluate(checkpoint: str | Path, prepared: str | Path, dataset: str, out: str | Path,
+             config: EvaluateConfig = EvaluateConfig(), examples_dir: str | Path | None = None) -> dict[str, Any]:
+    """Score a checkpoint on one split and write metrics.json, the per-image CSV and the P/R CSV.
+
+    Args:
+        checkpoint: ``model.pt`` written by ``psvnet train``.
+        prepared: prepared folder of the test dataset (``psvdata convert --out``).
+        dataset: name of the test dataset (``kitti``, ``cityscapes``, ``orfd``, ``indoor``).
+        out: metrics.json path.
+        config: evaluation parameters.
+        examples_dir: where prediction examples go (default ``<stem>_examples`` beside ``out``).
+
+    Returns:
+        The metrics dict written to ``out``: ``schema``, ``method``, ``train_dataset``,
+        ``test_dataset``, ``split``, ``label_fraction``, ``head``, ``fit``, ``checkpoint``,
+        ``prepared``, ``data_source``, ``n_images`` (labelled frames scored), ``n_unlabelled``,
+        ``per_image`` {metric: {mean, std, n}}, ``pooled`` {metric: value}, ``kitti``
+        {``perspective``: {maxF, AP, precision, recall, threshold}, ``bev``: same or None},
+        ``examples_dir`` (relative to ``out``'s folder) and the resolved ``config``. A split
+        without any label yields None metrics (only examples are useful then, e.g. INDOOR).
+    """
+    out = Path(out)
+    paths = side_paths(out)
+    method, ckpt = load_method(checkpoint, map_location=config.device)
+    input_size = (int(ckpt["input_size"][0]), int(ckpt["input_size"][1]))
+    data = PreparedDataset(prepared, config.split, input_size, fit=config.fit)
+    if len(data) == 0:
+        raise DataError(Path(prepared) / INDEX_FILE, f"frames in split {config.split!r}", "none")
+    head = config.head if config.head is not None else DEFAULT_HEADS.get(ckpt["method"])
+    n_examples = min(config.examples, len(data))
+    examples = Path(examples_dir) if examples_dir is not None else paths["examples"]
+    calibs = [frame.calib() for frame in data.frames] if config.kitti_bev else []
+    bev = _BevScorer() if calibs and all(all(k in c for k in BEV_CALIB_KEYS) for c in calibs) else None
+
+    rows, counts, persp_curve = [], [], np.zeros((N_THRESHOLDS, 4), np.int64)
+    bev_curve = np.zeros((N_THRESHOLDS, 4), np.int64)
+    loader = DataLoader(data, batch_size=config.batch_size, shuffle=False)
+    n_unlabelled = 0
+    with tqdm(total=len(data), desc=f"evaluate {ckpt['method']} on {dataset}/{config.split}", unit="frame") as bar:
+        for batch in loader:
+            batch = {k: v.to(config.device) for k, v in batch.items()}
+            pred = method.predict(batch, head=config.head)
+            probs = pred["prob"].detach().float().cpu().numpy()
+            polylines = pred.get("polyline")
+            for j, i in enumerate(batch["index"].tolist()):
+                frame: PreparedFrame = data.frames[i]
+                shape = (int(frame.row["height"]), int(frame.row["width"]))
+                prob = to_label_size(probs[j], shape, input_size, config.fit)
+                label = frame.label() if frame.has_label else None
+                if label is not None:
+                    if label.shape != shape:
+                        raise DataError(Path(prepared) / frame.row["label"], f"a label of shape {shape} (index.csv)",
+                                        f"shape {label.shape}")
+                    c = confusion_counts(prob >= config.threshold, label)
+                    counts.append(c)
+                    rows.append([frame.frame, *c.tolist()])
+                    persp_curve += threshold_counts(prob, label)
+                    if bev is not None:
+                        bev_curve += bev(calibs[i], prob, label)
+                else:
+                    n_unlabelled += 1
+                if i < n_examples:
+                    poly = None if polylines is None else polylines[j].detach().cpu().numpy()
+                    _save_example(examples, frame, prob, label, poly, shape, input_size, config, ckpt, dataset, head)
+            bar.update(len(probs))
+
+    counts_arr = np.asarray(counts, np.int64).reshape(-1, 4)
+    persp = kitti_scores(persp_curve) if counts else None
+    bev_scores = kitti_scores(bev_curve) if counts and bev is not None else None
+    result: dict[str, Any] = {
+        "schema": SCHEMA,
+        "method": ckpt["method"],
+        "train_dataset": ckpt.get("dataset"),
+        "test_dataset": dataset,
+        "split": config.split,
+        "label_fraction": _fraction(ckpt),
+        "head": head,
+        "fit": config.fit,
+        "checkpoint": str(checkpoint),
+        "prepared": str(prepared),
+        "data_source": config.data_source,
+        "n_images": len(counts),
+        "n_unlabelled": n_unlabelled,
+        "per_image": reduce_counts(counts_arr, "per_image") if counts else None,
+        "pooled": reduce_counts(counts_arr, "pooled") if counts else None,
+        "kitti": None if persp is None else {
+            "perspective": _scores_without_curve(persp),
+            "bev": None if bev_scores is None else _scores_without_curve(bev_scores),
+        },
+        "examples_dir": os.path.relpath(examples, out.parent) if n_examples else None,
+        "n_examples": n_examples,
+        "config": to_dict(config),
+    }
+    per_image = pd.DataFrame(rows, columns=["frame", *COUNT_NAMES])
+    for name, values in metrics_from_counts(counts_arr).items():
+        per_image[name] = values
+    write_text(paths["per_image"], per_image[["frame", *COUNT_NAMES, *METRIC_NAMES]].to_csv(index=False))
+    pr = pd.DataFrame({"threshold": np.arange(N_THRESHOLDS) / (N_THRESHOLDS - 1.0)})
+    for view, scores in (("perspective", persp), ("bev", bev_scores)):
+        if scores is not None:
+            pr[f"precision_{view}"] = scores["curve"]["precision"]
+            pr[f"recall_{view}"] = scores["curve"]["recall"]
+    write_text(paths["pr"], pr.to_csv(index=False))
+    write_json(out, result)
+    miou = result["per_image"]["iou"]["mean"] if counts else None
+    tqdm.write(f"evaluate: {result['method']} ({result['train_dataset']}, {result['label_fraction']} labels, "
+               f"head {head}) on {dataset}/{config.split}: {len(counts)} images, mIoU "
+               f"{'n/a' if miou is None else f'{miou:.3f}'} -> {out}")
+    return result
+
+
+def _save_example(folder: Path, frame: PreparedFrame, prob: np.ndarray, label: np.ndarray | None,
+                  polyline: np.ndarray | None, shape: tuple[int, int], input_size: tuple[int, int],
+                  config: EvaluateConfig, ckpt: dict[str, Any], dataset: str, head: str | None) -> None:
+    """Write one prediction example (RGB, label, normals picture, probability PNG and a JSON)."""
+    name = frame.frame
+    write_png(folder / f"{name}_rgb.png", frame.rgb())
+    write_png(folder / f"{name}_normals.png", normals_image(frame.normals()))
+    write_png(folder / f"{name}_prob.png", quantise(prob))
+    if label is not None:
+        write_png(folder / f"{name}_label.png", label)
+    poly = None if polyline is None else polyline_to_label_size(polyline, shape, input_size, config.fit)
+    write_json(folder / f"{name}.json", {
+        "frame": name, "method": ckpt["method"], "train_dataset": ckpt.get("dataset"), "test_dataset": dataset,
+        "label_fraction": _fraction(ckpt), "head": head, "fit": config.fit,
+        "height": shape[0], "width": shape[1], "input_size": list(input_size),
+        "crop_box": list(crop_box(shape[0], shape[1], input_size, config.fit)),
+        "has_label": label is not None,
+        "polyline": None if poly is None else poly.round(3).tolist(),
+    })
+
+
+def _fraction(ckpt: dict[str, Any]) -> float | None:
+    value = ckpt.get("label_fraction")
+    return None if value is None else float(value)

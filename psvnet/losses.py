@@ -1,0 +1,114 @@
+"""Losses of PSV-Net: SSIM, Net-II's L2 = 0.8 (1 - SSIM) / 2 + 0.2 MSE, and Net-I's categorical-VAE loss."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+
+
+def _gaussian_window(size: int, sigma: float, dtype: torch.dtype, device: torch.device) -> torch.Tensor:
+    x = torch.arange(size, dtype=dtype, device=device) - (size - 1) / 2
+    g = torch.exp(-(x * x) / (2 * sigma * sigma))
+    g = g / g.sum()
+    return (g[:, None] * g[None, :]).view(1, 1, size, size)
+
+
+def ssim(a: torch.Tensor, b: torch.Tensor, window: int = 11, sigma: float = 1.5, data_range: float = 1.0,
+         weight: torch.Tensor | None = None) -> torch.Tensor:
+    """Structural similarity per image (Wang et al. 2004: Gaussian window 11, sigma 1.5, K1 0.01, K2 0.03).
+
+    Args:
+        a, b: (B, H, W) or (B, 1, H, W) images with values in ``[0, data_range]``.
+        weight: optional (B, H, W) per-pixel weights (1 valid / 0 ignored) for the mean of the SSIM map.
+
+    Returns:
+        (B,) mean SSIM (reflect padding, so the map keeps the input size).
+    """
+    if a.shape != b.shape:
+        raise ValueError(f"ssim: shapes differ, {tuple(a.shape)} vs {tuple(b.shape)}")
+    if a.ndim == 3:
+        a, b = a[:, None], b[:, None]
+    win = _gaussian_window(window, sigma, a.dtype, a.device)
+    pad = window // 2
+    mode = "reflect" if min(a.shape[-2:]) > pad else "replicate"
+
+    def blur(x: torch.Tensor) -> torch.Tensor:
+        return F.conv2d(F.pad(x, (pad, pad, pad, pad), mode=mode), win)
+
+    c1, c2 = (0.01 * data_range) ** 2, (0.03 * data_range) ** 2
+    mu_a, mu_b = blur(a), blur(b)
+    var_a = blur(a * a) - mu_a * mu_a
+    var_b = blur(b * b) - mu_b * mu_b
+    cov = blur(a * b) - mu_a * mu_b
+    ssim_map = ((2 * mu_a * mu_b + c1) * (2 * cov + c2)) / ((mu_a ** 2 + mu_b ** 2 + c1) * (var_a + var_b + c2))
+    ssim_map = ssim_map[:, 0]
+    if weight is None:
+        return ssim_map.flatten(1).mean(1)
+    weight = weight.to(ssim_map)
+    return (ssim_map * weight).flatten(1).sum(1) / weight.flatten(1).sum(1).clamp_min(1.0)
+
+
+def l2_loss(target: torch.Tensor, render: torch.Tensor, lambda_ssim: float = 0.8, lambda_mse: float = 0.2,
+            weight: torch.Tensor | None = None) -> torch.Tensor:
+    """Net-II loss ``lambda_ssim (1 - SSIM(I_q, R2)) / 2 + lambda_mse ||I_q - R2||^2 / J`` per image.
+
+    Args:
+        target: (B, H, W) pseudo label (or GT) in {0, 1}.
+        render: (B, H, W) soft rendered mask R2.
+        weight: optional (B, H, W) 1 / 0 validity (ignore pixels excluded from both terms).
+
+    Returns:
+        (B,) loss per image.
+    """
+    target = target.to(render)
+    s = ssim(target, render, weight=weight)
+    err = (target - render) ** 2
+    if weight is None:
+        mse = err.flatten(1).mean(1)
+    else:
+        weight = weight.to(render)
+        mse = (err * weight).flatten(1).sum(1) / weight.flatten(1).sum(1).clamp_min(1.0)
+    return lambda_ssim * (1 - s) / 2 + lambda_mse * mse
+
+
+def categorical_kl(q: torch.Tensor, prior: torch.Tensor) -> torch.Tensor:
+    """Analytic KL(q || p) per pixel for 2-class categoricals.
+
+    Args:
+        q: (B, 2, H, W) probabilities of (not navigable, navigable).
+        prior: (H, W) navigable probability pi, strictly inside (0, 1).
+
+    Returns:
+        (B, H, W) KL in nats.
+    """
+    p = torch.stack([1 - prior, prior]).to(q)[None]
+    return (q * (torch.log(q.clamp_min(1e-12)) - torch.log(p))).sum(1)
+
+
+def neti_loss(x: torch.Tensor, recons: torch.Tensor, q: torch.Tensor, prior: torch.Tensor, sigma: float,
+              kl_weight: float = 1.0) -> dict[str, torch.Tensor]:
+    """Net-I loss per image, normalised per pixel (the negative ELBO divided by J)::
+
+        kl_weight * KL(q || p) / J + 1 / (2 K J sigma^2) * sum_k ( ||x - R1_k||^2 + (J / 2) log sigma^2 )
+
+    The spec writes the reconstruction term per pixel (its 1/J); the KL, summed over the J pixels
+    in the ELBO, is divided by J as well so that the two keep the ELBO's balance.
+
+    Args:
+        x: (B, 3, H, W) surface normals.
+        recons: (K, B, 3, H, W) reconstructions R1 from K Monte-Carlo samples.
+        q: (B, 2, H, W) encoder probabilities.
+        prior: (H, W) navigable prior pi.
+        sigma: standard deviation of the Gaussian likelihood (normal units).
+
+    Returns:
+        dict of (B,) tensors: ``loss``, ``kl`` (per pixel), ``recon`` (per pixel).
+    """
+    k = recons.shape[0]
+    j = x.shape[-1] * x.shape[-2]
+    kl = categorical_kl(q, prior).flatten(1).mean(1)
+    sq = ((recons - x[None]) ** 2).flatten(2).sum(2)  # (K, B)
+    recon = (sq + j / 2 * math.log(sigma ** 2)).sum(0) / (2 * k * j * sigma ** 2)
+    return {"loss": kl_weight * kl + recon, "kl": kl, "recon": recon}

@@ -1,0 +1,63 @@
+"""OFF-Net behind the :class:`~psvnet.methods.base.Method` interface (registry name ``off``)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from psvnet.methods.pixelwise import PixelwiseMethod, RgbNorm
+from psvnet.models.offnet import OFFNet
+
+
+@dataclass(frozen=True)
+class OFFConfig:
+    """OFF-Net hyper-parameters (``train.off`` in ``params.yaml``); defaults are the demo profile.
+
+    Paper profile: ``variant: b2`` (24.7 M parameters with the 256-channel head), trained from
+    scratch, SGD lr 1e-3, momentum 0.9, weight decay 5e-4, lr x 0.9 every 25 epochs (the defaults).
+
+    Attributes:
+        variant: Mix Transformer variant (``b0``, ``b1``, ``b2``); demo b0 (3.7 M parameters).
+        embed_dim: all-MLP head width (256).
+        drop_path_rate: encoder stochastic depth (SegFormer's 0.1).
+        rgb_norm: ``imagenet`` (standardise RGB with ImageNet mean/std) or ``none`` (feed [0, 1]).
+        lr, momentum, weight_decay: SGD settings.
+        lr_step_epochs, lr_gamma: StepLR period (epochs) and factor.
+    """
+
+    variant: Literal["b0", "b1", "b2"] = "b0"
+    embed_dim: int = 256
+    drop_path_rate: float = 0.1
+    rgb_norm: RgbNorm = "imagenet"
+    lr: float = 1e-3
+    momentum: float = 0.9
+    weight_decay: float = 5e-4
+    lr_step_epochs: int = 25
+    lr_gamma: float = 0.9
+
+
+class OFFNetMethod(PixelwiseMethod):
+    """OFF-Net: shared MiT stage 1, sigmoid-gated RGB/normal fusion, stages 2-4, all-MLP head.
+
+    Logits are at 1/4 resolution; training uses cross-entropy against the label downsampled to that
+    size by nearest neighbour; ``predict`` upsamples the logits bilinearly to the input size.
+    """
+
+    name = "off"
+    Config = OFFConfig
+
+    def __init__(self, config: OFFConfig, input_size: tuple[int, int], prior: np.ndarray | None = None) -> None:
+        super().__init__(config, input_size, prior)
+        self.net = OFFNet(variant=config.variant, num_classes=2, embed_dim=config.embed_dim,
+                          drop_path_rate=config.drop_path_rate)
+        self._announce(f"OFF-Net MiT-{config.variant} (from scratch)")
+
+    def target(self, label: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
+        """(B, H, W) label -> (B, h, w) by nearest-neighbour downsampling to the 1/4-size logits."""
+        if label.shape[-2:] == size:
+            return label
+        return F.interpolate(label[:, None].float(), size=size, mode="nearest")[:, 0].long()

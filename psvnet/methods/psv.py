@@ -1,0 +1,206 @@
+"""PSV-Net (Chen et al., RA-L 2023) behind the :class:`~psvnet.methods.base.Method` interface (``psv``).
+
+Net-I (categorical VAE over surface normals) produces a pseudo label; Net-II (IFE + GCN, decoder =
+the differentiable renderer of :mod:`psvnet.render`) fits a polyline to it. Both train jointly, each
+with its own Adam optimiser; Net-I is frozen once ``freeze_net1_after`` epochs are done.
+
+Decisions (model-spec [decide] items; the numbers were chosen on the synthetic scenes):
+
+* Gumbel-Softmax temperature: straight-through hard samples, annealed geometrically from
+  ``gumbel_start`` (1.0) to ``gumbel_end`` (0.5) over the epochs Net-I trains.
+* Likelihood: sigma = 0.3 (normal units; a wrong class costs ~ |n_road - n_other|^2 / (2 sigma^2) ~ 10
+  nats per pixel, clearly above the prior's KL of at most ~3 nats, so the data decide where they
+  are clear and the prior breaks ties), K = 2 Monte-Carlo samples, KL weight 1 without warm-up (the
+  prior is what makes channel 1 mean "navigable"; a warm-up would let the label flip).
+* Labelled frames: the GT replaces the pseudo label as Net-II's target wherever the GT is not
+  ignore, and Net-I gets an extra cross-entropy term (weight ``ce_weight``) on those pixels.
+* Net-II input: the surface normals (``net2_input``), as Net-I sees them. The paper's E2 takes "the
+  image"; normals carry the geometry the pseudo labels come from and transfer across domains
+  (KITTI -> ORFD) far better than RGB appearance. ``rgb`` and ``both`` (6 channels) are options.
+* Net-I's logits start at the prior (its log-odds are a fixed offset of E1's output), which
+  avoids the collapse of the categorical VAE to one class (see :class:`psvnet.models.neti.NetI`).
+* Initial polyline: the 0.5 level line of the prior (see :func:`psvnet.models.netii.initial_polyline`).
+* Renderer: polygon mode (measured faster than the triangle route, no seams; see
+  :mod:`psvnet.render`), tau = 1 px at the network input size, 3 auxiliary bottom points placed
+  ``render_margin`` px outside the image (the end vertices slide on vertical lines as far outside).
+* Net-II's loss is applied to the polyline after the second move.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+import torch
+
+from psvdata.errors import ConfigError
+from psvdata.labels import IGNORE
+from psvnet.losses import l2_loss, neti_loss
+from psvnet.methods.base import Method
+from psvnet.models.neti import NetI
+from psvnet.models.netii import NetII, initial_polyline
+from psvnet.render import render_region
+
+Net2Input = Literal["normals", "rgb", "both"]
+
+
+@dataclass(frozen=True)
+class PSVConfig:
+    """PSV-Net hyper-parameters (``train.psv`` in ``params.yaml``); defaults are the demo profile.
+
+    Paper profile: ``vertices`` 30 (KITTI) / 50 (Cityscapes), ``net1_base`` 16, ``net2_base`` 16,
+    ``gcn_hidden`` 192, ``gcn_blocks`` 6, ``lr1`` 1e-3, ``lr2`` 1e-4, ``freeze_net1_after`` 3 (of 15
+    epochs), ``lambda_ssim`` 0.8, ``lambda_mse`` 0.2.
+
+    Attributes:
+        vertices: polyline vertices T.
+        n_aux: fixed auxiliary points on the bottom border (>= 2).
+        net1_base, net1_levels: Net-I U-Net width and depth; decoder_kernel: D1's kernel size.
+        net2_base: IFE width (16 = Pixel2Mesh); gcn_hidden, gcn_blocks: GCN width and residual blocks.
+        net2_input: E2 input ``normals``, ``rgb`` or ``both``.
+        lr1, lr2: Adam learning rates of Net-I and Net-II.
+        freeze_net1_after: epochs after which Net-I is frozen.
+        gumbel_start, gumbel_end: Gumbel-Softmax temperature schedule.
+        sigma, mc_samples, kl_weight: Net-I likelihood std, Monte-Carlo samples K, KL weight.
+        ce_weight: weight of Net-I's cross-entropy on labelled pixels.
+        lambda_ssim, lambda_mse: weights of Net-II's loss.
+        render_mode, render_tau, render_band, render_margin: renderer settings (pixels).
+    """
+
+    vertices: int = 30
+    n_aux: int = 3
+    net1_base: int = 8
+    net1_levels: int = 3
+    decoder_kernel: int = 1
+    net2_base: int = 8
+    gcn_hidden: int = 64
+    gcn_blocks: int = 2
+    net2_input: Net2Input = "normals"
+    lr1: float = 3e-3
+    lr2: float = 1e-3
+    freeze_net1_after: int = 2
+    gumbel_start: float = 1.0
+    gumbel_end: float = 0.5
+    sigma: float = 0.3
+    mc_samples: int = 2
+    kl_weight: float = 1.0
+    ce_weight: float = 1.0
+    lambda_ssim: float = 0.8
+    lambda_mse: float = 0.2
+    render_mode: Literal["polygon", "triangles"] = "polygon"
+    render_tau: float = 1.0
+    render_band: float = 8.0
+    render_margin: float = 3.0
+
+
+class PSVMethod(Method):
+    """PSV-Net: Net-I pseudo labels + Net-II polyline fitted through the differentiable renderer.
+
+    Args:
+        config: :class:`PSVConfig`.
+        input_size: (H, W) network input.
+        prior: (H, W) float32 navigable prior at ``input_size`` (required: Net-I's KL target).
+    """
+
+    name = "psv"
+    Config = PSVConfig
+
+    def __init__(self, config: PSVConfig, input_size: tuple[int, int], prior: np.ndarray | None = None) -> None:
+        super().__init__(config, input_size, prior)
+        if prior is None:
+            raise ConfigError("psv: PSV-Net needs the Net-I prior (--prior PATH, the .npy of `psvdata prior`)")
+        prior = np.asarray(prior, dtype=np.float32)
+        if prior.shape != self.input_size:
+            raise ConfigError(f"psv: prior of shape {prior.shape} does not match the input size {self.input_size}")
+        if config.vertices < 2 or config.n_aux < 2:
+            raise ConfigError(f"psv: need vertices >= 2 and n_aux >= 2, got {config.vertices}, {config.n_aux}")
+        self.register_buffer("prior", torch.from_numpy(prior.copy()))
+        self.net1 = NetI(self.prior, config.net1_base, config.net1_levels, config.decoder_kernel)
+        channels = 6 if config.net2_input == "both" else 3
+        init = initial_polyline(config.vertices, self.input_size, prior, config.render_margin)
+        self.net2 = NetII(channels, self.input_size, init, config.net2_base, config.gcn_hidden, config.gcn_blocks,
+                          config.render_margin)
+        self.gumbel_temperature = config.gumbel_start
+
+    @property
+    def net1_frozen(self) -> bool:
+        """True once Net-I's parameters no longer train."""
+        return not next(self.net1.parameters()).requires_grad
+
+    def required_inputs(self, head: str | None = None) -> tuple[str, ...]:
+        """Batch keys :meth:`predict` reads for ``head`` (image folders must provide them)."""
+        if head == "net1":
+            return ("normals",)
+        return {"normals": ("normals",), "rgb": ("rgb",), "both": ("rgb", "normals")}[self.config.net2_input]
+
+    def net2_image(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+        """E2's input for a batch: normals, RGB or both (B, 3 or 6, H, W)."""
+        mode = self.config.net2_input
+        if mode == "normals":
+            return batch["normals"].float()
+        if mode == "rgb":
+            return batch["rgb"].float()
+        return torch.cat([batch["rgb"].float(), batch["normals"].float()], 1)
+
+    def render(self, polyline: torch.Tensor, hard: bool = False, size: tuple[int, int] | None = None) -> torch.Tensor:
+        """Render (B, T, 2) polylines (pixels of ``size``, default the input size) -> (B, H, W)."""
+        c = self.config
+        size = self.input_size if size is None else size
+        scale = size[0] / self.input_size[0]
+        return render_region(polyline, size, mode=c.render_mode, tau=c.render_tau, band=c.render_band,
+                             n_aux=c.n_aux, margin=c.render_margin * scale, hard=hard)
+
+    def on_epoch_start(self, epoch: int) -> None:
+        """Freeze Net-I from epoch ``freeze_net1_after`` on; set the Gumbel temperature of the epoch."""
+        c = self.config
+        frozen = epoch >= c.freeze_net1_after
+        for p in self.net1.parameters():
+            p.requires_grad_(not frozen)
+        span = max(1, c.freeze_net1_after - 1)
+        t = min(1.0, epoch / span)
+        self.gumbel_temperature = float(c.gumbel_start * (c.gumbel_end / c.gumbel_start) ** t)
+
+    def forward(self, batch: dict[str, torch.Tensor], epoch: int) -> dict[str, torch.Tensor]:
+        """Losses: ``net1`` (Net-I's, 0 once frozen), ``net2`` (L2 of the final polyline), ``loss`` = sum."""
+        c = self.config
+        x = batch["normals"].float()
+        label = batch["label"].long()
+        label = torch.where(batch["has_label"].view(-1, 1, 1).bool(), label, torch.full_like(label, IGNORE))
+        valid = label != IGNORE
+        out: dict[str, torch.Tensor] = {}
+        if self.net1_frozen:
+            with torch.no_grad():
+                pseudo = self.net1.encode(x).argmax(1)
+            loss1 = x.new_zeros(())
+        else:
+            logits, q, recons = self.net1(x, self.gumbel_temperature, c.mc_samples)
+            terms = neti_loss(x, recons, q, self.prior, c.sigma, c.kl_weight)
+            loss1 = terms["loss"].mean()
+            out["kl"], out["recon"] = terms["kl"].mean().detach(), terms["recon"].mean().detach()
+            if valid.any():
+                ce = torch.nn.functional.cross_entropy(logits, label, ignore_index=IGNORE)
+                loss1 = loss1 + c.ce_weight * ce
+                out["ce"] = ce.detach()
+            pseudo = q.detach().argmax(1)
+        target = torch.where(valid, label, pseudo).float()
+        polyline = self.net2(self.net2_image(batch))[-1]
+        loss2 = l2_loss(target, self.render(polyline), c.lambda_ssim, c.lambda_mse).mean()
+        out.update({"loss": loss1 + loss2, "net1": loss1.detach(), "net2": loss2.detach()})
+        return out
+
+    def make_optimizers(self) -> list[torch.optim.Optimizer]:
+        """Adam for Net-I (``lr1``) and Net-II (``lr2``)."""
+        return [torch.optim.Adam(self.net1.parameters(), lr=self.config.lr1),
+                torch.optim.Adam(self.net2.parameters(), lr=self.config.lr2)]
+
+    @torch.no_grad()
+    def predict(self, batch: dict[str, torch.Tensor], head: str | None = None) -> dict[str, Any]:
+        """``head="net2"`` (default): only E2 runs; ``prob`` is the hard rendered mask (B, H, W) and
+        ``polyline`` (B, T, 2) the vertices in input pixels. ``head="net1"``: ``prob`` = q(navigable)."""
+        if head in (None, "net2"):
+            polyline = self.net2(self.net2_image(batch))[-1]
+            return {"prob": self.render(polyline, hard=True).float(), "polyline": polyline}
+        if head == "net1":
+            return {"prob": self.net1.encode(batch["normals"].float()).softmax(1)[:, 1]}
+        raise ValueError(f"psv: unknown head {head!r}; choose 'net2' or 'net1'")

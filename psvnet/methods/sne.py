@@ -1,0 +1,82 @@
+"""SNE-RoadSeg behind the :class:`~psvnet.methods.base.Method` interface (registry name ``sne``)."""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from psvnet.methods.pixelwise import PixelwiseMethod, RgbNorm
+from psvnet.models.resnet import load_torchvision_weights
+from psvnet.models.sne_roadseg import SNERoadSeg
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class SNEConfig:
+    """SNE-RoadSeg hyper-parameters (``train.sne`` in ``params.yaml``); defaults are the demo profile.
+
+    Paper profile: ``depth: 152`` (201 M parameters), ``pretrained``: a local torchvision
+    ``resnet152`` ImageNet file if you have one (the paper used ImageNet weights; never downloaded),
+    SGD lr 1e-3, momentum 0.9, weight decay 5e-4, lr x 0.9 every 25 epochs (the defaults below).
+
+    Attributes:
+        depth: ResNet depth of both encoders (18, 34, 50, 101, 152); demo 18 (28.4 M parameters).
+        pretrained: path of a local torchvision-format ResNet weights file of that depth, or None
+            (loaded at the start of training, see :class:`SNERoadSegMethod`).
+        rgb_norm: ``imagenet`` (standardise RGB with ImageNet mean/std) or ``none`` (feed [0, 1]).
+        lr, momentum, weight_decay: SGD settings.
+        lr_step_epochs, lr_gamma: StepLR period (epochs) and factor.
+    """
+
+    depth: Literal[18, 34, 50, 101, 152] = 18
+    pretrained: str | None = None
+    rgb_norm: RgbNorm = "imagenet"
+    lr: float = 1e-3
+    momentum: float = 0.9
+    weight_decay: float = 5e-4
+    lr_step_epochs: int = 25
+    lr_gamma: float = 0.9
+
+
+class SNERoadSegMethod(PixelwiseMethod):
+    """SNE-RoadSeg: RGB + normal ResNet encoders with sum fusion, UNet++ decoder, full-size logits.
+
+    Cross-entropy against the full-size label; trains on the labelled subset only.
+
+    ImageNet weights (``pretrained``) are loaded into both encoders by :meth:`load_pretrained`, which
+    :meth:`on_epoch_start` calls at the start of epoch 0 (**decision**): rebuilding a trained
+    checkpoint (``load_method``, ``--resume``) then never needs the weights file, and its stored
+    weights are what count. A network that is never trained (label fraction 0) keeps its random init.
+    """
+
+    name = "sne"
+    Config = SNEConfig
+
+    def __init__(self, config: SNEConfig, input_size: tuple[int, int], prior: np.ndarray | None = None) -> None:
+        super().__init__(config, input_size, prior)
+        self.net = SNERoadSeg(depth=config.depth, num_classes=2)
+        self.pretrained_loaded = False
+        weights = f"ImageNet weights from {config.pretrained} at epoch 0" if config.pretrained else "random init"
+        self._announce(f"SNE-RoadSeg ResNet-{config.depth} ({weights})")
+
+    def load_pretrained(self) -> None:
+        """Load the configured local torchvision-format weights file into both encoders (once).
+
+        Raises:
+            DataError: the file is missing or does not match the configured depth.
+        """
+        if self.config.pretrained is None or self.pretrained_loaded:
+            return
+        for encoder in (self.net.encoder_rgb, self.net.encoder_normal):
+            load_torchvision_weights(encoder, self.config.pretrained)
+        self.pretrained_loaded = True
+        log.info("sne: loaded ImageNet weights from %s into both encoders", self.config.pretrained)
+
+    def on_epoch_start(self, epoch: int) -> None:
+        """At epoch 0 (a fresh run), load the ImageNet weights if configured."""
+        if epoch == 0:
+            self.load_pretrained()

@@ -1,0 +1,51 @@
+"""Net-I: categorical VAE over surface normals whose argmax latent is the pseudo label."""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from psvnet.models.unet import UNet
+
+
+class NetI(nn.Module):
+    """E1 (U-Net -> 2 logits per pixel), straight-through Gumbel-Softmax sampling, D1 (one convolution).
+
+    Decision: the logits are the U-Net's output plus the prior's per-pixel log-odds (a fixed offset,
+    ``log(1 - pi)`` and ``log(pi)``), so that q starts at the prior. Started from random logits the
+    categorical VAE collapses to one class everywhere (the decoder never sees the second class and
+    the KL to a prior below 0.5 almost everywhere favours "not navigable").
+
+    Args:
+        prior: (H, W) navigable prior pi in (0, 1) at the input size.
+        base, levels: U-Net width and depth.
+        decoder_kernel: kernel size of the one-layer decoder D1 (2 -> 3 channels).
+    """
+
+    def __init__(self, prior: torch.Tensor, base: int = 16, levels: int = 4, decoder_kernel: int = 1) -> None:
+        super().__init__()
+        self.encoder = UNet(3, 2, base, levels)
+        self.decoder = nn.Conv2d(2, 3, decoder_kernel, padding=decoder_kernel // 2)
+        prior = prior.float().clamp(1e-4, 1 - 1e-4)
+        self.register_buffer("prior_logits", torch.stack([torch.log1p(-prior), torch.log(prior)])[None])
+
+    def encode(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, 3, H, W) normals -> (B, 2, H, W) logits (channel 1 = navigable)."""
+        if x.shape[-2:] != self.prior_logits.shape[-2:]:
+            raise ValueError(f"Net-I expects inputs of size {tuple(self.prior_logits.shape[-2:])}, "
+                             f"got {tuple(x.shape[-2:])}")
+        return self.encoder(x) + self.prior_logits
+
+    def forward(self, x: torch.Tensor, temperature: float, samples: int = 1
+                ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Encode, draw ``samples`` straight-through Gumbel-Softmax samples and decode each.
+
+        Returns:
+            logits (B, 2, H, W), q probabilities (B, 2, H, W), reconstructions (K, B, 3, H, W).
+        """
+        logits = self.encode(x)
+        z = torch.stack([F.gumbel_softmax(logits, tau=temperature, hard=True, dim=1) for _ in range(samples)])
+        k, b = z.shape[:2]
+        recons = self.decoder(z.flatten(0, 1)).view(k, b, 3, *x.shape[-2:])
+        return logits, logits.softmax(1), recons

@@ -1,0 +1,98 @@
+"""Net-II's encoder E2: the IFE (VGG-16 style) plus a residual GCN that moves an open polyline twice."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from psvnet.models.gcn import GCNDeformer
+from psvnet.models.vgg import VGG16P2M
+
+
+def initial_polyline(n_vertices: int, size: tuple[int, int], prior: np.ndarray | None = None,
+                     margin: float = 0.0) -> torch.Tensor:
+    """Initial vertices (T, 2): x evenly spaced from the left to the right border, left to right.
+
+    Decision: y follows the 0.5 level line of the prior per column (the top edge of the topmost
+    pixel with prior >= 0.5; the bottom border where a column never reaches 0.5); without a prior a
+    horizontal line at 2/3 of the height.
+
+    Args:
+        size: (H, W); prior: (H, W) navigable probability or None;
+        margin: the end vertices sit ``margin`` px outside the side borders (as the auxiliary points).
+    """
+    h, w = size
+    xs = np.linspace(-0.5 - margin, w - 0.5 + margin, n_vertices)
+    if prior is None:
+        ys = np.full(n_vertices, h * 2.0 / 3.0 - 0.5)
+    else:
+        cols = np.clip(np.round(xs), 0, w - 1).astype(int)
+        above = prior[:, cols] >= 0.5
+        first = np.where(above.any(axis=0), above.argmax(axis=0), h)
+        ys = first - 0.5
+    return torch.tensor(np.stack([xs, ys], axis=1), dtype=torch.float32)
+
+
+def sample_features(maps: list[torch.Tensor], vertices: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
+    """Bilinear samples of every feature map at the vertices, concatenated with the normalised coordinates.
+
+    Args:
+        maps: feature maps (B, C_l, H_l, W_l) covering the whole image.
+        vertices: (B, T, 2) pixel coordinates (x, y) in the (H, W) = ``size`` image.
+
+    Returns:
+        (B, T, sum C_l + 2).
+    """
+    h, w = size
+    grid = torch.stack([(vertices[..., 0] + 0.5) / w * 2 - 1, (vertices[..., 1] + 0.5) / h * 2 - 1], dim=-1)
+    feats = [F.grid_sample(m, grid[:, None], mode="bilinear", padding_mode="border", align_corners=False)[:, :, 0]
+             for m in maps]
+    return torch.cat([f.transpose(1, 2) for f in feats] + [grid], dim=-1)
+
+
+class NetII(nn.Module):
+    """E2: image -> polyline. IFE runs once; the GCN moves the vertices twice, re-sampling the features.
+
+    Args:
+        in_channels: image channels (3 or 6).
+        size: input (H, W).
+        init: (T, 2) initial vertices in pixels (see :func:`initial_polyline`).
+        base: IFE width; hidden, blocks: GCN width and residual blocks.
+        margin: end vertices slide along x = -0.5 - margin and x = W - 0.5 + margin (their x is fixed);
+            vertices are clamped to the image (+ margin) with a straight-through gradient.
+    """
+
+    def __init__(self, in_channels: int, size: tuple[int, int], init: torch.Tensor, base: int = 16,
+                 hidden: int = 64, blocks: int = 3, margin: float = 0.0) -> None:
+        super().__init__()
+        self.size = (int(size[0]), int(size[1]))
+        self.margin = float(margin)
+        self.ife = VGG16P2M(in_channels, base)
+        c = sum(self.ife.channels) + 2
+        self.gcn1 = GCNDeformer(c, hidden, blocks)
+        self.gcn2 = GCNDeformer(c + hidden, hidden, blocks)
+        self.register_buffer("init", init.clone().float())
+        mask = torch.ones(init.shape[0], 2)
+        mask[0, 0] = mask[-1, 0] = 0.0
+        self.register_buffer("move_mask", mask)
+
+    def _move(self, vertices: torch.Tensor, offsets: torch.Tensor) -> torch.Tensor:
+        h, w = self.size
+        step = offsets * self.move_mask * offsets.new_tensor([w / 2.0, h / 2.0])
+        moved = vertices + step
+        m = self.margin
+        clamped = torch.stack([moved[..., 0].clamp(-0.5 - m, w - 0.5 + m), moved[..., 1].clamp(-0.5, h - 0.5 + m)], -1)
+        return moved + (clamped - moved).detach()  # straight-through: a clamped vertex still gets gradients
+
+    def forward(self, image: torch.Tensor) -> list[torch.Tensor]:
+        """(B, C, H, W) image -> [vertices after move 1, after move 2], each (B, T, 2) pixel coordinates."""
+        if tuple(image.shape[-2:]) != self.size:
+            raise ValueError(f"Net-II expects images of size {self.size}, got {tuple(image.shape[-2:])}")
+        maps = self.ife(image)
+        v0 = self.init.to(image.dtype).expand(image.shape[0], -1, -1)
+        off1, hidden = self.gcn1(sample_features(maps, v0, self.size))
+        v1 = self._move(v0, off1)
+        off2, _ = self.gcn2(torch.cat([sample_features(maps, v1, self.size), hidden], -1))
+        return [v1, self._move(v1, off2)]

@@ -1,0 +1,328 @@
+"""Receding-horizon planning over a synthetic image sequence (predict, plan, pick).
+
+Decision (how the sequence is produced): a small top-down world, rasterised at ``resolution_m`` per
+cell: a road corridor (``road_width_m`` wide) along a centreline that runs straight, bends by
+``bend_deg`` over ``bend_length_m`` and runs straight again, with round obstacles of seeded radius placed
+alternately left and right of the centreline. Each frame, the navigable mask is rendered by
+back-projecting every pixel of the planner's camera onto the ground plane and looking up the world
+(road and not obstacle; sky and off-road ground are non-navigable); the RGB picture colours
+the same lookup. Obstacles are flat footprints on the ground (no occlusion). The planner chooses an
+arc for a goal point ``lookahead_m`` ahead along the centreline (the mission's carrot), the vehicle
+drives the first ``step_m`` of it, the planner's ground memory is moved by that motion (so the blind zone
+below the image is checked against what earlier frames saw), and the loop repeats until the vehicle is within ``goal_radius_m``
+of the route's end, no arc is feasible (status ``stopped``), or ``max_steps`` frames.
+
+Collision: any of the vehicle footprint's sample points (a ``vehicle_width_m`` x ``vehicle_length_m``
+rectangle whose front edge is ``front_overhang_m`` ahead of the camera), checked every
+``check_every_m`` along each executed step, on a non-navigable world cell.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import cv2
+import numpy as np
+from tqdm import tqdm
+
+from psvnet.planner.plan import Goal, Planner, PlanResult
+from psvnet.planner.primitives import advance, to_vehicle, to_world
+
+CSV_COLUMNS = ("frame", "x_m", "z_m", "heading_deg", "goal_x_m", "goal_z_m", "feasible", "index", "curvature",
+               "cost", "collision_cost", "target_cost", "n_feasible", "clearance_m", "collision", "plan_ms")
+
+
+@dataclass(frozen=True)
+class RouteConfig:
+    """Synthetic route and receding-horizon run (``params.yaml`` section ``planner.route``).
+
+    Attributes:
+        image_size: (H, W) of the rendered frames (the planner's camera is resized to it).
+        resolution_m: world raster cell size, metres.
+        road_width_m: corridor width, metres.
+        straight_m: length of the first and last straight, metres.
+        bend_deg: heading change of the bend (positive right), degrees.
+        bend_length_m: arc length of the bend, metres.
+        n_obstacles: obstacles along the route (alternately left and right).
+        obstacle_radius_m: (min, max) obstacle radius, metres.
+        obstacle_offset_m: (min, max) lateral offset of an obstacle centre from the centreline, metres.
+        step_m: distance driven per frame along the chosen arc, metres.
+        lookahead_m: distance of the goal point ahead along the centreline, metres.
+        goal_radius_m: the run ends when the vehicle is this close to the route's end, metres.
+        max_steps: frame limit.
+        vehicle_width_m, vehicle_length_m, front_overhang_m: the footprint (see module docstring).
+        check_every_m: collision-check spacing along each executed step, metres.
+        seed: obstacle placement seed.
+    """
+
+    image_size: tuple[int, int] = (125, 414)
+    resolution_m: float = 0.05
+    road_width_m: float = 8.0
+    straight_m: float = 25.0
+    bend_deg: float = 30.0
+    bend_length_m: float = 30.0
+    n_obstacles: int = 4
+    obstacle_radius_m: tuple[float, float] = (0.5, 0.8)
+    obstacle_offset_m: tuple[float, float] = (1.2, 2.2)
+    step_m: float = 2.0
+    lookahead_m: float = 20.0
+    goal_radius_m: float = 3.0
+    max_steps: int = 60
+    vehicle_width_m: float = 1.8
+    vehicle_length_m: float = 4.0
+    front_overhang_m: float = 2.0
+    check_every_m: float = 0.25
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class World:
+    """Rasterised top-down world.
+
+    Attributes:
+        navigable: (R, C) uint8 1 = road free of obstacles; cell (r, c) centre at world
+            ``x = x0 + c * res``, ``z = z0 + r * res``.
+        clearance_m: (R, C) float32 distance of each navigable cell to the nearest non-navigable one, metres.
+        road: (R, C) bool road (obstacles included).
+        centreline: (M, 2) world (x, z) of the route's centreline from start to goal, spaced ``res``.
+        origin: (x0, z0) metres; res: cell size in metres.
+        obstacles: (K, 3) world (x, z, radius) of the obstacles.
+    """
+
+    navigable: np.ndarray
+    clearance_m: np.ndarray
+    road: np.ndarray
+    centreline: np.ndarray
+    origin: tuple[float, float]
+    res: float
+    obstacles: np.ndarray
+
+    def lookup(self, xz: np.ndarray) -> np.ndarray:
+        """(...) int8 at world points (..., 2): 1 navigable road, 0 obstacle, -1 off the road or outside the world."""
+        r, c, inside = self._cells(xz)
+        value = self.navigable[r, c].astype(np.int8)
+        return np.where(inside & self.road[r, c], value, np.int8(-1))
+
+    def clearance(self, xz: np.ndarray) -> np.ndarray:
+        """(...) metres of clearance at world points (0 outside the world)."""
+        r, c, inside = self._cells(xz)
+        return np.where(inside, self.clearance_m[r, c], 0.0)
+
+    def _cells(self, xz: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        c = np.rint((xz[..., 0] - self.origin[0]) / self.res).astype(np.intp)
+        r = np.rint((xz[..., 1] - self.origin[1]) / self.res).astype(np.intp)
+        rows, cols = self.navigable.shape
+        inside = (r >= 0) & (r < rows) & (c >= 0) & (c < cols)
+        return np.clip(r, 0, rows - 1), np.clip(c, 0, cols - 1), inside
+
+
+def centreline(config: RouteConfig, extra_m: float = 0.0, back_m: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """The route centreline through (0, 0) heading ``+z``: straight, bend, straight.
+
+    Args:
+        extra_m: extension beyond the route's end, metres.
+        back_m: extension behind the start, metres.
+
+    Returns:
+        s: (M,) arc length from the start (negative behind it), spaced ``resolution_m``;
+        xz: (M, 2) world (x, z) in metres.
+    """
+    res = config.resolution_m
+    total = 2 * config.straight_m + config.bend_length_m + extra_m
+    s = np.arange(-back_m, total + res / 2, res)
+    bend = np.radians(config.bend_deg)
+    k = bend / config.bend_length_m if config.bend_length_m > 0 else 0.0
+    s1, s2 = config.straight_m, config.straight_m + config.bend_length_m
+    heading = np.clip(k * (s - s1), min(0.0, bend), max(0.0, bend)) if k else np.zeros_like(s)
+    mid = heading - 0.5 * np.diff(heading, prepend=heading[0])  # midpoint rule for the integral
+    ds = np.diff(s, prepend=s[0])
+    xz = np.stack([np.cumsum(np.sin(mid) * ds), s[0] + np.cumsum(np.cos(mid) * ds)], -1)
+    return s, xz
+
+
+def make_world(config: RouteConfig, margin_m: float = 20.0) -> World:
+    """Rasterise the route (module docstring); the road runs ``margin_m`` beyond the goal and behind the start."""
+    res = config.resolution_m
+    s_line, line = centreline(config, extra_m=margin_m, back_m=config.vehicle_length_m + 5.0)
+    lo = line.min(0) - margin_m
+    hi = line.max(0) + margin_m
+    shape = (int(np.ceil((hi[1] - lo[1]) / res)) + 1, int(np.ceil((hi[0] - lo[0]) / res)) + 1)
+    road = np.zeros(shape, np.uint8)
+    pix = np.rint((line - lo) / res * 8).astype(np.int32)  # 3 bits of sub-cell precision
+    cv2.polylines(road, [pix], False, 1, max(1, round(config.road_width_m / res)), cv2.LINE_8, shift=3)
+    rng = np.random.default_rng(config.seed)
+    goal_s = 2 * config.straight_m + config.bend_length_m
+    along = np.linspace(0.35, 0.9, config.n_obstacles) * goal_s if config.n_obstacles else np.zeros(0)
+    obstacles = []
+    navigable = road.copy()
+    for i, s in enumerate(along):
+        j = min(int(np.searchsorted(s_line, s)), len(line) - 2)
+        tangent = line[j + 1] - line[j]
+        tangent /= np.linalg.norm(tangent)
+        right = np.array([tangent[1], -tangent[0]])
+        side = -1.0 if i % 2 == 0 else 1.0  # first obstacle on the left
+        offset = side * rng.uniform(*config.obstacle_offset_m)
+        radius = rng.uniform(*config.obstacle_radius_m)
+        centre = line[j] + offset * right
+        obstacles.append((centre[0], centre[1], radius))
+        cv2.circle(navigable, tuple(int(v) for v in np.rint((centre - lo) / res * 8)), int(round(radius / res * 8)),
+                   0, -1, cv2.LINE_8, shift=3)
+    clearance = cv2.distanceTransform(navigable, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) * np.float32(res)
+    route = (s_line >= -res / 2) & (s_line <= goal_s + res / 2)
+    return World(navigable, clearance, road.astype(bool), line[route], (float(lo[0]), float(lo[1])), res,
+                 np.array(obstacles, np.float64).reshape(-1, 3))
+
+
+def render(world: World, pose: np.ndarray, ground_xz: np.ndarray, on_ground: np.ndarray,
+           ) -> tuple[np.ndarray, np.ndarray]:
+    """Render one frame.
+
+    Args:
+        pose: (3,) world (x, z, heading).
+        ground_xz: (H, W, 2) vehicle-frame ground point of every pixel (``GroundCamera.backproject``).
+        on_ground: (H, W) bool, the pixel sees the ground.
+
+    Returns:
+        mask: (H, W) uint8 1 navigable / 0 not; rgb: (H, W, 3) uint8.
+    """
+    value = np.where(on_ground, world.lookup(to_world(pose, ground_xz)), -1)
+    mask = (value == 1).astype(np.uint8)
+    rgb = np.empty((*mask.shape, 3), np.uint8)
+    rgb[:] = (70, 140, 60)  # grass: ground off the road
+    rgb[value == 1] = (128, 128, 128)
+    rgb[(value == 0) & on_ground] = (180, 40, 30)  # obstacles
+    rgb[~on_ground] = (150, 190, 235)  # sky
+    return mask, rgb
+
+
+def footprint(config: RouteConfig) -> np.ndarray:
+    """(P, 2) vehicle-frame sample points of the footprint rectangle (edges included, <= 0.25 m apart)."""
+    nx = max(2, int(np.ceil(config.vehicle_width_m / 0.25)) + 1)
+    nz = max(2, int(np.ceil(config.vehicle_length_m / 0.25)) + 1)
+    x = np.linspace(-config.vehicle_width_m / 2, config.vehicle_width_m / 2, nx)
+    z = np.linspace(config.front_overhang_m - config.vehicle_length_m, config.front_overhang_m, nz)
+    return np.stack(np.meshgrid(x, z), -1).reshape(-1, 2)
+
+
+@dataclass(frozen=True)
+class RouteResult:
+    """Outcome of a receding-horizon run.
+
+    Attributes:
+        status: ``reached``, ``stopped`` (no feasible arc) or ``max_steps``.
+        rows: per-frame records (keys ``CSV_COLUMNS``).
+        collisions: number of executed steps whose footprint touched non-navigable ground.
+        min_clearance_m: smallest footprint clearance over the run, metres.
+        frames: per-frame RGB pictures (empty unless requested).
+        world: the world driven in.
+        trajectory: (T + 1, 3) poses.
+    """
+
+    status: str
+    rows: list[dict[str, Any]]
+    collisions: int
+    min_clearance_m: float
+    frames: list[np.ndarray]
+    world: World
+    trajectory: np.ndarray
+
+    def summary(self) -> dict[str, Any]:
+        times = [r["plan_ms"] for r in self.rows]
+        return {"status": self.status, "frames": len(self.rows), "collisions": self.collisions,
+                "min_clearance_m": self.min_clearance_m, "distance_m": float(np.sum(
+                    np.linalg.norm(np.diff(self.trajectory[:, :2], axis=0), axis=1))),
+                "median_plan_ms": float(np.median(times)) if times else None}
+
+
+def run_route(planner: Planner, config: RouteConfig, *, keep_frames: bool = False,
+              progress: bool = True) -> RouteResult:
+    """Drive the synthetic route with the planner (module docstring).
+
+    Args:
+        planner: a planner whose camera resolution equals ``config.image_size``.
+        keep_frames: also draw a picture per frame (camera view with primitives, SEDF, top-down map).
+    """
+    size = (planner.camera.height, planner.camera.width)
+    if size != tuple(config.image_size):
+        raise ValueError(f"run_route: planner camera {size} differs from route image_size {config.image_size}")
+    world = make_world(config)
+    h, w = size
+    pixels = np.stack(np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64)), -1)
+    ground_xz, on_ground = planner.camera.backproject(pixels)
+    body = footprint(config)
+    end = world.centreline[-1]
+    arc_of_line = np.arange(len(world.centreline)) * world.res
+    pose = np.zeros(3)
+    poses, rows, frames = [pose], [], []
+    collisions, min_clear, status = 0, float("inf"), "max_steps"
+    memory = None
+    bar = tqdm(range(config.max_steps), desc="route", unit="frame", disable=not progress)
+    for t in bar:
+        mask, rgb = render(world, pose, ground_xz, on_ground)
+        nearest = int(np.argmin(np.linalg.norm(world.centreline - pose[:2], axis=1)))
+        carrot_s = arc_of_line[nearest] + config.lookahead_m
+        carrot = world.centreline[min(int(round(carrot_s / world.res)), len(world.centreline) - 1)]
+        if carrot_s > arc_of_line[-1]:  # beyond the end: keep the direction of the last segment
+            carrot = end + (end - world.centreline[-2]) / world.res * (carrot_s - arc_of_line[-1])
+        goal_v = to_vehicle(pose, carrot)
+        t0 = time.perf_counter()
+        result = planner.plan(mask, Goal(point=(float(goal_v[0]), float(goal_v[1]))), memory)
+        plan_ms = (time.perf_counter() - t0) * 1e3
+        row: dict[str, Any] = {"frame": t, "x_m": pose[0], "z_m": pose[1], "heading_deg": np.degrees(pose[2]),
+                               "goal_x_m": goal_v[0], "goal_z_m": goal_v[1], "feasible": result.feasible,
+                               "index": result.index, "curvature": result.chosen_curvature,
+                               "cost": None, "collision_cost": None, "target_cost": None,
+                               "n_feasible": int(result.feasible_mask.sum()), "clearance_m": None,
+                               "collision": False, "plan_ms": plan_ms}
+        if keep_frames:
+            frames.append(_route_frame(planner, world, poses, rgb, mask, result, config, memory))
+        if not result.feasible:
+            rows.append(row)
+            status = "stopped"
+            break
+        k = float(result.chosen_curvature)
+        row.update(cost=float(result.cost[result.index]), collision_cost=float(result.collision_cost[result.index]),
+                   target_cost=float(result.target_cost[result.index]))
+        checks = np.linspace(0.0, config.step_m, max(2, int(np.ceil(config.step_m / config.check_every_m)) + 1))
+        step_clear = min(float(world.clearance(to_world(advance(pose, k, d), body)).min()) for d in checks)
+        hit = any(bool((world.lookup(to_world(advance(pose, k, d), body)) != 1).any()) for d in checks)
+        row.update(clearance_m=step_clear, collision=hit)
+        rows.append(row)
+        collisions += int(hit)
+        min_clear = min(min_clear, step_clear)
+        pose = advance(pose, k, config.step_m)
+        memory = planner.carry(result, k, config.step_m)
+        poses.append(pose)
+        bar.set_postfix(collisions=collisions, clearance=f"{min_clear:.2f}m")
+        if np.linalg.norm(pose[:2] - end) <= config.goal_radius_m:
+            status = "reached"
+            break
+    bar.close()
+    return RouteResult(status, rows, collisions, min_clear, frames, world, np.array(poses))
+
+
+def _route_frame(planner: Planner, world: World, poses: list[np.ndarray], rgb: np.ndarray, mask: np.ndarray,
+                 result: PlanResult, config: RouteConfig, memory: np.ndarray | None) -> np.ndarray:
+    """Camera view with primitives above the SEDF, beside a top-down map of the world and the trajectory."""
+    from psvnet.planner.figure import RED, plan_figure
+
+    goal = None  # the carrot is drawn on the map; the image panel shows the arcs
+    left = plan_figure(rgb, mask, planner, result, goal, planner.sedf(mask, memory))
+    height = left.shape[0]
+    view = cv2.cvtColor(world.navigable * 200 + world.road.astype(np.uint8) * 40 + 15, cv2.COLOR_GRAY2RGB)
+    pts = (np.array([p[:2] for p in poses]) - world.origin) / world.res
+    cv2.polylines(view, [np.rint(pts * 8).astype(np.int32)], False, (40, 90, 230), max(2, int(0.3 / world.res)),
+                  cv2.LINE_AA, shift=3)
+    if result.index is not None:
+        arc = to_world(poses[-1], planner.primitives.points[result.index])
+        cv2.polylines(view, [np.rint((arc - world.origin) / world.res * 8).astype(np.int32)], False, RED,
+                      max(2, int(0.3 / world.res)), cv2.LINE_AA, shift=3)
+    body = to_world(poses[-1], footprint(config))
+    corners = cv2.convexHull(np.rint((body - world.origin) / world.res).astype(np.int32))
+    cv2.fillConvexPoly(view, corners, (255, 160, 0))
+    view = np.ascontiguousarray(view[::-1])  # z (forward) up
+    scale = height / view.shape[0]
+    view = cv2.resize(view, (max(1, round(view.shape[1] * scale)), height), interpolation=cv2.INTER_AREA)
+    return np.hstack([left, view])

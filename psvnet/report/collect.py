@@ -1,0 +1,113 @@
+"""Collect metrics files written by ``psvnet evaluate`` and index them by what they measured.
+
+An evaluation is identified by :class:`RunKey` (method, train dataset, test dataset, label percent,
+head), read from the metrics file itself, never from its path, so the runs tree may be laid out in
+any way (``dvc.yaml`` names them ``runs/<dataset>/<method>/labels_<pct>/...``).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from psvdata.errors import DataError
+from psvnet.evaluate import DEFAULT_HEADS, SCHEMA
+
+METHOD_NAMES = {"sne": "SNE-RoadSeg", "off": "OFF-Net", "psv": "PSV-Net"}
+METHOD_LETTERS = {"sne": "S", "off": "O", "psv": "P"}
+DATASET_NAMES = {"kitti": "KITTI", "cityscapes": "Cityscapes", "orfd": "ORFD", "indoor": "INDOOR"}
+
+
+def percent(fraction: float) -> float:
+    """Label fraction (0..1) -> percent, rounded to 6 decimals so that 0.01 -> 1.0 exactly."""
+    return round(100.0 * float(fraction), 6)
+
+
+def percent_text(pct: float) -> str:
+    """1.0 -> ``1``, 2.5 -> ``2.5``."""
+    return f"{pct:g}"
+
+
+@dataclass(frozen=True, order=True)
+class RunKey:
+    """What one metrics file measured."""
+
+    method: str
+    train: str
+    test: str
+    pct: float
+    head: str | None = None
+
+    def describe(self) -> str:
+        """Human-readable key, e.g. ``PSV-Net trained on KITTI with 1% labels, tested on ORFD (head net1)``."""
+        name = METHOD_NAMES.get(self.method, self.method)
+        text = f"{name} trained on {DATASET_NAMES.get(self.train, self.train)} with {percent_text(self.pct)}% labels"
+        if self.test != self.train:
+            text += f", tested on {DATASET_NAMES.get(self.test, self.test)}"
+        if self.head is not None and self.head != DEFAULT_HEADS.get(self.method):
+            text += f" (head {self.head})"
+        return text
+
+
+def key_for(method: str, train: str, test: str, fraction: float, head: str | None = None) -> RunKey:
+    """The key of an evaluation; ``head`` None means the method's default head."""
+    return RunKey(method, train, test, percent(fraction), head if head is not None else DEFAULT_HEADS.get(method))
+
+
+def read_metrics(path: str | Path) -> dict[str, Any] | None:
+    """One metrics file as a dict (with ``_path``), or None when the JSON is not a psvnet metrics file."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise DataError(path, "a JSON metrics file from `psvnet evaluate`", f"unparsable JSON ({exc})") from exc
+    if not isinstance(data, dict) or data.get("schema") != SCHEMA:
+        return None
+    return {**data, "_path": path}
+
+
+def collect(sources: list[str | Path]) -> tuple[dict[RunKey, dict[str, Any]], list[str]]:
+    """Read every metrics file under ``sources`` (folders searched recursively, or files).
+
+    Returns:
+        (evaluations by key, warnings). A key met twice keeps the first file in sorted path order and
+        adds a warning naming both files.
+
+    Raises:
+        DataError: a source path does not exist, or a file named explicitly is not a metrics file.
+    """
+    found: dict[RunKey, dict[str, Any]] = {}
+    warnings: list[str] = []
+    for source in sources:
+        source = Path(source)
+        if source.is_dir():
+            files = sorted(source.rglob("*.json"))
+        elif source.is_file():
+            files = [source]
+        else:
+            raise DataError(source, "a runs folder or a metrics.json written by `psvnet evaluate`", "no such path")
+        for file in files:
+            metrics = read_metrics(file)
+            if metrics is None:
+                if source.is_file():
+                    raise DataError(file, f"a metrics file with schema {SCHEMA!r}", "another JSON document")
+                continue
+            key = key_for(metrics["method"], metrics["train_dataset"], metrics["test_dataset"],
+                          metrics["label_fraction"] if metrics["label_fraction"] is not None else float("nan"),
+                          metrics["head"])
+            if key in found:
+                warnings.append(f"{key.describe()}: {file} duplicates {found[key]['_path']} (kept the first)")
+                continue
+            found[key] = metrics
+    return found, warnings
+
+
+def examples_dir(metrics: dict[str, Any]) -> Path | None:
+    """The prediction-examples folder of an evaluation (None when it saved none or it is gone)."""
+    rel = metrics.get("examples_dir")
+    if not rel:
+        return None
+    folder = Path(metrics["_path"]).parent / rel
+    return folder if folder.is_dir() else None

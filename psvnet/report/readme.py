@@ -1,0 +1,137 @@
+"""``reports/README.md``: our numbers beside the paper's, which data produced them, what is missing."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import pandas as pd
+
+from psvnet.report.collect import DATASET_NAMES, METHOD_NAMES, percent, percent_text
+from psvnet.report.paper import DOMAIN_ADAPTATION, PSV_FPS
+from psvnet.report.tables import ABLATION_COLUMNS, markdown_table, mean_std_text
+
+DATA_SOURCE_TEXT = {
+    "synthetic": "the **synthetic demo data** (`psvdata synth`, demo profile: tiny images, few epochs). These "
+                 "numbers show that the pipeline runs end to end and how the methods behave relative to each "
+                 "other on procedurally generated scenes; they are not a reproduction of the paper's numbers, "
+                 "which need the real datasets and the paper profile.",
+    "real": "the **real datasets** (KITTI road, Cityscapes, ORFD, INDOOR) converted with `psvdata convert`.",
+    "unknown": "**unknown data**: the evaluations were not told whether their data were synthetic or real "
+               "(`psvnet evaluate --data-source`, or `report.data_source` in params.yaml).",
+}
+
+
+def _name(dataset: str) -> str:
+    return DATASET_NAMES.get(dataset, dataset)
+
+
+def _efficiency_section(dataset: str, frame: pd.DataFrame, config: Any) -> list[str]:
+    header = ["method", *[f"{percent_text(percent(f))}%" for f in config.fractions]]
+    rows = []
+    for method in config.methods:
+        cells = frame[frame["method"] == method].set_index("label_percent")
+        rows.append([METHOD_NAMES.get(method, method), *[
+            mean_std_text(_value(cells, percent(f), "miou_mean"), _value(cells, percent(f), "miou_std"))
+            for f in config.fractions]])
+    return [f"### {_name(dataset)}", "", markdown_table(header, rows),
+            f"![label efficiency {dataset}](label_efficiency_{dataset}.png) (data: `label_efficiency_{dataset}.csv`)",
+            ""]
+
+
+def _value(cells: pd.DataFrame, pct: float, column: str) -> float | None:
+    if pct not in cells.index:
+        return None
+    value = cells.loc[pct, column]
+    return None if pd.isna(value) else float(value)
+
+
+def readme(summary: dict[str, Any], curves: dict[str, pd.DataFrame], domain: dict[str, Any],
+           ablation: dict[str, Any], speed: dict[str, Any], config: Any) -> str:
+    """The Markdown text of ``reports/README.md``."""
+    lines = ["# Results: PSV-Net and its baselines", "",
+             f"These numbers were produced from {DATA_SOURCE_TEXT[summary['data_source']]}", "",
+             f"{summary['n_evaluations']} evaluations were found. mIoU is the mean ± standard deviation over test "
+             "images of the per-image IoU of the navigable class (the paper's headline metric), counted over "
+             "the valid pixels at each label's original resolution.", ""]
+    lines += ["## Missing", ""]
+    if summary["missing"]:
+        lines += ["The report renders what exists; these expected inputs were not found:", ""]
+        lines += [f"- {m}" for m in summary["missing"]] + [""]
+    else:
+        lines += ["Every expected evaluation was found.", ""]
+    if summary["warnings"]:
+        lines += ["Warnings:", ""] + [f"- {w}" for w in summary["warnings"]] + [""]
+
+    lines += ["## Label efficiency (mIoU against % training labels)", "",
+              "The paper shows these curves as figures only (no numbers to put beside ours). SNE-RoadSeg and "
+              "OFF-Net train on the labelled subset only, so at 0% labels they are **untrained networks** "
+              "(seeded random weights), drawn with hollow markers; PSV-Net at 0% is fully self-supervised.", ""]
+    for dataset, frame in curves.items():
+        lines += _efficiency_section(dataset, frame, config)
+
+    train, test = config.domain_train, config.domain_test
+    lines += [f"## Domain adaptation {_name(train)} -> {_name(test)} (mIoU, ours / paper)", ""]
+    frame = domain["frame"].set_index(["label_percent", "method"])
+    header = ["labels", *[METHOD_NAMES.get(m, m) for m in config.methods]]
+    rows = []
+    for fraction in config.fractions:
+        pct = percent(fraction)
+        row = [f"{percent_text(pct)}%"]
+        for method in config.methods:
+            ours = frame.loc[(pct, method)]
+            paper = DOMAIN_ADAPTATION.get(method, {}).get(pct)
+            row.append(f"{mean_std_text(_none(ours['miou_mean']), _none(ours['miou_std']))} / "
+                       f"{'n/a' if paper is None else mean_std_text(*paper)}")
+        rows.append(row)
+    fits = ", ".join(summary.get("domain_fits") or ["no evaluation"])
+    lines += [markdown_table(header, rows),
+              f"Models trained on {_name(train)} are tested on {_name(test)} without retraining; frames were "
+              f"brought to the {_name(train)} input size with fit `{fits}` (`bottom_crop`: the full-width bottom "
+              "band of the training aspect ratio is fed and the pixels above it count as predicted "
+              f"non-navigable) and scored at {_name(test)}'s label resolution. Files: `domain_adaptation.md`, "
+              "`.tex`, `.csv`.", ""]
+
+    lines += [f"## Ablation: Net-I vs Net-II ({percent_text(percent(config.ablation_fraction))}% labels, "
+              f"{config.ablation_reduction} metrics, percent; ours / paper)", ""]
+    frame = ablation["frame"]
+    header = ["", *[short for _, short in ABLATION_COLUMNS]]
+    rows = []
+    for rec in frame.to_dict("records"):
+        cells = []
+        for _, short in ABLATION_COLUMNS:
+            ours = rec[short]
+            paper = rec[f"paper_{short}"]
+            fmt = "+.1f" if rec["row"] == "gain" else ".1f"
+            ours_text = "missing" if ours is None or pd.isna(ours) else format(ours, fmt)
+            paper_text = "n/a" if paper is None or pd.isna(paper) else format(paper, fmt)
+            cells.append(f"{ours_text} / {paper_text}")
+        rows.append([f"{_name(rec['dataset'])} {rec['row']}", *cells])
+    lines += [markdown_table(header, rows), "Files: `ablation.md`, `.tex`, `.csv`.", ""]
+    lines += ["Net-I's output is the pseudo label (argmax of q); Net-II's is the mask rendered from the "
+              "polyline (only E2 runs at inference).", ""]
+
+    lines += ["## Inference speed", ""]
+    if speed["markdown"]:
+        lines += [speed["markdown"], f"The paper reports {PSV_FPS:g} frames/s for PSV-Net on an RTX 2080 Super. "
+                  "Ours is measured on the machine that ran `psvnet bench` (see `speed.csv`).", ""]
+    else:
+        lines += ["No inference-speed measurements were given (`psvnet bench --json PATH`, then "
+                  f"`psvnet report --speed PATH`). The paper reports {PSV_FPS:g} frames/s on an RTX 2080 Super.", ""]
+
+    lines += ["## The paper's claims, checked on our numbers", ""]
+    lines += [f"- **{c['status']}**: {c['claim']} ({c['detail']})" for c in summary["claims"]] + [""]
+
+    lines += ["## Figures", ""]
+    for dataset in config.curve_datasets:
+        lines.append(f"- `qualitative_{dataset}.png`: RGB, GT, then S/O/P at each label fraction ({_name(dataset)})")
+    lines += ["- `dataflow.png`: normal image, GT, prior, Net-I latent channel, pseudo label, Net-II output"
+              + (f" ({summary['dataflow']['title']})" if summary.get("dataflow") else " (not built)"),
+              "- `indoor_examples.png`: INDOOR image, normals, predicted region and polyline"
+              + (f"; {summary['indoor']}" if summary.get("indoor") else " (none)"), ""]
+    if summary["notes"]:
+        lines += ["Notes:", ""] + [f"- {n}" for n in summary["notes"]] + [""]
+    return "\n".join(lines)
+
+
+def _none(value: Any) -> float | None:
+    return None if value is None or pd.isna(value) else float(value)
