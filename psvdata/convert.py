@@ -19,8 +19,9 @@ Re-runs (decision): a frame is *up to date*, and neither read nor written, when 
 ``manifest.json`` has the same dataset, raw root, software version and ``parameters`` (the resolved
 config without the run options ``jobs`` / ``on_error``, which do not change outputs), the previous
 ``index.csv`` lists the frame in the same split, and every output file of the frame exists and is at
-least as new as every raw file of the frame. Frames of the previous index that are no longer produced
-(other parameters, skipped) have their files removed after a successful run.
+least as new as every raw file of the frame. After a successful run, files under
+``<split>/<modality>/`` (the prepared splits and modalities this converter writes) that the new index
+does not list (frames of other parameters, skipped frames, leftovers of an interrupted run) are removed.
 
 Failures: every frame is computed fully in memory before its first file is written, and each file is
 written atomically, so no frame is ever half-written. With ``on_error="fail"`` the first bad frame
@@ -50,12 +51,13 @@ from psvdata import __version__
 from psvdata.config import build_config, to_dict
 from psvdata.errors import ConfigError, DataError
 from psvdata.io import write_json, write_npy, write_png, write_text
-from psvdata.layout import DEPTH_SCALE, INDEX_COLUMNS, INDEX_FILE, MANIFEST_FILE, frame_path
+from psvdata.layout import DEPTH_SCALE, INDEX_COLUMNS, INDEX_FILE, MANIFEST_FILE, MODALITIES, frame_path
 from psvdata.readers import DATASETS, get_reader
 from psvdata.readers.base import RawFrame, check_same_size
 
 OnError = Literal["fail", "skip"]
 RUN_KEYS = ("jobs", "on_error")  # run options: recorded in the manifest, do not affect outputs
+PREPARED_SPLITS = ("train", "val", "test", "benchmark")
 
 
 def _check_run(config: Any) -> None:
@@ -394,6 +396,14 @@ def _process(dataset: str, job: FrameJob, config: Any, root: Path, out: Path) ->
         return "error", (str(exc.path), exc.expected, exc.found, exc.hint)
 
 
+def _pool_context() -> Any:
+    """Workers forked from a forkserver that has imported the converter and torch once (not plain fork:
+    the parent may already run torch threads)."""
+    ctx = get_context("forkserver")
+    ctx.set_forkserver_preload(["psvdata.convert", "psvdata.geometry.normals", "psvdata.geometry.densify"])
+    return ctx
+
+
 def _init_worker() -> None:
     import torch
 
@@ -472,6 +482,8 @@ def convert(dataset: str, root: str | Path, out: str | Path, config: Any = None,
     Raises:
         DataError: bad raw input (``on_error="fail"``) or a root in the wrong layout.
     """
+    if dataset not in CONFIGS:
+        raise ValueError(f"unknown dataset {dataset!r}; expected one of {list(DATASETS)}")
     config = make_config(dataset) if config is None else config
     if not isinstance(config, CONFIGS[dataset]):
         raise TypeError(f"config for {dataset} must be a {CONFIGS[dataset].__name__}, got {type(config).__name__}")
@@ -479,8 +491,8 @@ def convert(dataset: str, root: str | Path, out: str | Path, config: Any = None,
     reader = make_reader(dataset, root, config)
     jobs = plan(dataset, reader, config)
     if not jobs:
-        raise DataError(root, f"at least one {dataset} frame to convert ({reader.__class__.__doc__.splitlines()[0]})",
-                        "no frames (check the layout and the category / city filters)")
+        raise DataError(root, f"at least one {dataset} frame to convert", "no frames",
+                        "check the layout and the category / city filters")
     out.mkdir(parents=True, exist_ok=True)
     full = to_dict(config)
     params = {k: v for k, v in full.items() if k not in RUN_KEYS}
@@ -516,7 +528,7 @@ def convert(dataset: str, root: str | Path, out: str | Path, config: Any = None,
                 if failure is not None:
                     break
         else:
-            with ProcessPoolExecutor(max_workers=min(config.jobs, len(todo)), mp_context=get_context("spawn"),
+            with ProcessPoolExecutor(max_workers=min(config.jobs, len(todo)), mp_context=_pool_context(),
                                      initializer=_init_worker) as pool:
                 futures = [pool.submit(_process, dataset, job, config, root, out) for job in todo]
                 for job, future in zip(todo, futures, strict=True):
@@ -535,7 +547,8 @@ def convert(dataset: str, root: str | Path, out: str | Path, config: Any = None,
 
     index = pd.DataFrame(sorted(rows.values(), key=lambda r: (r["split"], r["frame"])), columns=list(INDEX_COLUMNS))
     counts = {str(k): int(v) for k, v in index["split"].value_counts().sort_index().items()}
-    labelled = {str(k): int(v) for k, v in index[index["has_label"]]["split"].value_counts().sort_index().items()}
+    labelled_splits = index.loc[index["has_label"].astype(bool), "split"]
+    labelled = {str(k): int(v) for k, v in labelled_splits.value_counts().sort_index().items()}
     manifest = {
         "dataset": dataset, "root": str(root), "psvdata_version": __version__, "parameters": params,
         "run": {k: full[k] for k in RUN_KEYS}, "counts": counts, "labelled": labelled, "frames": len(index),
@@ -547,16 +560,17 @@ def convert(dataset: str, root: str | Path, out: str | Path, config: Any = None,
     write_json(out / MANIFEST_FILE, manifest)
     if failure is not None:
         raise failure
-    _remove_stale(out, previous, rows)
+    _remove_stale(out, rows)
     return ConvertResult(dataset, out, len(rows) - up_to_date, up_to_date, skipped, counts)
 
 
-def _remove_stale(out: Path, previous: dict[tuple[str, str], dict], rows: dict[tuple[str, str], dict]) -> None:
-    """Delete the files of previously indexed frames that this run did not produce."""
-    keep = {row[m] for row in rows.values() for m in ("rgb", "depth", "normals", "label", "calib") if row[m]}
-    for row in previous.values():
-        for m in ("rgb", "depth", "normals", "label", "calib"):
-            rel = row.get(m, "")
-            if rel and rel not in keep and (out / rel).is_file():
-                os.remove(out / rel)
-
+def _remove_stale(out: Path, rows: dict[tuple[str, str], dict]) -> None:
+    """Delete the files under ``<split>/<modality>/`` that no row of the new index lists."""
+    keep = {row[m] for row in rows.values() for m in MODALITIES if row[m]}
+    for split in PREPARED_SPLITS:
+        for modality in MODALITIES:
+            folder = out / split / modality
+            if folder.is_dir():
+                for path in folder.iterdir():
+                    if path.is_file() and f"{split}/{modality}/{path.name}" not in keep:
+                        os.remove(path)

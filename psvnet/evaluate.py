@@ -33,6 +33,7 @@ from tqdm import tqdm
 
 from psvdata.config import to_dict
 from psvdata.errors import DataError
+from psvdata.geometry.bev import BevPixelMap, bev_pixel_map, to_bev
 from psvdata.io import write_json, write_png, write_text
 from psvdata.labels import IGNORE
 from psvdata.layout import INDEX_FILE, PreparedFrame
@@ -129,25 +130,29 @@ def normals_image(normals: np.ndarray) -> np.ndarray:
     return np.rint((np.clip(normals, -1, 1).transpose(1, 2, 0) + 1.0) * 127.5).astype(np.uint8)
 
 
-class _BevScorer:
-    """Resamples prediction and label into the KITTI BEV grid of a frame (cached per calib)."""
+class BevScorer:
+    """Per-threshold counts in the KITTI bird's-eye view (:mod:`psvdata.geometry.bev`, 800 x 400
+    cells of 5 cm, nearest image pixel per cell); BEV maps are cached per calibration and image size.
+    Cells that fall outside the image are ignored, like the devkit's black (not evaluated) area."""
 
     def __init__(self) -> None:
-        from psvdata.geometry import bev  # the geometry module is only needed for KITTI-style calib
-
-        self._bev = bev
-        self._maps: dict[bytes, Any] = {}
+        self._maps: dict[bytes, BevPixelMap] = {}
 
     def __call__(self, calib: dict[str, np.ndarray], prob: np.ndarray, label: np.ndarray) -> np.ndarray:
-        key = b"".join(np.asarray(calib[k], np.float64).tobytes() for k in BEV_CALIB_KEYS) + bytes(str(label.shape),
-                                                                                                   "ascii")
+        """(256, 4) threshold counts (see :func:`psvnet.metrics.threshold_counts`) of one frame in BEV.
+
+        Args:
+            calib: the frame's calib with ``P2``, ``R0_rect``, ``Tr_cam_to_road``.
+            prob: (H, W) navigable probability at the label's size, float or quantised uint8.
+            label: (H, W) uint8 label 1 / 0 / 255.
+        """
+        q = prob if prob.dtype == np.uint8 else quantise(prob)
+        key = b"".join(np.asarray(calib[k], np.float64).tobytes() for k in BEV_CALIB_KEYS) + repr(label.shape).encode()
         if key not in self._maps:
-            self._maps[key] = self._bev.bev_pixel_map(calib["P2"], calib["R0_rect"], calib["Tr_cam_to_road"],
-                                                      label.shape[0], label.shape[1])
+            self._maps[key] = bev_pixel_map(calib["P2"], calib["R0_rect"], calib["Tr_cam_to_road"],
+                                            label.shape[0], label.shape[1])
         pixel_map = self._maps[key]
-        bev_label = self._bev.to_bev(label, pixel_map).astype(np.uint8)
-        bev_label[~np.asarray(pixel_map.valid)] = IGNORE
-        return threshold_counts(self._bev.to_bev(quantise(prob), pixel_map).astype(np.uint8), bev_label)
+        return threshold_counts(to_bev(q, pixel_map), to_bev(label, pixel_map, fill=IGNORE))
 
 
 def _scores_without_curve(scores: dict) -> dict:
@@ -186,7 +191,7 @@ def evaluate(checkpoint: str | Path, prepared: str | Path, dataset: str, out: st
     n_examples = min(config.examples, len(data))
     examples = Path(examples_dir) if examples_dir is not None else paths["examples"]
     calibs = [frame.calib() for frame in data.frames] if config.kitti_bev else []
-    bev = _BevScorer() if calibs and all(all(k in c for k in BEV_CALIB_KEYS) for c in calibs) else None
+    bev = BevScorer() if calibs and all(all(k in c for k in BEV_CALIB_KEYS) for c in calibs) else None
 
     rows, counts, persp_curve = [], [], np.zeros((N_THRESHOLDS, 4), np.int64)
     bev_curve = np.zeros((N_THRESHOLDS, 4), np.int64)
@@ -210,9 +215,10 @@ def evaluate(checkpoint: str | Path, prepared: str | Path, dataset: str, out: st
                     c = confusion_counts(prob >= config.threshold, label)
                     counts.append(c)
                     rows.append([frame.frame, *c.tolist()])
-                    persp_curve += threshold_counts(prob, label)
+                    q = quantise(prob)
+                    persp_curve += threshold_counts(q, label)
                     if bev is not None:
-                        bev_curve += bev(calibs[i], prob, label)
+                        bev_curve += bev(calibs[i], q, label)
                 else:
                     n_unlabelled += 1
                 if i < n_examples:

@@ -63,41 +63,55 @@ def _sync(device: torch.device) -> None:
 def bench_inference(config: BenchConfig) -> list[dict[str, Any]]:
     """Time ``predict`` of every method at every size.
 
+    At each size all methods are built first and the timed calls go round-robin (one call of each
+    method per round), so a change in machine load affects every method alike.
+
     Returns:
         One row per (method, size): ``method``, ``label``, ``size`` "HxW", ``params_m`` (millions,
         the whole method: PSV-Net's count includes Net-I, which does not run at inference),
-        ``median_s``, ``fps``, ``device``; a method that cannot be built gets ``error`` instead.
+        ``median_s``, ``fps``, ``device``; a method whose module is missing gets ``error`` instead.
     """
     if config.threads > 0:
         torch.set_num_threads(config.threads)
     device = torch.device(config.device)
     rows: list[dict[str, Any]] = []
-    jobs = [(m, s) for s in config.sizes for m in config.methods]
-    for (name, label, params), (h, w) in tqdm(jobs, desc="inference bench", unit="job"):
-        row: dict[str, Any] = {"method": name, "label": label, "size": f"{h}x{w}", "device": str(device)}
-        torch.manual_seed(config.seed)
-        prior = np.full((h, w), 0.5, np.float32)
-        try:
-            method = build_method(name, params, (h, w), prior).to(device).eval()
-        except (ImportError, AttributeError) as exc:
-            rows.append({**row, "error": f"not available ({exc})"})
-            continue
+    rounds = config.warmup + config.repeats
+    progress = tqdm(total=len(config.sizes) * len(config.methods) * rounds, desc="inference bench", unit="call")
+    for h, w in config.sizes:
         generator = torch.Generator().manual_seed(config.seed)
         batch = {"rgb": torch.rand(1, 3, h, w, generator=generator).to(device),
                  "normals": (torch.rand(1, 3, h, w, generator=generator) * 2 - 1).to(device)}
-        times = []
+        prior = np.full((h, w), 0.5, np.float32)
+        built: list[tuple[dict[str, Any], Any]] = []
+        for name, label, params in config.methods:
+            row: dict[str, Any] = {"method": name, "label": label, "size": f"{h}x{w}", "device": str(device)}
+            torch.manual_seed(config.seed)
+            try:
+                method = build_method(name, params, (h, w), prior).to(device).eval()
+            except ImportError as exc:
+                rows.append({**row, "error": f"not available ({exc})"})
+                progress.update(rounds)
+                continue
+            row["params_m"] = sum(p.numel() for p in method.parameters()) / 1e6
+            built.append((row, method))
+        times: list[list[float]] = [[] for _ in built]
         with torch.inference_mode():
-            for i in range(config.warmup + config.repeats):
-                _sync(device)
-                start = time.perf_counter()
-                method.predict(batch)
-                _sync(device)
-                if i >= config.warmup:
-                    times.append(time.perf_counter() - start)
-        median = statistics.median(times)
-        rows.append({**row, "params_m": sum(p.numel() for p in method.parameters()) / 1e6,
-                     "median_s": median, "fps": 1.0 / median})
-        del method
+            for r in range(rounds):
+                for (_, method), record in zip(built, times, strict=True):
+                    _sync(device)
+                    start = time.perf_counter()
+                    method.predict(batch)
+                    _sync(device)
+                    if r >= config.warmup:
+                        record.append(time.perf_counter() - start)
+                    progress.update(1)
+        for (row, _), record in zip(built, times, strict=True):
+            median = statistics.median(record)
+            rows.append({**row, "median_s": median, "fps": 1.0 / median})
+        del built
+    progress.close()
+    order = {label: i for i, (_, label, _) in enumerate(config.methods)}
+    rows.sort(key=lambda r: (config.sizes.index(tuple(int(v) for v in r["size"].split("x"))), order[r["label"]]))
     return rows
 
 

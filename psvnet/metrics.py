@@ -126,8 +126,9 @@ def reduce_counts(counts: np.ndarray, reduction: Reduction) -> dict:
 
 def quantise(prob: np.ndarray) -> np.ndarray:
     """(H, W) probability in [0, 1] -> (H, W) uint8 ``round(255 p)`` (how it is saved as a PNG)."""
-    prob = np.asarray(prob, dtype=np.float32)
-    return np.rint(np.clip(prob, 0.0, 1.0) * 255.0).astype(np.uint8)
+    scaled = np.clip(np.asarray(prob, dtype=np.float32), 0.0, 1.0)
+    scaled *= 255.0
+    return np.rint(scaled, out=scaled).astype(np.uint8)
 
 
 def threshold_counts(prob: np.ndarray, label: np.ndarray) -> np.ndarray:
@@ -146,11 +147,11 @@ def threshold_counts(prob: np.ndarray, label: np.ndarray) -> np.ndarray:
     label = np.asarray(label)
     _check_same_shape(prob, label, "threshold_counts")
     q = prob if prob.dtype == np.uint8 else quantise(prob)
-    valid = label != IGNORE
-    pos = valid & (label == NAVIGABLE)
-    neg = valid & ~pos
-    pos_hist = np.bincount(q[pos], minlength=N_THRESHOLDS)
-    neg_hist = np.bincount(q[neg], minlength=N_THRESHOLDS)
+    # one histogram over (class, q): offset 0 negatives, 256 positives, 512 ignored
+    offset = np.zeros(256, np.intp)
+    offset[NAVIGABLE], offset[IGNORE] = N_THRESHOLDS, 2 * N_THRESHOLDS
+    hist = np.bincount((offset[label] + q).ravel(), minlength=3 * N_THRESHOLDS)
+    neg_hist, pos_hist = hist[:N_THRESHOLDS], hist[N_THRESHOLDS: 2 * N_THRESHOLDS]
     # number of pixels with q >= k, for k = 0..255: reversed cumulative sum
     tp = np.cumsum(pos_hist[::-1])[::-1]
     fp = np.cumsum(neg_hist[::-1])[::-1]

@@ -2,8 +2,8 @@
 
 The scene of every frame is a simple road: a horizon row; below it flat ground whose road part is a
 seeded trapezoid (narrow at the horizon, wide at the bottom) with normal (0, -1, 0) and whose
-off-road part is a sloping bank (normal (+-0.6, -0.8, 0), tilted towards the road); above the
-horizon the invalid normal (0, 0, -1). Normals carry a little seeded noise and are renormalised.
+off-road part is a steep bank or wall facing the road (normal (+-0.7, 0, -0.7)); above the horizon
+the invalid normal (0, 0, -1). Normals carry a little seeded noise and are renormalised.
 Labels are 1 on the road, 0 elsewhere (255 on a thin band at the top, like KITTI's black area).
 
 Other test modules (baselines, evaluation) import :func:`write_tiny_prepared` and
@@ -40,8 +40,8 @@ def road_scene(size: tuple[int, int], rng: np.random.Generator) -> dict[str, np.
     left_bank = ground & ~road & (cols < centre)
     right_bank = ground & ~road & (cols >= centre)
     normals[:, road] = np.array([0.0, -1.0, 0.0])[:, None]
-    normals[:, left_bank] = np.array([0.6, -0.8, 0.0])[:, None]
-    normals[:, right_bank] = np.array([-0.6, -0.8, 0.0])[:, None]
+    normals[:, left_bank] = np.array([0.7071, 0.0, -0.7071])[:, None]
+    normals[:, right_bank] = np.array([-0.7071, 0.0, -0.7071])[:, None]
     normals[:, ground] += rng.normal(0.0, 0.05, (3, int(ground.sum())))
     normals[:, ground] /= np.linalg.norm(normals[:, ground], axis=0, keepdims=True)
     rgb = np.zeros((h, w, 3), np.uint8)

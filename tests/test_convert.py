@@ -5,6 +5,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import shutil
 
 import cv2
 import numpy as np
@@ -78,29 +79,39 @@ def test_kitti_split_deterministic_and_seeded(kitti_tree, tmp_path):
         make_config("kitti", {"colour": 1})
 
 
+FAST = {"densify": "nearest"}  # linear densification is exercised in the first test only (slow on 2 busy cores)
+
+
 def test_rerun_skips_up_to_date_and_redoes_changed(kitti_tree, tmp_path):
     out = tmp_path / "p"
-    convert("kitti", kitti_tree, out, progress=False)
-    rgb = out / "train/rgb/um_000000.png"
+    convert("kitti", kitti_tree, out, make_config("kitti", FAST), progress=False)
+    rgb = out / load_index(out).rgb[0]
+    stem = rgb.stem
     before = {p: p.stat().st_mtime_ns for p in out.rglob("*.png")}
-    again = convert("kitti", kitti_tree, out, make_config("kitti", {"jobs": 1, "on_error": "skip"}), progress=False)
+    again = convert("kitti", kitti_tree, out, make_config("kitti", FAST | {"jobs": 1, "on_error": "skip"}),
+                    progress=False)
     assert (again.written, again.up_to_date) == (0, 4)  # run options do not invalidate outputs
     assert {p: p.stat().st_mtime_ns for p in out.rglob("*.png")} == before
     future = rgb.stat().st_mtime + 100
-    os.utime(kitti_tree / "training/calib/um_000000.txt", (future, future))
+    os.utime(kitti_tree / f"training/calib/{stem}.txt", (future, future))
     try:
-        touched = convert("kitti", kitti_tree, out, progress=False)
+        touched = convert("kitti", kitti_tree, out, make_config("kitti", FAST), progress=False)
     finally:
-        os.utime(kitti_tree / "training/calib/um_000000.txt", None)
+        os.utime(kitti_tree / f"training/calib/{stem}.txt", None)
     assert (touched.written, touched.up_to_date) == (1, 3)
-    other = convert("kitti", kitti_tree, out, make_config("kitti", {"densify": "nearest"}), progress=False)
+    other = convert("kitti", kitti_tree, out, make_config("kitti", {"densify": "none", "test_fraction": 1.0}),
+                    progress=False)
     assert (other.written, other.up_to_date) == (4, 0)
-    assert load_manifest(out)["parameters"]["densify"] == "nearest"
+    assert load_manifest(out)["parameters"]["densify"] == "none"
+    assert not list((out / "train").rglob("*.*"))  # frames that moved to test leave nothing behind in train
+    (out / "test/rgb/.um_000000.png.x.png.tmp").write_bytes(b"")  # leftover of an interrupted run
+    convert("kitti", kitti_tree, out, make_config("kitti", {"densify": "none", "test_fraction": 1.0}), progress=False)
+    assert _no_temp_files(out) == []
 
 
 def test_jobs_2_identical_to_jobs_1(kitti_tree, tmp_path):
-    a = convert("kitti", kitti_tree, tmp_path / "a", progress=False)
-    b = convert("kitti", kitti_tree, tmp_path / "b", make_config("kitti", {"jobs": 2}), progress=False)
+    a = convert("kitti", kitti_tree, tmp_path / "a", make_config("kitti", FAST), progress=False)
+    b = convert("kitti", kitti_tree, tmp_path / "b", make_config("kitti", FAST | {"jobs": 2}), progress=False)
     assert a.written == b.written == 4
     assert _files(tmp_path / "a") == _files(tmp_path / "b")
     ma, mb = load_manifest(tmp_path / "a"), load_manifest(tmp_path / "b")
@@ -156,13 +167,13 @@ def test_bad_kitti_input_fail_and_skip(tmp_path, what):
     broken = _corrupt(tree, what)
     out = tmp_path / "p"
     with pytest.raises(DataError, match=BAD[what]) as info:
-        convert("kitti", tree, out, progress=False)
+        convert("kitti", tree, out, make_config("kitti", FAST), progress=False)
     assert str(broken) in str(info.value)  # the error names the file
     assert _no_temp_files(out) == []
     assert list(load_index(out).frame) == ["um_000000"]  # finished frames only
     assert not list(out.rglob("umm_000000*"))  # nothing of the bad frame
     assert load_manifest(out)["status"] == "failed"
-    result = convert("kitti", tree, out, make_config("kitti", {"on_error": "skip"}), progress=False)
+    result = convert("kitti", tree, out, make_config("kitti", FAST | {"on_error": "skip"}), progress=False)
     assert [s["frame"] for s in result.skipped] == ["umm_000000"] and str(broken) in result.skipped[0]["error"]
     manifest = load_manifest(out)
     assert manifest["skipped"] == result.skipped and manifest["status"] == "complete"
@@ -174,7 +185,7 @@ def test_fail_in_parallel_leaves_no_partial_frames(tmp_path):
     _corrupt(tree, "truncated png")
     out = tmp_path / "p"
     with pytest.raises(DataError, match="umm_000000.png"):
-        convert("kitti", tree, out, make_config("kitti", {"jobs": 2}), progress=False)
+        convert("kitti", tree, out, make_config("kitti", FAST | {"jobs": 2}), progress=False)
     assert _no_temp_files(out) == []
     indexed = set(load_index(out).frame)
     assert "umm_000000" not in indexed
@@ -196,6 +207,24 @@ def test_depth_u16_zero_depth_and_size_errors(kitti_tree, tmp_path):
     cv2.imwrite(str(path), np.ones((60, 200), np.uint16))
     with pytest.raises(DataError, match="depth_u16 map of the image's size"):
         convert("kitti", tree, out, cfg, progress=False)
+
+
+def test_cityscapes_bad_disparity_and_label(tmp_path):
+    tree = write_tiny_cityscapes(tmp_path / "c", cities=("aachen",), splits=("train",))
+    disp = next((tree / "disparity/train/aachen").iterdir())
+    cv2.imwrite(str(disp), np.ones((64, 128), np.uint16))  # p = 1 everywhere: d = 0, invalid
+    with pytest.raises(DataError, match="_disparity.png: expected some pixels with depth > 0"):
+        convert("cityscapes", tree, tmp_path / "p", progress=False)
+    cv2.imwrite(str(disp), np.ones((32, 128), np.uint16))
+    with pytest.raises(DataError, match="disparity map of the image's size 64x128"):
+        convert("cityscapes", tree, tmp_path / "p", progress=False)
+    write_tiny_cityscapes(tmp_path / "c", cities=("aachen",), splits=("train",))
+    gt = next((tree / "gtFine/train/aachen").iterdir())
+    cv2.imwrite(str(gt), np.zeros((64, 100), np.uint8))
+    with pytest.raises(DataError, match="labelIds.png: expected a label map of the image's size"):
+        convert("cityscapes", tree, tmp_path / "p", progress=False)
+    with pytest.raises(ValueError, match="unknown dataset 'kity'"):
+        convert("kity", tree, tmp_path / "p", progress=False)
 
 
 def test_root_errors(tmp_path):
@@ -247,9 +276,13 @@ def test_orfd_and_indoor_bad_depth(tmp_path):
 
 
 def test_real_orfd_and_kitti_depth_u16(real_data, tmp_path):
-    result = convert("orfd", real_data / "orfd", tmp_path / "o", make_config("orfd", {"require_gt": False}),
+    seq = "testing/y0613_1242"
+    for sub, suffix in (("image_data", ".png"), ("dense_depth", ".png"), ("calib", ".txt")):  # one real frame
+        (tmp_path / "orfd" / seq / sub).mkdir(parents=True)
+        shutil.copy(real_data / "orfd" / seq / sub / f"1623721491895{suffix}", tmp_path / "orfd" / seq / sub)
+    result = convert("orfd", tmp_path / "orfd", tmp_path / "o", make_config("orfd", {"require_gt": False}),
                      progress=False)
-    assert result.counts == {"test": 6}
+    assert result.counts == {"test": 1}
     frame = prepared_frames(tmp_path / "o")[0]
     n = frame.normals()
     assert n.shape == (3, 720, 1280) and np.isfinite(n).all()
@@ -267,16 +300,16 @@ def test_cli_convert_params_and_flags(kitti_tree, tmp_path):
     params.write_text("convert:\n  kitti:\n    test_fraction: 0.0\n    densify: nearest\n")
     runner = CliRunner()
     res = runner.invoke(main, ["convert", "kitti", "--root", str(kitti_tree), "--out", str(tmp_path / "p"),
-                               "--params", str(params), "--split-seed", "3", "--categories", "um"])
+                               "--params", str(params), "--split-seed", "3", "--categories", "um", "--quiet"])
     assert res.exit_code == 0, res.output
     assert "convert kitti: 2 frames written, 0 up to date, 0 skipped" in res.output
     parameters = json.loads((tmp_path / "p/manifest.json").read_text())["parameters"]
     assert parameters["densify"] == "nearest" and parameters["split_seed"] == 3 and parameters["categories"] == ["um"]
     res = runner.invoke(main, ["convert", "kity", "--root", "x", "--out", "y"])
     assert res.exit_code == 2 and "'kity' is not one of" in res.output
-    res = runner.invoke(main, ["convert", "orfd", "--root", str(kitti_tree), "--out", str(tmp_path / "q"),
+    res = runner.invoke(main, ["convert", "indoor", "--root", str(kitti_tree), "--out", str(tmp_path / "q"),
                                "--params", str(tmp_path / "none.yaml")])
-    assert res.exit_code == 1 and "ORFD tree" in res.output
+    assert res.exit_code == 1 and "INDOOR tree" in res.output
     res = runner.invoke(main, ["convert", "orfd", "--root", str(kitti_tree), "--out", str(tmp_path / "q"),
                                "--densify", "none", "--params", str(tmp_path / "none.yaml")])
     assert res.exit_code == 1 and "unknown keys ['densify']" in res.output

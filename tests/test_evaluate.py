@@ -8,12 +8,27 @@ import numpy as np
 import pandas as pd
 import pytest
 from click.testing import CliRunner
-from test_evaluate_fixture import register_fake, write_checkpoint, write_prepared
+from test_evaluate_fixture import (
+    KITTI_P2,
+    KITTI_R0,
+    KITTI_TR_CAM_TO_ROAD,
+    register_fake,
+    write_checkpoint,
+    write_prepared,
+)
 
 from psvdata.errors import DataError
-from psvdata.io import read_png
+from psvdata.io import read_png, write_png
 from psvnet.cli import main
-from psvnet.evaluate import EvaluateConfig, evaluate, polyline_to_label_size, side_paths, to_label_size
+from psvnet.evaluate import (
+    BevScorer,
+    EvaluateConfig,
+    evaluate,
+    polyline_to_label_size,
+    side_paths,
+    to_label_size,
+)
+from psvnet.metrics import kitti_scores, threshold_counts
 
 
 @pytest.fixture
@@ -117,6 +132,10 @@ def test_bad_inputs(tmp_path, fake):
     ckpt = write_checkpoint(tmp_path / "model.pt")
     with pytest.raises(DataError, match="val"):
         evaluate(ckpt, prepared, "kitti", tmp_path / "m.json", EvaluateConfig(split="val"))
+    # a label whose size differs from its image's: the error names the file and both shapes
+    write_png(prepared / "test" / "label" / "f_000000.png", np.zeros((5, 7), np.uint8))
+    with pytest.raises(DataError, match=r"f_000000\.png.*\(8, 12\).*\(5, 7\)"):
+        evaluate(ckpt, prepared, "kitti", tmp_path / "m.json")
 
 
 def test_unlabelled_split_writes_examples_only(tmp_path, fake):
@@ -126,3 +145,36 @@ def test_unlabelled_split_writes_examples_only(tmp_path, fake):
     assert result["n_images"] == 0 and result["n_unlabelled"] == 2 and result["per_image"] is None
     assert (tmp_path / "m_examples" / "f_000000_prob.png").is_file()
     assert not (tmp_path / "m_examples" / "f_000000_label.png").exists()
+
+
+def test_bev_scores_weight_the_far_field(tmp_path, fake):
+    calib = {"P2": np.array(KITTI_P2), "R0_rect": np.array(KITTI_R0), "Tr_cam_to_road": np.array(KITTI_TR_CAM_TO_ROAD)}
+    h, w = 375, 1242
+    label = np.zeros((h, w), np.uint8)
+    label[200:] = 1
+    label[:20] = 255
+    near = label.astype(np.float32)
+    near[:260] = 0.0  # only the road nearer than image row 260 is found
+    scorer = BevScorer()
+    exact = scorer(calib, label.astype(np.float32), label)
+    assert kitti_scores(exact)["maxF"] == pytest.approx(1.0)
+    # BEV cells whose pixel falls outside the image are ignored: fewer than 800 x 400 cells are counted
+    assert exact[0, 0] > 0 and exact[0, 0] + exact[0, 1] < 800 * 400
+    persp = threshold_counts(near, label)[128]
+    bev = scorer(calib, near, label)[128]
+    recall_persp, recall_bev = persp[0] / (persp[0] + persp[2]), bev[0] / (bev[0] + bev[2])
+    # 260..374 is 115 of the 175 road rows in the image but only the near few metres of the 40 m BEV
+    assert recall_persp == pytest.approx(115 / 175)
+    assert recall_bev < 0.5 * recall_persp
+
+
+def test_evaluate_scores_bev_when_calib_allows(tmp_path, fake):
+    prepared = write_prepared(tmp_path / "prep", n_test=1, size=(375, 1242), kitti_calib=True)
+    ckpt = write_checkpoint(tmp_path / "model.pt", input_size=(375, 1242))
+    result = evaluate(ckpt, prepared, "kitti", tmp_path / "m.json")
+    assert result["kitti"]["bev"]["maxF"] == pytest.approx(1.0)
+    assert result["kitti"]["bev"]["AP"] == pytest.approx(1.0)
+    pr = pd.read_csv(tmp_path / "m_pr.csv")
+    assert {"precision_bev", "recall_bev", "precision_perspective"} <= set(pr.columns)
+    no_bev = evaluate(ckpt, prepared, "kitti", tmp_path / "n.json", EvaluateConfig(kitti_bev=False))
+    assert no_bev["kitti"]["bev"] is None

@@ -21,8 +21,9 @@ from psvnet.methods.base import Method
 KITTI_P2 = [[721.5377, 0.0, 609.5593, 44.85728], [0.0, 721.5377, 172.854, 0.2163791], [0.0, 0.0, 1.0, 0.002745884]]
 KITTI_R0 = [[0.9999239, 0.00983776, -0.007445048], [-0.009869795, 0.9999421, -0.004278459],
             [0.007402527, 0.004351614, 0.9999631]]
-KITTI_TR_CAM_TO_ROAD = [[0.9998, -0.0166, 0.0061, 0.0], [0.0166, 0.9998, -0.0051, -1.65],
-                        [-0.0060, 0.0052, 0.9999, 0.0]]
+KITTI_TR_CAM_TO_ROAD = [[0.9999570839814, -0.005508724949246, -0.007452906591504, 0.009610489538319],
+                        [0.005425697507328, 0.9999234779341, -0.01111504746388, -1.59713440191],
+                        [0.007513565886504, 0.01107413060494, 0.9999104059534, 0.278860629806]]
 
 
 def scene(height: int, width: int, horizon: int, shift: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -117,8 +118,9 @@ def write_checkpoint(path: Path, *, input_size: tuple[int, int] = (8, 12), datas
     """Save a FakeMethod checkpoint in the format of psvnet.checkpoint (``method``: the registry name it
     is saved under; register FakeMethod under that name)."""
     model = FakeMethod(FakeMethod.Config(gain, drop), input_size)
-    save_checkpoint(path, {"method": method, "method_params": {"gain": gain, "drop": drop},
-                           "input_size": list(input_size), "prior": prior, "train_config": {}, "dataset": dataset, "label_fraction": label_fraction,
-                           "epoch": 1, "state_dict": model.state_dict(), "optimizers": [], "schedulers": [],
-                           "rng": None})
+    save_checkpoint(path, {
+        "method": method, "method_params": {"gain": gain, "drop": drop}, "input_size": list(input_size),
+        "prior": prior, "train_config": {}, "dataset": dataset, "label_fraction": label_fraction, "epoch": 1,
+        "state_dict": model.state_dict(), "optimizers": [], "schedulers": [], "rng": None,
+    })
     return path

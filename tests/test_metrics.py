@@ -119,3 +119,28 @@ def test_kitti_scores_without_positives():
     assert kitti_scores(c)["maxF"] is None
     with pytest.raises(ValueError, match="256"):
         kitti_scores(np.zeros((10, 4)))
+
+
+def test_real_kitti_gt_in_perspective_and_bev(real_data):
+    from psvdata.geometry.bev import bev_pixel_map, to_bev
+    from psvdata.io import read_png
+    from psvdata.labels import IGNORE, decode_kitti_road_gt
+
+    root = real_data / "kitti_road" / "training"
+    label = decode_kitti_road_gt(read_png(root / "gt_image_2" / "um_road_000000.png"))
+    calib = {}
+    for line in (root / "calib" / "um_000000.txt").read_text().splitlines():
+        key, values = line.split(":", 1)
+        calib[key] = np.array(values.split(), float)
+    pixel_map = bev_pixel_map(calib["P2"].reshape(3, 4), calib["R0_rect"].reshape(3, 3),
+                              calib["Tr_cam_to_road"].reshape(3, 4), *label.shape)
+    exact = (label == 1).astype(np.float32)
+    shifted = np.roll(exact, 12, axis=0)  # the road predicted 12 rows too low
+    for prob, perfect in ((exact, True), (shifted, False)):
+        persp = threshold_counts(prob, label)
+        bev = threshold_counts(to_bev(prob, pixel_map), to_bev(label, pixel_map, fill=IGNORE))
+        # a hard map: every threshold in 1..255 gives the counts of the 0.5-thresholded prediction
+        assert persp[128].tolist() == confusion_counts(prob >= 0.5, label).tolist() == persp[1].tolist()
+        for counts in (persp, bev):
+            max_f = kitti_scores(counts)["maxF"]
+            assert max_f == pytest.approx(1.0) if perfect else 0.7 < max_f < 0.99

@@ -91,7 +91,7 @@ def test_full_report(runs, tmp_path):
     readme = (out / "README.md").read_text()
     assert "0.833 ± 0.000 / 0.781 ± 0.092" in readme  # ours / paper, PSV-Net 1% on ORFD
     assert "untrained networks" in readme and "Every expected evaluation was found." in readme
-    assert "bottom_crop" in readme and "KITTI training labels" in readme
+    assert "bottom_crop" in readme and "trained on KITTI and applied as is" in readme
     assert "Data flow of PSV-Net" in readme
 
 
@@ -111,7 +111,8 @@ def test_missing_runs_are_listed_and_the_rest_rendered(runs, tmp_path):
     assert summary["data_source"] == "synthetic"
     assert "missing: OFF-Net trained on KITTI with 1% labels, tested on ORFD" in res.output
     readme = (out / "README.md").read_text()
-    assert "**synthetic demo data**" in readme and "- OFF-Net trained on KITTI with 100% labels, tested on ORFD" in readme
+    assert "**synthetic demo data**" in readme
+    assert "- OFF-Net trained on KITTI with 100% labels, tested on ORFD" in readme
     md = (out / "domain_adaptation.md").read_text()
     assert md.count("missing") == 4
     assert "not measurable" in {c["status"] for c in summary["claims"]}
@@ -131,6 +132,8 @@ def test_report_bad_inputs(runs, tmp_path):
         report([runs / "runs"], tmp_path / "out", ReportConfig(dataflow_frame="nope"),
                dataflow_checkpoint=runs / "runs" / "kitti" / "psv" / "labels_0" / "model.pt",
                dataflow_prepared=runs / "prep")
+    with pytest.raises(ValueError, match="both"):
+        report([runs / "runs"], tmp_path / "out", dataflow_prepared=runs / "prep")
     params = tmp_path / "params.yaml"
     params.write_text("report:\n  method: [psv]\n")
     res = CliRunner().invoke(main, ["report", "--runs", str(runs / "runs"), "--out", str(tmp_path / "o"),

@@ -6,9 +6,12 @@ Rules (decided here, tested in ``tests/test_geometry_densify.py``):
   centres of the valid (non-zero) pixels. It is computed exactly in integer arithmetic, so pixels on
   the hull boundary are inside. Everything outside the hull is 0; in particular nothing is filled above
   the top LiDAR row, as in SNE-RoadSeg's published KITTI depth.
-- ``linear``: piecewise-linear interpolation over the Delaunay triangulation of the valid pixel centres
-  (``scipy.interpolate.LinearNDInterpolator``, i.e. ``griddata(method="linear")``), evaluated at every
-  hull pixel. A hull pixel that Qhull's triangulation misses by round-off takes its nearest valid value.
+- ``linear``: piecewise-linear interpolation over the Delaunay triangulation (Qhull, as
+  ``scipy.interpolate.griddata(method="linear")``) of the valid pixel centres, evaluated at every hull
+  pixel. The triangles are scan-converted here with exact integer edge functions (a pixel centre on an
+  edge shared by two triangles takes either value: they agree up to float rounding) instead of scipy's
+  point location, whose per-triangle LAPACK calls crawl when the BLAS thread pool is oversubscribed.
+  A hull pixel that the triangulation does not cover (not observed) takes its nearest valid value.
 - ``nearest``: every hull pixel takes the depth of its nearest valid pixel (Euclidean distance in
   pixels; ``scipy.ndimage.distance_transform_edt``, ties broken by its deterministic scan order).
 - ``none``: the sparse map unchanged (a float32 copy).
@@ -21,7 +24,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 from scipy import ndimage
-from scipy.interpolate import LinearNDInterpolator
+from scipy.spatial import Delaunay
 
 from psvdata.geometry._checks import check_depth2d
 
@@ -52,21 +55,64 @@ def densify_depth(sparse: np.ndarray, method: str = "linear") -> np.ndarray:
     hull = hull_mask(rows, cols, depth.shape)
     if hull is None:
         return depth
-    fill = hull & ~valid
-    qr, qc = np.nonzero(fill)
-    if method == "nearest" or qr.size == 0:
-        values = _nearest(valid)[qr, qc] if qr.size else np.zeros(0, np.float32)
-        if method == "nearest":
-            depth[qr, qc] = depth.ravel()[values]
-            return depth
-    points = np.stack([cols, rows], axis=1).astype(np.float64)
-    interp = LinearNDInterpolator(points, depth[rows, cols].astype(np.float64), fill_value=np.nan)
-    values = interp(np.stack([qc, qr], axis=1).astype(np.float64))
-    missed = np.isnan(values)
-    if missed.any():  # hull pixels missed by round-off in Qhull: nearest valid value
-        values[missed] = depth.ravel()[_nearest(valid)[qr[missed], qc[missed]]]
-    depth[qr, qc] = values.astype(np.float32)
-    return depth
+    if method == "nearest":
+        fill = hull & ~valid
+        depth[fill] = depth.ravel()[_nearest(valid)[fill]]
+        return depth
+    dense = _rasterise_linear(rows, cols, depth[rows, cols], depth.shape)
+    missed = hull & np.isnan(dense)
+    if missed.any():
+        dense[missed] = depth.ravel()[_nearest(valid)[missed]]
+    dense[~hull | np.isnan(dense)] = 0.0
+    dense[valid] = depth[valid]
+    return dense
+
+
+def _rasterise_linear(rows: np.ndarray, cols: np.ndarray, values: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """Piecewise-linear interpolant of ``values`` at integer points, on the pixel grid (NaN outside).
+
+    Each Delaunay triangle is scan-converted exactly: per row, its pixel centres form the column interval
+    allowed by its three edge functions (integer arithmetic); inside, the value is the triangle's plane.
+    """
+    h, w = shape
+    simplices = Delaunay(np.stack([cols, rows], axis=1).astype(np.float64)).simplices
+    vc = cols[simplices].astype(np.int64)  # (T, 3)
+    vr = rows[simplices].astype(np.int64)
+    z = values.astype(np.float64)[simplices]
+    area2 = (vc[:, 1] - vc[:, 0]) * (vr[:, 2] - vr[:, 0]) - (vr[:, 1] - vr[:, 0]) * (vc[:, 2] - vc[:, 0])
+    keep = area2 != 0
+    vc, vr, z, area2 = vc[keep], vr[keep], z[keep], area2[keep]
+    flip = area2 < 0  # orient every triangle counter-clockwise (positive area in (col, row))
+    for arr in (vc, vr, z):
+        arr[flip, 1], arr[flip, 2] = arr[flip, 2].copy(), arr[flip, 1].copy()
+    area2 = np.abs(area2)
+    # edge i runs from vertex j to k (opposite vertex i): w_i(c, r) = dx (r - r_j) - dy (c - c_j) >= 0 inside
+    j, k = np.array([1, 2, 0]), np.array([2, 0, 1])
+    dx, dy = vc[:, k] - vc[:, j], vr[:, k] - vr[:, j]  # (T, 3)
+    cj, rj = vc[:, j], vr[:, j]
+    # the triangle's plane z = alpha c + beta r + gamma (sum of z_i w_i / area2)
+    alpha = -(z * dy).sum(axis=1) / area2
+    beta = (z * dx).sum(axis=1) / area2
+    gamma = (z * (dy * cj - dx * rj)).sum(axis=1) / area2
+    # one entry per (triangle, row): the column interval of its pixel centres
+    r_lo = vr.min(axis=1)
+    n_rows = vr.max(axis=1) - r_lo + 1
+    t = np.repeat(np.arange(len(n_rows)), n_rows)
+    r = r_lo[t] + (np.arange(n_rows.sum()) - np.repeat(np.cumsum(n_rows) - n_rows, n_rows))
+    num = dx[t] * (r[:, None] - rj[t]) + dy[t] * cj[t]  # dy c <= num, per edge
+    dyt = dy[t]
+    upper = np.where(dyt > 0, np.floor_divide(num, np.where(dyt > 0, dyt, 1)), w - 1).min(axis=1)
+    lower = np.where(dyt < 0, -np.floor_divide(-num, np.where(dyt < 0, dyt, 1)), 0).max(axis=1)
+    empty = ((dyt == 0) & (num < 0)).any(axis=1)
+    upper = np.minimum(upper, w - 1)
+    lower = np.maximum(lower, 0)
+    count = np.where(empty, 0, np.maximum(upper - lower + 1, 0))
+    t_px = np.repeat(t, count)
+    r_px = np.repeat(r, count)
+    c_px = np.repeat(lower, count) + (np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count))
+    dense = np.full(h * w, np.nan, dtype=np.float32)
+    dense[r_px * w + c_px] = alpha[t_px] * c_px + beta[t_px] * r_px + gamma[t_px]
+    return dense.reshape(h, w)
 
 
 def _nearest(valid: np.ndarray) -> np.ndarray:

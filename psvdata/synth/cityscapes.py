@@ -26,7 +26,6 @@ from pathlib import Path
 
 import numpy as np
 
-from psvdata.config import to_dict
 from psvdata.io import write_json, write_png
 from psvdata.labels import CITYSCAPES_ID, CITYSCAPES_ROAD_ID, NAVIGABLE, NON_NAVIGABLE
 from psvdata.synth.camera import CAM_FROM_BODY, Pinhole, body_attitude, scaled_K
@@ -37,6 +36,7 @@ from psvdata.synth.render import (
     label_from_materials,
     render_view,
     run_frames,
+    saved_config,
     timer,
     write_truth,
 )
@@ -85,8 +85,9 @@ def city_camera(seed: int, city: str, width: int, height: int) -> dict:
                            [0.0, 2265.30 * rng.uniform(0.995, 1.005), 513.137 + rng.normal(0, 4)],
                            [0.0, 0.0, 1.0]]), width / BASE_WIDTH, height / BASE_HEIGHT)
     return {
-        "extrinsic": {"baseline": round(0.209313 + rng.normal(0, 0.003), 6), "pitch": round(rng.uniform(0.03, 0.05), 6),
-                      "roll": 0.0, "x": 1.7, "y": round(rng.uniform(0.05, 0.3), 6), "yaw": round(rng.normal(0, 0.01), 6),
+        "extrinsic": {"baseline": round(0.209313 + rng.normal(0, 0.003), 6),
+                      "pitch": round(rng.uniform(0.03, 0.05), 6), "roll": 0.0, "x": 1.7,
+                      "y": round(rng.uniform(0.05, 0.3), 6), "yaw": round(rng.normal(0, 0.01), 6),
                       "z": round(rng.uniform(1.18, 1.26), 6)},
         "intrinsic": {"fx": float(K[0, 0]), "fy": float(K[1, 1]), "u0": float(K[0, 2]), "v0": float(K[1, 2])},
     }
@@ -131,9 +132,9 @@ def _blob_mask(rng: np.random.Generator, h: int, w: int, fraction: float) -> np.
 
 
 def _hood(scene, camera_json: dict, vehicle: np.ndarray) -> None:
-    """The ego vehicle's bonnet: 1.6 m ahead of the camera, 0.33 m below it (label id 1)."""
+    """The ego vehicle's bonnet: 1.5 m ahead of the camera, 0.42 m below it (label id 1)."""
     e = camera_json["extrinsic"]
-    scene.box(vehicle + (e["x"] - 1.0, -0.95, 0.3), vehicle + (e["x"] + 1.6, 0.95, e["z"] - 0.33), mat("ego"))
+    scene.box(vehicle + (e["x"] - 1.0, -0.95, 0.3), vehicle + (e["x"] + 1.5, 0.95, e["z"] - 0.42), mat("ego"))
 
 
 def make_cityscapes_frame(cfg: CityscapesSynthConfig, split: str, city: str, seq: int):
@@ -177,6 +178,6 @@ def synth_cityscapes(cfg: CityscapesSynthConfig, out: str | Path, truth: str | P
             tasks.append((cfg, out, truth, split, cities[i % len(cities)], i // len(cities)))
     frames = run_frames("cityscapes", tasks, _task, cfg.jobs, progress)
     if truth is not None:
-        write_json(truth / "truth.json", {"dataset": "cityscapes", "config": to_dict(cfg), "frames": frames,
+        write_json(truth / "truth.json", {"dataset": "cityscapes", "config": saved_config(cfg), "frames": frames,
                                           "layout": TRUTH_LAYOUT})
     return Summary("cityscapes", len(frames), out, truth, elapsed())

@@ -31,7 +31,6 @@ from pathlib import Path
 
 import numpy as np
 
-from psvdata.config import to_dict
 from psvdata.io import write_bytes, write_json, write_png, write_text
 from psvdata.labels import IGNORE, KITTI_CATEGORIES, NAVIGABLE, NON_NAVIGABLE
 from psvdata.synth.camera import Pinhole, SpinningLidar, body_attitude
@@ -44,6 +43,7 @@ from psvdata.synth.render import (
     label_from_materials,
     render_view,
     run_frames,
+    saved_config,
     timer,
     write_truth,
 )
@@ -235,7 +235,7 @@ def synth_kitti(cfg: KittiSynthConfig, out: str | Path, truth: str | Path | None
              for cat in cfg.categories for i in range(n)]
     frames = run_frames("kitti", tasks, _kitti_task, cfg.jobs, progress)
     if truth is not None:
-        write_json(truth / "truth.json", {"dataset": "kitti", "config": to_dict(cfg), "frames": frames,
+        write_json(truth / "truth.json", {"dataset": "kitti", "config": saved_config(cfg), "frames": frames,
                                           "layout": TRUTH_LAYOUT})
     return Summary("kitti", len(frames), out, truth, elapsed())
 

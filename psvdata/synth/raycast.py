@@ -75,7 +75,8 @@ class Scene:
         return self.add("room", materials[1], tint, lo=np.asarray(lo, float), hi=np.asarray(hi, float),
                         floor=materials[0], ceiling=materials[2])
 
-    def cylinder(self, cx: float, cy: float, r: float, z0: float, z1: float, material: int, tint=(1.0, 1.0, 1.0)) -> int:
+    def cylinder(self, cx: float, cy: float, r: float, z0: float, z1: float, material: int,
+                 tint=(1.0, 1.0, 1.0)) -> int:
         """Vertical cylinder of radius ``r`` from ``z0`` to ``z1`` with a top cap."""
         return self.add("cylinder", material, tint, c=np.array([cx, cy]), r=float(r), z0=float(z0), z1=float(z1))
 
@@ -96,11 +97,16 @@ class Scene:
                         materials=np.asarray(materials, int))
 
     def heightfield(self, x0: float, y0: float, spacing: float, z: np.ndarray, material: int,
-                    t_max: float = 150.0) -> int:
-        """Terrain ``z[iy, ix]`` at ``(x0 + ix spacing, y0 + iy spacing)``, bilinear, clamped outside."""
+                    t_max: float = 150.0, track: tuple | None = None, track_material: int = 0) -> int:
+        """Terrain ``z[iy, ix]`` at ``(x0 + ix spacing, y0 + iy spacing)``, bilinear, clamped outside.
+
+        ``track`` = (amplitudes, wavenumbers, phases, offset, half_width): hits with
+        ``|y - track_centre(x)| < half_width`` get ``track_material`` (see ``track_centre``).
+        """
         z = np.asarray(z, float)
         return self.add("heightfield", material, (1.0, 1.0, 1.0), x0=float(x0), y0=float(y0), s=float(spacing),
-                        z=z, zmax=float(z.max()), t_max=float(t_max))
+                        z=z, zmax=float(z.max()), t_max=float(t_max), track=track, track_material=track_material,
+                        zflat=z.ravel(), lipschitz=float(np.hypot(*np.gradient(z, spacing)).max() * 1.5 + 0.05))
 
     def cast(self, origin: np.ndarray, dirs: np.ndarray, t_max: float = np.inf) -> Hits:
         """Nearest hit of rays ``origin + t dirs`` (t > 0) against every primitive.
@@ -350,31 +356,39 @@ def _bands(o: np.ndarray, d: np.ndarray, obj: Obj):
 
 
 def _heightfield(hits: Hits, o: np.ndarray, d: np.ndarray, length: np.ndarray, obj: Obj, index: int) -> None:
-    """Ray-march the height field with steps growing with distance, then refine by bisection."""
+    """Ray-march the height field, then refine the crossing by bisection.
+
+    Steps are Lipschitz-safe (``f / (L |d_xy| - d_z)`` with ``f`` the height above the terrain and
+    ``L`` the largest terrain slope) but at least 1 % of the distance; a ray that climbs faster than
+    any slope, or leaves ``t_max``, stops.
+    """
     p = obj.params
-    t_max = np.minimum(hits.t, p["t_max"])
-    # Start where the ray can first be below the highest terrain point.
+    t_max = np.minimum(hits.t, p["t_max"] / length)
+    lip = p["lipschitz"]
     with np.errstate(divide="ignore", invalid="ignore"):
         t0 = np.where(d[:, 2] < 0, (o[2] - p["zmax"]) / -d[:, 2], 0.0)
     t0 = np.maximum(t0, 0.05 / length)
+    dxy = np.hypot(d[:, 0], d[:, 1])
+    rate = lip * dxy - d[:, 2]  # fastest approach of the ray to the terrain per unit t
     active = np.flatnonzero((t0 < t_max) & ~((d[:, 2] >= 0) & (o[2] > p["zmax"])))
     t_prev = t0[active]
     f_prev = o[2] + t_prev * d[active, 2] - height(obj, o[:2] + t_prev[:, None] * d[active, :2])
-    active = active[f_prev > 0]
-    t_prev = t_prev[f_prev > 0]
+    keep = f_prev > 0
+    active, t_prev, f_prev = active[keep], t_prev[keep], f_prev[keep]
     found_idx, found_lo, found_hi = [], [], []
-    rel_step, min_step = 0.025, 0.04
     while active.size:
-        dl = length[active]
-        t = t_prev + np.maximum(rel_step * t_prev, min_step / dl)
+        r = rate[active]
+        with np.errstate(divide="ignore"):
+            safe = np.where(r > 0, f_prev / r, np.inf)
+        t = t_prev + np.maximum(safe, 0.02 * t_prev + 0.02 / length[active])
         dd = d[active]
         f = o[2] + t * dd[:, 2] - height(obj, o[:2] + t[:, None] * dd[:, :2])
         crossed = f <= 0
         found_idx.append(active[crossed])
         found_lo.append(t_prev[crossed])
         found_hi.append(t[crossed])
-        keep = ~crossed & (t < t_max[active]) & ~((dd[:, 2] >= 0) & (o[2] + t * dd[:, 2] > p["zmax"]))
-        active, t_prev = active[keep], t[keep]
+        keep = ~crossed & (t < t_max[active]) & (r > 0)
+        active, t_prev, f_prev = active[keep], t[keep], f[keep]
     if not found_idx:
         return
     idx = np.concatenate(found_idx)
@@ -391,15 +405,29 @@ def _heightfield(hits: Hits, o: np.ndarray, d: np.ndarray, length: np.ndarray, o
     gx, gy = height_gradient(obj, o[:2] + t[:, None] * dd[:, :2])
     normal = np.stack([-gx, -gy, np.ones_like(gx)], axis=1)
     normal /= np.linalg.norm(normal, axis=1, keepdims=True)
-    _update(hits, idx, np.where(t < hits.t[idx], t, np.inf), normal, obj.material, index, obj)
+    material = np.full(idx.size, obj.material, np.int32)
+    if p["track"] is not None:
+        pts = o + t[:, None] * dd
+        on_track = np.abs(pts[:, 1] - track_centre(p["track"], pts[:, 0])) < p["track"][4]
+        material[on_track] = p["track_material"]
+    _update(hits, idx, np.where(t < hits.t[idx], t, np.inf), normal, material, index, obj)
+
+
+def track_centre(track: tuple, x: np.ndarray) -> np.ndarray:
+    """Lateral centre ``offset + sum_k a_k sin(w_k x + phi_k)`` of a terrain track at ``x`` (metres)."""
+    amps, waves, phases, offset = track[:4]
+    y = np.full(np.shape(x), float(offset))
+    for a, w, ph in zip(amps, waves, phases, strict=True):
+        y = y + a * np.sin(w * np.asarray(x) + ph)
+    return y
 
 
 def _cell(obj: Obj, xy: np.ndarray):
     p = obj.params
     z = p["z"]
     ny, nx = z.shape
-    fx = np.clip((xy[:, 0] - p["x0"]) / p["s"], 0.0, nx - 1.0)
-    fy = np.clip((xy[:, 1] - p["y0"]) / p["s"], 0.0, ny - 1.0)
+    fx = np.clip((xy[:, 0] - p["x0"]) * (1.0 / p["s"]), 0.0, nx - 1.0)
+    fy = np.clip((xy[:, 1] - p["y0"]) * (1.0 / p["s"]), 0.0, ny - 1.0)
     ix = np.minimum(fx.astype(np.int64), nx - 2)
     iy = np.minimum(fy.astype(np.int64), ny - 2)
     return z, ix, iy, fx - ix, fy - iy
@@ -408,9 +436,12 @@ def _cell(obj: Obj, xy: np.ndarray):
 def height(obj: Obj, xy: np.ndarray) -> np.ndarray:
     """Bilinear terrain height (M,) at points ``xy`` (M, 2) of a heightfield object."""
     z, ix, iy, ax, ay = _cell(obj, xy)
-    z00, z01 = z[iy, ix], z[iy, ix + 1]
-    z10, z11 = z[iy + 1, ix], z[iy + 1, ix + 1]
-    return (1 - ay) * ((1 - ax) * z00 + ax * z01) + ay * ((1 - ax) * z10 + ax * z11)
+    flat = obj.params["zflat"]
+    k = iy * z.shape[1] + ix
+    z00, z01 = flat.take(k), flat.take(k + 1)
+    z10, z11 = flat.take(k + z.shape[1]), flat.take(k + z.shape[1] + 1)
+    top = z00 + ax * (z01 - z00)
+    return top + ay * (z10 + ax * (z11 - z10) - top)
 
 
 def height_gradient(obj: Obj, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

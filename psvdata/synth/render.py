@@ -86,6 +86,13 @@ def label_from_materials(material: np.ndarray, table: dict[str, int], default: i
     return lut[material]
 
 
+def saved_config(cfg: Any) -> dict[str, Any]:
+    """The config as saved beside the outputs, without ``jobs`` (which cannot change the output)."""
+    from psvdata.config import to_dict
+
+    return {k: v for k, v in to_dict(cfg).items() if k != "jobs"}
+
+
 def frame_rng(seed: int, dataset: str, frame_key: str) -> np.random.Generator:
     """The generator of one frame: a function of (seed, dataset, frame key) only, so ``--jobs`` cannot
     change the output."""

@@ -160,7 +160,7 @@ def albedo(scene: Scene, hits: Hits, idx: np.ndarray, points: np.ndarray, seed: 
         elif tex == "bark":
             col = base * (0.7 + 0.5 * value_noise(np.stack([uv[:, 0] * 8, uv[:, 1]], 1), 0.5, seed + 29))[:, None]
         elif tex == "wood":
-            grain = 0.85 + 0.15 * np.sin(uv[:, 1] * 40 + 6 * value_noise(uv, 0.4, seed + 31))
+            grain = 0.94 + 0.06 * np.sin(uv[:, 1] * 30 + 5 * value_noise(uv * np.array([0.3, 1.0]), 0.3, seed + 31))
             plank = 0.9 + 0.2 * value_noise(np.stack([np.floor(uv[:, 0] / 1.2), np.floor(uv[:, 1] / 0.2)], 1), 1.0,
                                             seed + 32)
             col = base * (grain * plank)[:, None]

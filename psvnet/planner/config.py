@@ -22,6 +22,9 @@ class PlannerConfig:
         clearance_radius_m: SEDF saturation radius r, metres (see ``psvnet.planner.sedf``).
         min_clearance_m: a sampled point with less ground clearance than this makes the arc infeasible
             (half the vehicle width plus a margin; 0: only crossing a non-navigable pixel does).
+        bottom_margin: fraction of the image rows at the bottom treated as unobserved, part of the blind zone
+            in front of the vehicle (KITTI's road ground truth marks its last 4-5 of 375 rows non-road; a
+            bonnet or border artefact there would otherwise block every arc).
         bev_resolution_m: cell size of the bird's-eye-view grid the clearance is measured on, metres.
         w_collision: weight w1 of the collision cost.
         w_target: weight w2 of the target cost.
@@ -39,8 +42,9 @@ class PlannerConfig:
     clearance_radius_m: float = 2.0
     min_clearance_m: float = 1.1
     bev_resolution_m: float = 0.1
+    bottom_margin: float = 0.02
     w_collision: float = 1.0
-    w_target: float = 1.0
+    w_target: float = 2.0
     fx: float = 721.5377
     fy: float = 721.5377
     cx: float = 609.5593
@@ -59,6 +63,7 @@ class PlannerConfig:
             (0 <= self.min_clearance_m <= self.clearance_radius_m,
              "min_clearance_m must lie in [0, clearance_radius_m] (the SEDF saturates at the radius)"),
             (self.bev_resolution_m > 0, "bev_resolution_m must be > 0"),
+            (0 <= self.bottom_margin < 0.5, "bottom_margin must lie in [0, 0.5)"),
             (self.w_collision >= 0 and self.w_target >= 0, "weights must be >= 0"),
             (self.camera_height_m > 0, "camera_height_m must be > 0"),
             (len(self.image_size) == 2 and min(self.image_size) > 0, "image_size must be (H, W) > 0"),

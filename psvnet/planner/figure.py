@@ -31,11 +31,13 @@ def sedf_rgb(field: np.ndarray) -> np.ndarray:
     return out
 
 
-def draw_overlay(image: np.ndarray, planner: Planner, result: PlanResult, goal: Goal | None) -> np.ndarray:
-    """Draw the primitives (feasible green, infeasible dark green, chosen red) and the goal arrow.
+def draw_overlay(image: np.ndarray, planner: Planner, result: PlanResult, goal: Goal | None,
+                 label_top: int = 0) -> np.ndarray:
+    """Draw the primitives (feasible green, infeasible dark green, chosen red), the goal arrow and a label.
 
     Args:
         image: (H, W, 3) uint8 at the planner's resolution (copied, not modified).
+        label_top: image row of the label's top edge.
     """
     out = np.ascontiguousarray(image.copy())
     h, w = out.shape[:2]
@@ -51,13 +53,17 @@ def draw_overlay(image: np.ndarray, planner: Planner, result: PlanResult, goal: 
         _goal_arrow(out, planner, goal, 2 * thick)
     label = (f"k = {result.chosen_curvature:+.3f} 1/m  cost {result.cost[result.index]:.3f}"
              if result.index is not None else "no feasible primitive")
-    cv2.putText(out, label, (6, 6 + 12 * thick), cv2.FONT_HERSHEY_SIMPLEX, 0.4 * thick, WHITE, thick, cv2.LINE_AA)
+    (tw, th), base = cv2.getTextSize(label, cv2.FONT_HERSHEY_SIMPLEX, 0.4 * thick, thick)
+    cv2.rectangle(out, (2, label_top + 2), (10 + tw, label_top + 10 + th + base), (0, 0, 0), -1)
+    cv2.putText(out, label, (6, label_top + 6 + th), cv2.FONT_HERSHEY_SIMPLEX, 0.4 * thick, WHITE, thick,
+                cv2.LINE_AA)
     return out
 
 
 def plan_figure(image: np.ndarray | None, mask: np.ndarray, planner: Planner, result: PlanResult,
                 goal: Goal | None, field: np.ndarray | None = None) -> np.ndarray:
-    """(2H, W, 3) uint8: the image (or the rendered mask) with the overlay, above the SEDF with the overlay.
+    """(H + h, W, 3) uint8: the image (or the rendered mask) with the overlay, above the SEDF with the overlay
+    (its rows cropped to the planning area, h <= H).
 
     Args:
         image: (H, W, 3) uint8 RGB at the mask's size, or None to show the mask.
@@ -68,7 +74,10 @@ def plan_figure(image: np.ndarray | None, mask: np.ndarray, planner: Planner, re
     if base.shape[:2] != mask.shape:
         raise ValueError(f"plan_figure: image {base.shape[:2]} and mask {mask.shape} differ in size")
     field = planner.sedf(mask) if field is None else field
-    return np.vstack([draw_overlay(base, planner, result, goal), draw_overlay(sedf_rgb(field), planner, result, None)])
+    rows = np.flatnonzero(np.isfinite(field).any(axis=1))
+    top = max(0, int(rows.min()) - 8) if rows.size else 0
+    panel = draw_overlay(sedf_rgb(field), planner, result, None, label_top=top)
+    return np.vstack([draw_overlay(base, planner, result, goal), panel[top:]])
 
 
 def _polyline(out: np.ndarray, planner: Planner, i: int, colour: tuple[int, int, int], thick: int, scale: int) -> None:

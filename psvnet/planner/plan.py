@@ -11,7 +11,7 @@ Both target costs lie in [0, 1]: progress along the goal direction, or the remai
 goal point, of the arc's end point ``end_i`` (L = arc length).
 
 Feasibility decisions: the ground just ahead of the vehicle projects below the image (KITTI: the
-first ~6 m), so each arc's samples before it first enters the image are checked against the memory of
+first ~6 m; the bottom ``bottom_margin`` of the image rows counts as below it too), so each arc's samples before it first enters the image are checked against the memory of
 earlier frames where it knows the ground (``memory``, see :meth:`Planner.carry`) and otherwise not
 evaluated; from the first sample inside the image on every sample must stay inside the image (an arc leaving through
 the sides or the top enters unobserved space: infeasible), lie on a navigable pixel, and have at least
@@ -136,8 +136,9 @@ class Planner:
         self.uv = uv
         col = np.rint(uv[..., 0])
         row = np.rint(uv[..., 1])
-        inside = in_front & (col >= 0) & (col < w) & (row >= 0) & (row < h)
-        below = in_front & (row >= h) & ~inside
+        seen_rows = h - round(config.bottom_margin * h)
+        inside = in_front & (col >= 0) & (col < w) & (row >= 0) & (row < seen_rows)
+        below = in_front & (row >= seen_rows) & ~inside
         entered = np.cumsum(inside, axis=1) > 0
         # evaluated samples: from the first one inside the image on; before it, only the blind zone below
         self.evaluated = entered
@@ -148,7 +149,7 @@ class Planner:
         self.flat_index = rows * w + cols  # (N, S)
         grid = BevGrid.covering(self.primitives.points, config.clearance_radius_m + config.bev_resolution_m,
                                 config.bev_resolution_m)
-        self.ground = GroundSedf(camera, grid)
+        self.ground = GroundSedf(camera, grid, h - seen_rows)
         cell_row, cell_col, _ = grid.cell(self.primitives.points)
         self.flat_cell = cell_row * grid.cols + cell_col  # (N, S)
 

@@ -8,9 +8,10 @@ back-projecting every pixel of the planner's camera onto the ground plane and lo
 (road and not obstacle; sky and off-road ground are non-navigable); the RGB picture colours
 the same lookup. Obstacles are flat footprints on the ground (no occlusion). The planner chooses an
 arc for a goal point ``lookahead_m`` ahead along the centreline (the mission's carrot), the vehicle
-drives the first ``step_m`` of it, the planner's ground memory is moved by that motion (so the blind zone
-below the image is checked against what earlier frames saw), and the loop repeats until the vehicle is within ``goal_radius_m``
-of the route's end, no arc is feasible (status ``stopped``), or ``max_steps`` frames.
+drives the first ``step_m`` of it, the planner's ground memory is moved by that motion (so the blind
+zone below the image is checked against what earlier frames saw), and the loop repeats until the
+vehicle is within ``goal_radius_m`` of the route's end, no arc is feasible (status ``stopped``), or
+``max_steps`` frames.
 
 Collision: any of the vehicle footprint's sample points (a ``vehicle_width_m`` x ``vehicle_length_m``
 rectangle whose front edge is ``front_overhang_m`` ahead of the camera), checked every
@@ -27,6 +28,7 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
+from psvdata.errors import ConfigError
 from psvnet.planner.plan import Goal, Planner, PlanResult
 from psvnet.planner.primitives import advance, to_vehicle, to_world
 
@@ -67,7 +69,7 @@ class RouteConfig:
     obstacle_radius_m: tuple[float, float] = (0.5, 0.8)
     obstacle_offset_m: tuple[float, float] = (1.2, 2.2)
     step_m: float = 2.0
-    lookahead_m: float = 20.0
+    lookahead_m: float = 15.0
     goal_radius_m: float = 3.0
     max_steps: int = 60
     vehicle_width_m: float = 1.8
@@ -75,6 +77,19 @@ class RouteConfig:
     front_overhang_m: float = 2.0
     check_every_m: float = 0.25
     seed: int = 0
+
+    def __post_init__(self) -> None:
+        positive = ("resolution_m", "road_width_m", "straight_m", "bend_length_m", "step_m", "lookahead_m",
+                    "goal_radius_m", "vehicle_width_m", "vehicle_length_m", "check_every_m")
+        bad = [name for name in positive if not getattr(self, name) > 0]
+        if bad:
+            raise ConfigError(f"planner.route: {bad} must be > 0")
+        if self.max_steps < 1 or self.n_obstacles < 0 or min(self.image_size) < 1:
+            raise ConfigError("planner.route: max_steps must be >= 1, n_obstacles >= 0, image_size (H, W) > 0")
+        for name in ("obstacle_radius_m", "obstacle_offset_m"):
+            lo, hi = getattr(self, name)
+            if not 0 <= lo <= hi:
+                raise ConfigError(f"planner.route: {name} must be (min, max) with 0 <= min <= max, got {(lo, hi)}")
 
 
 @dataclass(frozen=True)
@@ -133,9 +148,8 @@ def centreline(config: RouteConfig, extra_m: float = 0.0, back_m: float = 0.0) -
     total = 2 * config.straight_m + config.bend_length_m + extra_m
     s = np.arange(-back_m, total + res / 2, res)
     bend = np.radians(config.bend_deg)
-    k = bend / config.bend_length_m if config.bend_length_m > 0 else 0.0
-    s1, s2 = config.straight_m, config.straight_m + config.bend_length_m
-    heading = np.clip(k * (s - s1), min(0.0, bend), max(0.0, bend)) if k else np.zeros_like(s)
+    k = bend / config.bend_length_m
+    heading = np.clip(k * (s - config.straight_m), min(0.0, bend), max(0.0, bend))
     mid = heading - 0.5 * np.diff(heading, prepend=heading[0])  # midpoint rule for the integral
     ds = np.diff(s, prepend=s[0])
     xz = np.stack([np.cumsum(np.sin(mid) * ds), s[0] + np.cumsum(np.cos(mid) * ds)], -1)
@@ -230,8 +244,10 @@ class RouteResult:
 
     def summary(self) -> dict[str, Any]:
         times = [r["plan_ms"] for r in self.rows]
+        """JSON-ready summary of the run (clearance None when no step was driven)."""
+        clear = self.min_clearance_m if np.isfinite(self.min_clearance_m) else None
         return {"status": self.status, "frames": len(self.rows), "collisions": self.collisions,
-                "min_clearance_m": self.min_clearance_m, "distance_m": float(np.sum(
+                "min_clearance_m": clear, "distance_m": float(np.sum(
                     np.linalg.norm(np.diff(self.trajectory[:, :2], axis=0), axis=1))),
                 "median_plan_ms": float(np.median(times)) if times else None}
 
@@ -308,21 +324,25 @@ def _route_frame(planner: Planner, world: World, poses: list[np.ndarray], rgb: n
     """Camera view with primitives above the SEDF, beside a top-down map of the world and the trajectory."""
     from psvnet.planner.figure import RED, plan_figure
 
-    goal = None  # the carrot is drawn on the map; the image panel shows the arcs
-    left = plan_figure(rgb, mask, planner, result, goal, planner.sedf(mask, memory))
-    height = left.shape[0]
-    view = cv2.cvtColor(world.navigable * 200 + world.road.astype(np.uint8) * 40 + 15, cv2.COLOR_GRAY2RGB)
-    pts = (np.array([p[:2] for p in poses]) - world.origin) / world.res
-    cv2.polylines(view, [np.rint(pts * 8).astype(np.int32)], False, (40, 90, 230), max(2, int(0.3 / world.res)),
-                  cv2.LINE_AA, shift=3)
+    panels = plan_figure(rgb, mask, planner, result, None, planner.sedf(mask, memory))
+    height = panels.shape[0]
+    rows, cols = np.nonzero(world.road)
+    top, left = rows.min(), cols.min()
+    crop = (slice(top, rows.max() + 1), slice(left, cols.max() + 1))
+    view = cv2.cvtColor(world.navigable[crop] * 200 + world.road[crop].astype(np.uint8) * 40 + 15, cv2.COLOR_GRAY2RGB)
+    origin = np.array(world.origin) + np.array([left, top]) * world.res
+    width = max(2, int(0.3 / world.res))
+
+    def cells(xz: np.ndarray) -> np.ndarray:
+        return np.rint((xz - origin) / world.res * 8).astype(np.int32)  # 3 bits of sub-cell precision
+
+    cv2.polylines(view, [cells(np.array([p[:2] for p in poses]))], False, (40, 90, 230), width, cv2.LINE_AA, shift=3)
     if result.index is not None:
         arc = to_world(poses[-1], planner.primitives.points[result.index])
-        cv2.polylines(view, [np.rint((arc - world.origin) / world.res * 8).astype(np.int32)], False, RED,
-                      max(2, int(0.3 / world.res)), cv2.LINE_AA, shift=3)
+        cv2.polylines(view, [cells(arc)], False, RED, width, cv2.LINE_AA, shift=3)
     body = to_world(poses[-1], footprint(config))
-    corners = cv2.convexHull(np.rint((body - world.origin) / world.res).astype(np.int32))
-    cv2.fillConvexPoly(view, corners, (255, 160, 0))
+    cv2.fillConvexPoly(view, cv2.convexHull(cells(body)), (255, 160, 0), cv2.LINE_AA, shift=3)
     view = np.ascontiguousarray(view[::-1])  # z (forward) up
     scale = height / view.shape[0]
     view = cv2.resize(view, (max(1, round(view.shape[1] * scale)), height), interpolation=cv2.INTER_AREA)
-    return np.hstack([left, view])
+    return np.hstack([panels, view])

@@ -11,10 +11,12 @@ non-navigable one, and r the clearance radius (metres): 1 means "at least r metr
 D is computed on a bird's-eye-view grid (:class:`BevGrid`, ``res`` metres per cell) of the planning
 area: each cell takes the mask at the pixel its ground point projects to (bilinear, and navigable only
 when all four neighbouring pixels are: conservative); ground outside the image takes its value from the
-memory of earlier frames where known (:meth:`GroundSedf.carry`, the receding-horizon run), else from the
-nearest image border pixel (the blind zone below the image repeats the bottom row, ground beyond the
-sides the edge columns); then an exact Euclidean distance transform (``cv2.distanceTransform``,
-``DIST_MASK_PRECISE``; the grid's border is not an obstacle). An image SEDF (for figures) reads each
+memory of earlier frames where known (:meth:`GroundSedf.carry`, the receding-horizon run), else it is
+extrapolated on the ground: the blind zone in front of the vehicle repeats, straight backwards, the
+nearest observed cell of its BEV column (the road goes on under the vehicle), and ground beyond the
+image sides takes the nearest image border pixel (the edge column at the same depth). Then an exact
+Euclidean distance transform (``cv2.distanceTransform``, ``DIST_MASK_PRECISE``; the grid's border is not
+an obstacle). An image SEDF (for figures) reads each
 ground pixel's cell; pixels outside the grid (beyond the planning area, or sky) are NaN.
 """
 
@@ -73,9 +75,10 @@ class GroundSedf:
     Args:
         camera: camera at the masks' resolution.
         grid: the planning area.
+        bottom_rows: image rows at the bottom treated as unobserved (part of the blind zone).
     """
 
-    def __init__(self, camera: GroundCamera, grid: BevGrid) -> None:
+    def __init__(self, camera: GroundCamera, grid: BevGrid, bottom_rows: int = 0) -> None:
         self.camera = camera
         self.grid = grid
         self.warp = camera.homography @ grid.to_ground()  # BEV (col, row, 1) -> image pixel
@@ -85,7 +88,11 @@ class GroundSedf:
         uv, self.visible_cell = camera.project(ground)  # visible: ground in front of the camera
         col, row = np.rint(uv[..., 0]), np.rint(uv[..., 1])
         self.observed_cell = (self.visible_cell & (col >= 0) & (col < camera.width) & (row >= 0)
-                              & (row < camera.height))
+                              & (row < camera.height - bottom_rows))
+        # blind zone: cells nearer than the first observed cell of their column
+        self.first_row = np.argmax(self.observed_cell, axis=0)  # (cols,)
+        below = np.arange(grid.rows)[:, None] < self.first_row[None, :]
+        self.blind_cell = below & self.observed_cell.any(axis=0)[None, :]
 
     def bev_mask(self, mask: np.ndarray, memory: np.ndarray | None = None) -> np.ndarray:
         """(rows, cols) uint8 navigable BEV (1 / 0) of an (H, W) mask (module docstring).
@@ -102,6 +109,7 @@ class GroundSedf:
         bev = cv2.warpPerspective(scaled, self.warp, (self.grid.cols, self.grid.rows),
                                   flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
         bev = ((bev == 255) & self.visible_cell).astype(np.uint8)
+        bev = np.where(self.blind_cell, bev[self.first_row, np.arange(self.grid.cols)][None, :], bev)
         if memory is not None:
             memory = self._check_bev(memory, "memory")
             recall = ~self.observed_cell & (memory != UNKNOWN)

@@ -146,6 +146,11 @@ def report(sources: list[str | Path], out: str | Path, config: ReportConfig = Re
     """
     out = Path(out)
     evals, warnings = collect(list(sources))
+    if (dataflow_checkpoint is None) != (dataflow_prepared is None):
+        raise ValueError("the data-flow figure needs both --dataflow-checkpoint and --dataflow-prepared")
+    flow = None  # run the data-flow checkpoint first: its errors come before any file is written
+    if dataflow_checkpoint is not None and dataflow_prepared is not None:
+        flow = dataflow_panels(dataflow_checkpoint, dataflow_prepared, config)
     missing = [k.describe() for k in expected_runs(config) if k not in evals]
     notes: list[str] = []
     written: list[Path] = []
@@ -198,10 +203,9 @@ def report(sources: list[str | Path], out: str | Path, config: ReportConfig = Re
     steps.update()
 
     dataflow_info = None
-    if dataflow_checkpoint is not None and dataflow_prepared is not None:
-        panels, polyline, title = dataflow_panels(dataflow_checkpoint, dataflow_prepared, config)
-        figures.dataflow(panels, polyline, title, out / "dataflow.png", config.dpi)
-        dataflow_info = {"checkpoint": str(dataflow_checkpoint), "title": title}
+    if flow is not None:
+        figures.dataflow(*flow, out / "dataflow.png", config.dpi)
+        dataflow_info = {"checkpoint": str(dataflow_checkpoint), "title": flow[2]}
     else:
         figures.message_figure(out / "dataflow.png", "Data-flow figure",
                                ["not built: pass --dataflow-checkpoint (a PSV-Net model.pt) and "
@@ -215,8 +219,9 @@ def report(sources: list[str | Path], out: str | Path, config: ReportConfig = Re
     domain_fits = sorted({m["fit"] for k, m in evals.items()
                           if k.train == config.domain_train and k.test == config.domain_test})
     indoor_text = None if not indoor else (
-        f"{indoor[0].describe()}; INDOOR has no labels, so this model's Net-I prior came from its "
-        f"{DATASET_NAMES.get(indoor[0].train, indoor[0].train)} training labels")
+        f"{indoor[0].describe()}; INDOOR has no labels, so the model was trained on "
+        f"{DATASET_NAMES.get(indoor[0].train, indoor[0].train)} and applied as is, with the prior stored in "
+        f"its checkpoint {evals[indoor[0]]['checkpoint']}")
     summary = {"data_source": data_source, "n_evaluations": len(evals), "missing": missing,
                "domain_fits": domain_fits, "indoor": indoor_text,
                "warnings": warnings, "notes": notes, "claims": claims, "dataflow": dataflow_info,
@@ -248,21 +253,22 @@ def check_claims(curves: dict[str, pd.DataFrame], in_domain: pd.DataFrame, domai
     baselines = [m for m in config.methods if m != "psv"]
     trained = [p for p in pcts if p > 0]
     for dataset, frame in curves.items():
+        name = DATASET_NAMES.get(dataset, dataset)
         psv0 = _miou(frame, "psv", 0.0)
         one = trained[0] if trained else None
         base = {m: _miou(frame, m, one) for m in baselines} if one is not None else {}
         if psv0 is None or not base or any(v is None for v in base.values()):
-            claims.append(_claim(f"{dataset}: PSV-Net at 0% labels is above the baselines at the smallest labelled "
+            claims.append(_claim(f"{name}: PSV-Net at 0% labels is above the baselines at the smallest labelled "
                                  "fraction", None, "missing runs"))
         else:
             detail = f"PSV-Net 0%: {psv0:.3f}; " + ", ".join(f"{METHOD_NAMES[m]} {percent_text(one)}%: {v:.3f}"
                                                              for m, v in base.items())
-            claims.append(_claim(f"{dataset}: PSV-Net at 0% labels is above the baselines at {percent_text(one)}%",
+            claims.append(_claim(f"{name}: PSV-Net at 0% labels is above the baselines at {percent_text(one)}%",
                                  psv0 > max(base.values()), detail))
         for method in config.methods:
             points = [(p, _miou(frame, method, p)) for p in (pcts if method == "psv" else trained)]
             points = [(p, v) for p, v in points if v is not None]
-            text = f"{dataset}: {METHOD_NAMES.get(method, method)} improves with labels"
+            text = f"{name}: {METHOD_NAMES.get(method, method)} improves with labels"
             if len(points) < 2:
                 claims.append(_claim(text, None, "fewer than two label fractions evaluated"))
                 continue
@@ -272,7 +278,7 @@ def check_claims(curves: dict[str, pd.DataFrame], in_domain: pd.DataFrame, domai
             claims.append(_claim(text, points[-1][1] > points[0][1], detail))
     for dataset in config.ablation_datasets:
         rows = ablation[(ablation["dataset"] == dataset)].set_index("row")
-        text = f"{dataset}: Net-II is not below Net-I (IoU)"
+        text = f"{DATASET_NAMES.get(dataset, dataset)}: Net-II is not below Net-I (IoU)"
         if not (rows.loc["Net-I", "present"] and rows.loc["Net-II", "present"]):
             claims.append(_claim(text, None, "missing runs"))
         else:
@@ -283,7 +289,8 @@ def check_claims(curves: dict[str, pd.DataFrame], in_domain: pd.DataFrame, domai
         diffs = [a - b for p in trained if (a := _miou(in_domain, method, p)) is not None
                  and (b := _miou(domain, method, p)) is not None]
         drops[method] = float(np.mean(diffs)) if diffs else None
-    text = (f"{config.domain_train} -> {config.domain_test} hurts the baselines more than PSV-Net "
+    text = (f"{DATASET_NAMES.get(config.domain_train, config.domain_train)} -> "
+            f"{DATASET_NAMES.get(config.domain_test, config.domain_test)} hurts the baselines more than PSV-Net "
             "(mean mIoU drop over the labelled fractions)")
     if drops.get("psv") is None or any(drops.get(m) is None for m in baselines):
         claims.append(_claim(text, None, "missing runs"))

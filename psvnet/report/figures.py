@@ -41,7 +41,7 @@ def save_figure(fig: Figure, path: str | Path, dpi: int) -> None:
 
 def message_figure(path: str | Path, title: str, lines: list[str], dpi: int) -> None:
     """A figure that only says why it is empty (which inputs are missing)."""
-    fig = Figure(figsize=(8, 0.6 + 0.3 * len(lines)))
+    fig = Figure(figsize=(8, 0.6 + 0.3 * len(lines)), layout="constrained")
     ax = fig.add_subplot()
     ax.axis("off")
     ax.set_title(title)
@@ -56,7 +56,7 @@ def label_efficiency(frame: pd.DataFrame, dataset: str, methods: tuple[str, ...]
     The x axis places the label fractions at equal spacing (0, 1, 30, 100 % are far from linear);
     baselines at 0% are untrained networks: drawn with hollow markers.
     """
-    fig = Figure(figsize=(5.5, 3.8))
+    fig = Figure(figsize=(5.5, 3.8), layout="constrained")
     ax = fig.add_subplot()
     xs = np.arange(len(fractions))
     pcts = [percent(f) for f in fractions]
@@ -168,7 +168,7 @@ def qualitative_grid(evals: dict[RunKey, dict], dataset: str, methods: tuple[str
     first = next(iter(folders.values()))
     rgb0 = read_png(first / f"{frames[0]}_rgb.png")
     aspect = rgb0.shape[0] / rgb0.shape[1]
-    fig = Figure(figsize=(2.6 * len(frames), (2.6 * aspect + 0.25) * (len(rows) + 2)))
+    fig = Figure(figsize=(2.6 * len(frames), (2.6 * aspect + 0.25) * (len(rows) + 2)), layout="constrained")
     axes = fig.subplots(len(rows) + 2, len(frames), squeeze=False)
     notes = [f"qualitative grid {dataset}: {METHOD_NAMES.get(m, m)} at {percent_text(percent(f))}% missing"
              for m, f in rows if (m, f) not in folders]
@@ -200,7 +200,7 @@ def indoor_examples(metrics: dict[str, Any] | None, n_frames: int, path: str | P
     frames = _frames(folder)[:n_frames]
     rgb0 = read_png(folder / f"{frames[0]}_rgb.png")
     aspect = rgb0.shape[0] / rgb0.shape[1]
-    fig = Figure(figsize=(4 * 2.4, len(frames) * (2.4 * aspect + 0.3)))
+    fig = Figure(figsize=(4 * 2.4, len(frames) * (2.4 * aspect + 0.3)), layout="constrained")
     axes = fig.subplots(len(frames), 4, squeeze=False)
     for r, frame in enumerate(frames):
         rgb = read_png(folder / f"{frame}_rgb.png")
@@ -231,7 +231,7 @@ def dataflow(panels: dict[str, np.ndarray], polyline: np.ndarray | None, title: 
              ("latent", "Net-I latent q(z|x) (navigable channel)", "magma"), ("pseudo", "pseudo label I_q", "gray"),
              ("rendered", "Net-II rendered output R2", "gray")]
     h, w = panels["normals"].shape[:2]
-    fig = Figure(figsize=(3 * 3.2, 2 * (3.2 * h / w + 0.35)))
+    fig = Figure(figsize=(3 * 3.2, 2 * (3.2 * h / w + 0.35)), layout="constrained")
     axes = fig.subplots(2, 3, squeeze=False).ravel()
     for ax, (key, name, cmap) in zip(axes, order, strict=True):
         _show(ax, panels.get(key), name, cmap=cmap,

@@ -11,7 +11,7 @@ from typing import Any
 
 import pandas as pd
 
-from psvnet.report.collect import METHOD_NAMES, RunKey, key_for, percent, percent_text
+from psvnet.report.collect import DATASET_NAMES, METHOD_NAMES, RunKey, key_for, percent, percent_text
 from psvnet.report.paper import ABLATION, DOMAIN_ADAPTATION
 
 ABLATION_COLUMNS = (("accuracy", "A"), ("precision", "P"), ("recall", "R"), ("f", "F"), ("iou", "IoU"))
@@ -137,7 +137,7 @@ def ablation(evals: dict[RunKey, dict], datasets: tuple[str, ...], fraction: flo
             records.append(rec)
             ours = [MISSING if vals is None or vals[m] is None else f"{vals[m]:+.1f}" if row == "gain"
                     else f"{vals[m]:.1f}" for m, _ in ABLATION_COLUMNS]
-            rows.append([f"{dataset} {row}", *ours])
+            rows.append([f"{DATASET_NAMES.get(dataset, dataset)} {row}", *ours])
     header = ["", *names]
     caption = (f"Ablation Net-I vs Net-II of PSV-Net ({percent_text(percent(fraction))}% labels, {reduction} "
                "metrics, percent)")

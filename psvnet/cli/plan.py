@@ -1,0 +1,100 @@
+"""``psvnet plan``: choose a motion primitive over a navigable mask (or a checkpoint's prediction), or drive
+the synthetic receding-horizon route."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from psvdata.config import build_config, read_params
+
+
+@click.command()
+@click.option("--mask", "mask_path", type=click.Path(dir_okay=False, path_type=Path),
+              help="Navigable mask PNG (prepared label 1/0/255, or 0/255).")
+@click.option("--image", "image_path", type=click.Path(dir_okay=False, path_type=Path),
+              help="RGB picture under the overlay (with --mask; default: the mask).")
+@click.option("--calib", "calib_path", type=click.Path(dir_okay=False, path_type=Path),
+              help="Prepared calib JSON or KITTI calib .txt (with --mask; default: the planner config's camera).")
+@click.option("--calib-size", help="H,W the calibration refers to (default: the mask's size).")
+@click.option("--checkpoint", type=click.Path(dir_okay=False, path_type=Path),
+              help="Trained checkpoint: plan on its prediction for --input.")
+@click.option("--input", "prepared", type=click.Path(file_okay=False, path_type=Path),
+              help="Prepared folder holding the frame (with --checkpoint).")
+@click.option("--split", default="test", show_default=True, help="Split of --input.")
+@click.option("--frame", help="Frame of --input (default: the split's first).")
+@click.option("--route", is_flag=True, help="Drive the synthetic route (receding horizon): GIF + CSV.")
+@click.option("--goal", default="0", show_default=True,
+              help="Heading in degrees (positive right), or a ground point 'x,z' in metres (vehicle frame).")
+@click.option("--params", "params_path", type=click.Path(path_type=Path), default=Path("params.yaml"),
+              show_default=True, help="params.yaml; section 'planner' (and 'planner.route').")
+@click.option("--out", required=True, type=click.Path(file_okay=False, path_type=Path), help="Output folder.")
+@click.option("--no-progress", is_flag=True, help="Hide the progress bar.")
+def plan(mask_path: Path | None, image_path: Path | None, calib_path: Path | None, calib_size: str | None,
+         checkpoint: Path | None, prepared: Path | None, split: str, frame: str | None, route: bool, goal: str,
+         params_path: Path, out: Path, no_progress: bool) -> None:
+    """Choose a motion primitive (JSON + picture), or run the synthetic route (--route)."""
+    from psvdata.errors import DataError
+    from psvdata.io import read_png
+    from psvnet.planner.config import PlannerConfig
+    from psvnet.planner.files import (
+        PlanInput,
+        input_from_checkpoint,
+        plan_input,
+        read_calib,
+        read_mask,
+        write_plan,
+        write_route,
+    )
+    from psvnet.planner.plan import Goal, make_planner
+    from psvnet.planner.route import RouteConfig, run_route
+
+    modes = [m for m, on in (("--mask", mask_path), ("--checkpoint", checkpoint), ("--route", route)) if on]
+    if len(modes) != 1:
+        raise click.UsageError(f"give exactly one of --mask, --checkpoint or --route (got {modes or 'none'})")
+    section = dict(read_params(params_path, "planner"))
+    route_section = section.pop("route", {}) or {}
+    config = build_config(PlannerConfig, section, where="planner")
+
+    if route:
+        route_config = build_config(RouteConfig, route_section, where="planner.route")
+        planner = make_planner(config, route_config.image_size)
+        result = run_route(planner, route_config, keep_frames=True, progress=not no_progress)
+        summary = write_route(out, config, route_config, result)
+        click.echo(f"route {summary['status']}: {summary['frames']} frames, {summary['collisions']} collisions, "
+                   f"min clearance {summary['min_clearance_m']} m -> {out}")
+        return
+
+    try:
+        target = Goal.parse(goal)
+    except ValueError as exc:
+        raise click.BadParameter(str(exc), param_hint="--goal") from exc
+    if checkpoint is not None:
+        if prepared is None:
+            raise click.UsageError("--checkpoint needs --input (a prepared folder)")
+        item = input_from_checkpoint(checkpoint, prepared, split, frame)
+    else:
+        mask = read_mask(mask_path)
+        image = None if image_path is None else read_png(image_path, mode="rgb")
+        if image is not None and image.shape[:2] != mask.shape:
+            raise DataError(image_path, f"an image of the mask's size {mask.shape}", f"size {image.shape[:2]}")
+        size = None if calib_size is None else _size(calib_size)
+        item = PlanInput(mask, image, None if calib_path is None else read_calib(calib_path), size,
+                         {"mask": str(mask_path), "image": None if image_path is None else str(image_path),
+                          "calib": None if calib_path is None else str(calib_path)})
+    planner, result = plan_input(config, item, target)
+    write_plan(out, config, item, target, planner, result)
+    if result.feasible:
+        click.echo(f"primitive {result.index} (curvature {result.chosen_curvature:+.4f} 1/m, "
+                   f"cost {result.cost[result.index]:.4f}) -> {out}")
+    else:
+        click.echo(f"{result.reason} -> {out}")
+
+
+def _size(text: str) -> tuple[int, int]:
+    """``"375,1242"`` -> (375, 1242)."""
+    parts = text.split(",")
+    if len(parts) != 2 or not all(p.strip().isdigit() and int(p) > 0 for p in parts):
+        raise click.BadParameter(f"expected H,W in pixels, got {text!r}", param_hint="--calib-size")
+    return int(parts[0]), int(parts[1])

@@ -1,0 +1,350 @@
+"""psvdata.synth: ray caster on analytic cases; the four synthetic trees in their real formats, checked
+against their readers, ``psvdata check`` / convert, and the exact truth (issue 3 item 9)."""
+
+from __future__ import annotations
+
+import hashlib
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from psvdata.io import read_json, read_png, read_png_u16
+from psvdata.labels import CITYSCAPES_LABELS, decode_kitti_road_gt
+from psvdata.synth.camera import Pinhole
+from psvdata.synth.cityscapes import CityscapesSynthConfig, synth_cityscapes
+from psvdata.synth.indoor import IndoorSynthConfig, synth_indoor
+from psvdata.synth.kitti import KittiSynthConfig, make_kitti_frame, synth_kitti
+from psvdata.synth.orfd import OrfdSynthConfig, synth_orfd
+from psvdata.synth.raycast import DirectionBins, Scene
+
+KITTI_SMALL = dict(frames=1, test_frames=1, width=414, height=125, seed=7)
+
+
+def tree_digest(root: Path) -> dict[str, str]:
+    """{relative path: sha256} of every file under ``root``."""
+    return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def angle_deg(a: np.ndarray, b: np.ndarray, *, signed: bool = True) -> np.ndarray:
+    """Angles in degrees between unit vectors stacked on axis 0 ((3, ...) arrays)."""
+    with np.errstate(invalid="ignore", divide="ignore"):  # zero vectors (no surface) give NaN, never < x
+        dot = np.sum(a * b, axis=0) / (np.linalg.norm(a, axis=0) * np.linalg.norm(b, axis=0))
+    return np.degrees(np.arccos(np.clip(dot if signed else np.abs(dot), -1.0, 1.0)))
+
+
+@pytest.fixture(scope="module")
+def kitti_tree(tmp_path_factory) -> tuple[Path, Path]:
+    root = tmp_path_factory.mktemp("kitti")
+    synth_kitti(KittiSynthConfig(**KITTI_SMALL), root / "raw", root / "truth", progress=False)
+    return root / "raw", root / "truth"
+
+
+# --- ray caster, analytic cases ------------------------------------------------------------------
+def test_raycast_primitives_analytic() -> None:
+    scene = Scene()
+    scene.bands([-2.0, 2.0], [0.15, 0.0, 0.15], [1, 0, 1], curb_material=2)
+    scene.box((10.0, -1.0, 0.0), (12.0, 1.0, 1.5), 3)
+    scene.ellipsoid((0.0, 0.0, 10.0), (1.0, 1.0, 2.0), 4)
+    scene.cylinder(0.0, 5.0, 0.5, 0.0, 3.0, 5)
+    o = np.array([0.0, 0.0, 1.0])
+    dirs = np.array([[0.0, 0.0, -1.0],  # road below: t = 1, normal up
+                     [1.0, 0.0, 0.0],  # box front face at x = 10: t = 10, normal -x
+                     [0.0, 0.0, 1.0],  # ellipsoid bottom at z = 8: t = 7, normal -z
+                     [0.0, 1.0, 0.0],  # curb face at y = 2 is below z = 1 -> cylinder at y = 4.5
+                     [0.0, 1.0, -0.9 / 2.0],  # hits the curb face y = 2 at z = 0.1
+                     [0.0, 3.0, -1.0 + 0.15]])  # lands on the sidewalk (z = 0.15) at y = 3
+    hits = scene.cast(o, dirs)
+    np.testing.assert_allclose(hits.t, [1.0, 10.0, 7.0, 4.5, 2.0, 1.0], atol=1e-9)
+    np.testing.assert_allclose(hits.normal[:4], [[0, 0, 1], [-1, 0, 0], [0, 0, -1], [0, -1, 0]], atol=1e-9)
+    np.testing.assert_array_equal(hits.material, [0, 3, 4, 5, 2, 1])
+    np.testing.assert_allclose(hits.normal[4], [0, -1, 0])
+    miss = scene.cast(o, np.array([[-1.0, 0.0, 0.5]]))
+    assert not miss.hit[0] and np.isinf(miss.t[0])
+
+
+def test_heightfield_plane_and_slope() -> None:
+    scene = Scene()
+    xs = np.arange(0, 41) * 0.5
+    z = np.tile(0.1 * xs, (21, 1))  # plane z = 0.1 x, rising along x
+    scene.heightfield(0.0, -5.0, 0.5, z, 0, t_max=100.0)
+    o = np.array([0.0, 0.0, 2.0])
+    d = np.array([[1.0, 0.0, -0.2], [1.0, 0.3, -0.5]])
+    hits = scene.cast(o, d)
+    # 2 - 0.2 t = 0.1 t -> t = 6.667; 2 - 0.5 t = 0.1 t -> t = 3.333
+    np.testing.assert_allclose(hits.t, [2 / 0.3, 2 / 0.6], rtol=1e-4)
+    expect = np.array([-0.1, 0.0, 1.0]) / np.sqrt(1.01)
+    np.testing.assert_allclose(hits.normal, [expect, expect], atol=1e-6)
+
+
+def test_direction_bins_never_miss() -> None:
+    rng = np.random.default_rng(0)
+    unit = rng.normal(size=(20000, 3))
+    unit /= np.linalg.norm(unit, axis=1, keepdims=True)
+    bins = DirectionBins(unit)
+    for _ in range(30):
+        axis = rng.normal(size=3)
+        axis /= np.linalg.norm(axis)
+        half = rng.uniform(0.001, 0.5)
+        truth = set(np.flatnonzero(unit @ axis >= np.cos(half)))
+        assert truth <= set(bins.cone(axis, half).tolist())
+
+
+def test_camera_depth_is_z() -> None:
+    K = np.array([[100.0, 0, 31.5], [0, 100.0, 23.5], [0, 0, 1]])
+    R = np.array([[0.0, -1, 0], [0, 0, -1], [1, 0, 0]])  # looking along world x
+    cam = Pinhole(K, 64, 48, R, -R @ np.array([0.0, 0.0, 0.0]))
+    scene = Scene()
+    scene.box((5.0, -50.0, -50.0), (6.0, 50.0, 50.0), 0)
+    hits = cam.render(scene)
+    np.testing.assert_allclose(hits.t, 5.0)  # a fronto-parallel wall: Z = 5 at every pixel
+
+
+# --- KITTI ---------------------------------------------------------------------------------------
+def test_kitti_tree_layout_and_formats(kitti_tree, real_data) -> None:
+    raw, truth = kitti_tree
+    names = {p.relative_to(raw).as_posix() for p in raw.rglob("*") if p.is_file() and not p.name.startswith(".")}
+    for cat in ("um", "umm", "uu"):
+        for sub, suffix in (("image_2", ".png"), ("calib", ".txt"), ("velodyne", ".bin")):
+            assert f"training/{sub}/{cat}_000000{suffix}" in names
+            assert f"testing/{sub}/{cat}_000000{suffix}" in names
+        assert f"training/gt_image_2/{cat}_road_000000.png" in names
+    assert not any(n.startswith("testing/gt_image_2") for n in names)
+    real = (real_data / "kitti_road/training/calib/um_000000.txt").read_text().splitlines()
+    ours = (raw / "training/calib/um_000000.txt").read_text().splitlines()
+    assert [line.split(":")[0] for line in ours] == [line.split(":")[0] for line in real]
+    number = r"-?\d\.\d{12}e[+-]\d\d"
+    for a, b in zip(real, ours, strict=True):
+        assert len(a.split()) == len(b.split())
+        assert re.fullmatch(rf"\w+:( {number})+", b), b
+    gt = read_png(raw / "training/gt_image_2/um_road_000000.png")
+    colours = {tuple(c) for c in np.unique(gt.reshape(-1, 3), axis=0)}
+    assert colours <= {(255, 0, 255), (255, 0, 0), (0, 0, 0)} and (255, 0, 255) in colours
+    assert gt.shape == (125, 414, 3)
+    scan = np.fromfile(raw / "training/velodyne/um_000000.bin", dtype="<f4").reshape(-1, 4)
+    assert 60000 < scan.shape[0] < 140000
+    assert np.all((scan[:, 3] >= 0) & (scan[:, 3] <= 1))
+    label = read_png(truth / "training/um_000000_label.png", mode="gray")
+    np.testing.assert_array_equal(label, decode_kitti_road_gt(gt))
+
+
+def test_kitti_check_and_convert(kitti_tree, tmp_path) -> None:
+    check = pytest.importorskip("psvdata.check")
+    convert = pytest.importorskip("psvdata.convert")
+    raw, _ = kitti_tree
+    cfg = convert.make_config("kitti", {"categories": ["um", "umm", "uu"], "include_testing": True})
+    report = check.check_raw("kitti", raw, cfg, progress=False)
+    assert report.ok, report.format()
+    result = convert.convert("kitti", raw, tmp_path / "prepared", cfg, progress=False)
+    assert result.written == 6 and not result.skipped
+
+
+def test_kitti_calib_consistent_with_geometry(kitti_tree) -> None:
+    """Road pixels back-projected with the written calib lie on the road plane of Tr_cam_to_road, and
+    raised curbs exist next to them in um / umm (labels agree with geometry)."""
+    from psvdata.readers.kitti import read_kitti_calib
+
+    raw, truth = kitti_tree
+    for cat in ("um", "umm", "uu"):
+        calib = read_kitti_calib(raw / f"training/calib/{cat}_000000.txt", require_road=True)
+        depth = np.load(truth / f"training/{cat}_000000_depth.npy")
+        label = read_png(truth / f"training/{cat}_000000_label.png", mode="gray")
+        normals = np.load(truth / f"training/{cat}_000000_normals.npy")
+        h, w = depth.shape
+        K = calib.P2[:, :3]
+        t_prime = np.linalg.solve(K, calib.P2[:, 3])
+        v, u = np.mgrid[0:h, 0:w]
+        rays = np.stack([u, v, np.ones_like(u)], 0).reshape(3, -1).astype(float)
+        X_c2 = np.linalg.solve(K, rays) * depth.reshape(1, -1)
+        X_c0 = calib.R0_rect.T @ (X_c2 - t_prime[:, None])
+        road_xyz = calib.Tr_cam_to_road[:, :3] @ X_c0 + calib.Tr_cam_to_road[:, 3:]
+        height = -road_xyz[1].reshape(h, w)
+        road = label == 1
+        assert road.sum() > 500
+        assert np.abs(height[road]).max() < 0.005, cat
+        up_cam = calib.R0_rect @ calib.Tr_cam_to_road[:, :3].T @ np.array([0.0, -1.0, 0.0])
+        assert np.median(angle_deg(normals[:, road], up_cam[:, None])) < 0.05
+        flat = angle_deg(normals, up_cam[:, None, None]) < 1
+        ground_nonroad = (label == 0) & (depth > 0) & (depth < 30) & flat & (height < 0.5)
+        if cat == "uu":  # sidewalk / verge coplanar with the road
+            assert np.median(np.abs(height[ground_nonroad])) < 0.005
+        else:
+            assert np.median(height[ground_nonroad]) > 0.09
+
+
+def test_kitti_sne_and_scan_match_truth(tmp_path) -> None:
+    """Full-size frame: SNE on the exact depth matches the exact normals; the simulated scan projected
+    with the written calib matches the exact depth at the hit pixels within the noise model."""
+    normals_mod = pytest.importorskip("psvdata.geometry.normals")
+    projection = pytest.importorskip("psvdata.geometry.projection")
+    cfg = KittiSynthConfig(seed=3)
+    frame = make_kitti_frame(cfg, "training", "um", 0)
+    depth, exact = frame.view.depth, frame.view.normals
+    assert depth.shape == (375, 1242)
+    K = frame.calib.P[2][:, :3]
+    sne = np.asarray(normals_mod.sne_normals(depth, K, horizon_mask=True))
+    valid = (depth > 0) & ~np.all(sne == np.array([0, 0, -1.0])[:, None, None], axis=0)
+    assert valid.mean() > 0.4
+    err = angle_deg(sne[:, valid], exact[:, valid], signed=False)
+    assert np.median(err) < 1.0
+    # Scan vs exact depth: tolerance = 4 sigma of the range noise + the depth change over the half pixel
+    # by which a point misses its pixel centre (from the exact depth's local gradient).
+    sparse = projection.lidar_to_depth(frame.scan, frame.calib.P[2], frame.calib.R0_rect,
+                                       frame.calib.Tr_velo_to_cam, 375, 1242)
+    hit = (sparse > 0) & (depth > 0)
+    gv, gu = np.gradient(depth.astype(float))
+    tol = 4 * cfg.lidar_sigma_m + 0.5 * (np.abs(gu) + np.abs(gv))
+    diff = sparse - depth
+    assert hit.sum() > 15000
+    assert np.mean(np.abs(diff[hit]) <= tol[hit]) > 0.97
+    assert abs(np.median(diff[hit])) < cfg.lidar_sigma_m
+    near = hit & (depth < 15) & (np.abs(gu) + np.abs(gv) < 0.01)
+    resid = diff[near]
+    robust_sigma = 1.4826 * np.median(np.abs(resid - np.median(resid)))
+    assert near.sum() > 200 and robust_sigma == pytest.approx(cfg.lidar_sigma_m, rel=0.35)
+
+
+def test_kitti_deterministic_for_seed_regardless_of_jobs(tmp_path, kitti_tree) -> None:
+    raw, truth = kitti_tree
+    synth_kitti(KittiSynthConfig(**{**KITTI_SMALL, "jobs": 2}), tmp_path / "raw", tmp_path / "truth", progress=False)
+    assert tree_digest(tmp_path / "raw") == tree_digest(raw)
+    assert tree_digest(tmp_path / "truth") == tree_digest(truth)
+    synth_kitti(KittiSynthConfig(**{**KITTI_SMALL, "seed": 8, "categories": ("um",), "test_frames": 0}),
+                tmp_path / "other", None, progress=False)
+    a = (raw / "training/image_2/um_000000.png").read_bytes()
+    b = (tmp_path / "other/training/image_2/um_000000.png").read_bytes()
+    assert a != b
+
+
+# --- Cityscapes ----------------------------------------------------------------------------------
+def test_cityscapes_tree(tmp_path) -> None:
+    cfg = CityscapesSynthConfig(frames=2, val_frames=1, width=256, height=128, seed=1)
+    synth_cityscapes(cfg, tmp_path / "raw", tmp_path / "truth", progress=False)
+    raw = tmp_path / "raw"
+    stem = "train/aachen/aachen_000000_000019"
+    image = read_png(raw / f"leftImg8bit/{stem}_leftImg8bit.png")
+    disp = read_png_u16(raw / f"disparity/{stem}_disparity.png")
+    ids = read_png(raw / f"gtFine/{stem}_gtFine_labelIds.png", mode="unchanged")
+    cam = read_json(raw / f"camera/{stem}_camera.json")
+    assert image.shape == (128, 256, 3) and disp.shape == ids.shape == (128, 256) and ids.dtype == np.uint8
+    assert set(cam) == {"extrinsic", "intrinsic"}
+    assert set(cam["extrinsic"]) == {"baseline", "pitch", "roll", "yaw", "x", "y", "z"}
+    assert set(cam["intrinsic"]) == {"fx", "fy", "u0", "v0"}
+    assert set(np.unique(ids)) <= {lab.id for lab in CITYSCAPES_LABELS} and {7, 23} <= set(np.unique(ids))
+    assert (raw / "leftImg8bit/val/frankfurt/frankfurt_000000_000019_leftImg8bit.png").is_file()
+    # Disparity decodes to the exact depth within the disparity noise; 0 and holes are invalid.
+    depth = np.load(tmp_path / f"truth/{stem}_depth.npy")
+    ok = disp > 1
+    assert 0.5 < ok.mean() < 0.97 and np.all(disp[depth == 0] == 0)
+    d = (disp[ok].astype(float) - 1) / 256
+    z = cam["extrinsic"]["baseline"] * cam["intrinsic"]["fx"] / d
+    d_exact = cam["extrinsic"]["baseline"] * cam["intrinsic"]["fx"] / depth[ok]
+    assert np.std(d - d_exact) == pytest.approx(cfg.disparity_sigma_px, rel=0.25)
+    assert np.median(np.abs(z - depth[ok]) / depth[ok]) < 0.1
+    # Road ids sit on the ground: exact normals close to the camera's up direction (pitch ~ 0.04 rad).
+    normals = np.load(tmp_path / f"truth/{stem}_normals.npy")
+    pitch = cam["extrinsic"]["pitch"]
+    up = np.array([0.0, -np.cos(pitch), -np.sin(pitch)])
+    assert np.median(angle_deg(normals[:, ids == 7], up[:, None])) < 3.0
+    check = pytest.importorskip("psvdata.check")
+    report = check.check_raw("cityscapes", raw, progress=False)
+    assert report.ok, report.format()
+
+
+# --- ORFD ----------------------------------------------------------------------------------------
+def test_orfd_tree(tmp_path, real_data) -> None:
+    cfg = OrfdSynthConfig(frames=2, val_frames=1, test_frames=1, frames_per_sequence=2, width=192, height=108,
+                          seed=2)
+    synth_orfd(cfg, tmp_path / "raw", tmp_path / "truth", progress=False)
+    raw = tmp_path / "raw"
+    images = sorted(raw.glob("*/*/image_data/*.png"))
+    assert len(images) == 4
+    assert {p.parts[-4] for p in images} == {"training", "validation", "testing"}
+    img = images[0]
+    ts = img.stem
+    assert re.fullmatch(r"\d{13}", ts) and re.fullmatch(r"y\d{4}_\d{4}", img.parts[-3])
+    seq = img.parent.parent
+    gt = read_png(seq / f"gt_image/{ts}_fillcolor.png", mode="unchanged")
+    assert gt.dtype == np.uint8 and gt.ndim == 2 and set(np.unique(gt)) <= {0, 128, 255}
+    assert {128, 255} <= set(np.unique(gt))
+    calib_text = (seq / f"calib/{ts}.txt").read_text()
+    real_text = next((real_data / "orfd/testing/y0613_1242/calib").glob("*.txt")).read_text()
+    assert [ln.split(":")[0] for ln in calib_text.split("\n")] == [ln.split(":")[0] for ln in real_text.split("\n")]
+    assert calib_text.endswith(" ") == real_text.endswith(" ")
+    from psvdata.readers.orfd import read_orfd_calib
+
+    calib = read_orfd_calib(seq / f"calib/{ts}.txt")
+    lidar = np.fromfile(seq / f"lidar_data/{ts}.bin", dtype="<f4").reshape(-1, 5)
+    assert lidar.shape[0] > 10000 and set(np.unique(lidar[:, 4])) <= set(range(cfg.lidar_beams))
+    # LiDAR -> vehicle -> camera with the written calib lands on the exact depth.
+    dense = read_png_u16(seq / f"dense_depth/{ts}.png").astype(float) / 256
+    sparse = read_png_u16(seq / f"sparse_depth/{ts}.png").astype(float) / 256
+    pv = lidar[:, :3].astype(float) @ calib.lidar_R.T + calib.lidar_T
+    pc = pv @ calib.cam_RT[:3, :3].T + calib.cam_RT[:3, 3]
+    pc = pc[pc[:, 2] > 0.5]
+    uvw = pc @ calib.cam_K.T
+    u, v = np.round(uvw[:, 0] / uvw[:, 2]).astype(int), np.round(uvw[:, 1] / uvw[:, 2]).astype(int)
+    inside = (u >= 0) & (u < cfg.width) & (v >= 0) & (v < cfg.height)
+    assert inside.sum() > 1000
+    hit = sparse > 0
+    rel = np.abs(sparse[hit] - dense[hit]) / np.maximum(dense[hit], 1e-3)
+    assert np.median(rel) < 0.05
+    # Traversable pixels lie on the gentle track surface.
+    normals = np.load(tmp_path / f"truth/{seq.relative_to(raw)}/{ts}_normals.npy")
+    label = read_png(tmp_path / f"truth/{seq.relative_to(raw)}/{ts}_label.png", mode="gray")
+    np.testing.assert_array_equal(label == 1, gt == 255)
+    R = calib.cam_RT[:3, :3]
+    up_cam = R @ np.array([0.0, 0.0, 1.0])  # vehicle z up in camera axes (vehicle roughly level)
+    assert np.median(angle_deg(normals[:, gt == 255], up_cam[:, None])) < 12.0
+    check = pytest.importorskip("psvdata.check")
+    report = check.check_raw("orfd", raw, progress=False)
+    assert report.ok, report.format()
+
+
+# --- INDOOR --------------------------------------------------------------------------------------
+def test_indoor_tree_and_sne(tmp_path) -> None:
+    cfg = IndoorSynthConfig(frames=2, frames_per_sequence=2, width=160, height=120, fx=130.0, seed=4)
+    synth_indoor(cfg, tmp_path / "raw", tmp_path / "truth", progress=False)
+    seq = tmp_path / "raw/room_000"
+    cam = read_json(seq / "camera.json")
+    assert {"fx", "fy", "cx", "cy", "depth_scale"} <= set(cam) and cam["depth_scale"] == 1000.0
+    depth = read_png_u16(seq / "depth/000001.png").astype(float) / cam["depth_scale"]
+    assert read_png(seq / "rgb/000001.png").shape == (120, 160, 3)
+    exact = np.load(tmp_path / "truth/room_000/000001_depth.npy")
+    ok = depth > 0
+    assert 0.8 < ok.mean() < 1.0
+    err = depth[ok] - exact[ok]
+    assert np.all(np.abs(err) < 5 * cfg.depth_noise_k * exact[ok] ** 2 + 0.001)
+    normals_mod = pytest.importorskip("psvdata.geometry.normals")
+    K = np.array([[cam["fx"], 0, cam["cx"]], [0, cam["fy"], cam["cy"]], [0, 0, 1]])
+    sne = np.asarray(normals_mod.sne_normals(exact, K))
+    exact_n = np.load(tmp_path / "truth/room_000/000001_normals.npy")
+    valid = ~np.all(sne == np.array([0, 0, -1.0])[:, None, None], axis=0) & (exact > 0)
+    assert np.median(angle_deg(sne[:, valid], exact_n[:, valid], signed=False)) < 1.0
+    check = pytest.importorskip("psvdata.check")
+    report = check.check_raw("indoor", tmp_path / "raw", progress=False)
+    assert report.ok, report.format()
+
+
+# --- CLI -----------------------------------------------------------------------------------------
+def test_cli_synth_params_and_flags(tmp_path) -> None:
+    from psvdata.cli import main
+
+    params = tmp_path / "params.yaml"
+    params.write_text("synth:\n  indoor:\n    frames: 1\n    width: 64\n    height: 48\n    fx: 50.0\n")
+    runner = CliRunner()
+    result = runner.invoke(main, ["synth", "indoor", "--out", str(tmp_path / "raw"), "--params", str(params),
+                                  "--seed", "5", "--quiet"])
+    assert result.exit_code == 0, result.output
+    assert "synth indoor: 1 frames" in result.output
+    assert read_png(tmp_path / "raw/room_000/rgb/000000.png").shape == (48, 64, 3)
+    saved = read_json(tmp_path / "raw/.synth_config.json")
+    assert saved["config"]["seed"] == 5 and saved["config"]["fx"] == 50.0
+    params.write_text("synth:\n  indoor:\n    frams: 1\n")
+    bad = runner.invoke(main, ["synth", "indoor", "--out", str(tmp_path / "x"), "--params", str(params)])
+    assert bad.exit_code != 0 and "frams" in bad.output
+    missing = runner.invoke(main, ["synth", "kitti"])
+    assert missing.exit_code != 0 and "--out" in missing.output
