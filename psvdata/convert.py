@@ -50,7 +50,7 @@ from tqdm import tqdm
 from psvdata import __version__
 from psvdata.config import build_config, to_dict
 from psvdata.errors import ConfigError, DataError
-from psvdata.io import write_json, write_npy, write_png, write_text
+from psvdata.io import write_bytes, write_json, write_npy, write_png, write_text
 from psvdata.layout import DEPTH_SCALE, INDEX_COLUMNS, INDEX_FILE, MANIFEST_FILE, MODALITIES, frame_path
 from psvdata.readers import DATASETS, get_reader
 from psvdata.readers.base import RawFrame, check_same_size
@@ -350,6 +350,13 @@ def depth_to_png(depth: np.ndarray) -> np.ndarray:
     return np.clip(np.rint(depth.astype(np.float64) * DEPTH_SCALE), 0, 65535).astype(np.uint16)
 
 
+def _is_rgb8_png(path: Path) -> bool:
+    """True for a PNG whose IHDR says 8-bit truecolour without alpha (bit depth 8, colour type 2)."""
+    with open(path, "rb") as f:
+        head = f.read(26)
+    return head[:8] == b"\x89PNG\r\n\x1a\n" and head[12:16] == b"IHDR" and head[24:26] == b"\x08\x02"
+
+
 def _rel(path: Path | None, root: Path) -> str:
     if path is None:
         return ""
@@ -369,7 +376,10 @@ def write_frame(out: Path, root: Path, job: FrameJob, arrays: PreparedArrays) ->
     paths = _output_paths(job)
     if arrays.label is None:
         paths.pop("label", None)
-    write_png(out / paths["rgb"], arrays.rgb)
+    if _is_rgb8_png(job.frame.image_path):  # already the prepared format: copy the bytes (no re-encoding)
+        write_bytes(out / paths["rgb"], job.frame.image_path.read_bytes())
+    else:
+        write_png(out / paths["rgb"], arrays.rgb)
     write_png(out / paths["depth"], depth_to_png(arrays.depth))
     write_npy(out / paths["normals"], np.ascontiguousarray(arrays.normals, dtype=np.float32))
     if arrays.label is not None:

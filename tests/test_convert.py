@@ -313,3 +313,36 @@ def test_cli_convert_params_and_flags(kitti_tree, tmp_path):
     res = runner.invoke(main, ["convert", "orfd", "--root", str(kitti_tree), "--out", str(tmp_path / "q"),
                                "--densify", "none", "--params", str(tmp_path / "none.yaml")])
     assert res.exit_code == 1 and "unknown keys ['densify']" in res.output
+
+
+def test_real_scan_whole_frame(real_data, tmp_path):
+    """A real HDL-64E scan + its calib (object benchmark, + a road Tr_cam_to_road line) in a road tree."""
+    t = tmp_path / "kitti/training"
+    for sub in ("image_2", "calib", "velodyne", "gt_image_2"):
+        (t / sub).mkdir(parents=True)
+    obj = real_data / "kitti_object/training"
+    shutil.copy(obj / "image_2/000001.png", t / "image_2/um_000000.png")
+    shutil.copy(obj / "velodyne/000001.bin", t / "velodyne/um_000000.bin")
+    road_line = (real_data / "kitti_road/training/calib/um_000000.txt").read_text().splitlines()[-1]
+    (t / "calib/um_000000.txt").write_text((obj / "calib/000001.txt").read_text().strip() + "\n" + road_line + "\n")
+    shutil.copy(real_data / "kitti_road/training/gt_image_2/um_road_000000.png", t / "gt_image_2/um_road_000000.png")
+    result = convert("kitti", tmp_path / "kitti", tmp_path / "p", make_config("kitti", {"test_fraction": 0.0}),
+                     progress=False)
+    assert result.counts == {"train": 1}
+    frame = prepared_frames(tmp_path / "p")[0]
+    depth, normals = frame.depth(), frame.normals()
+    assert depth[:110].max() == 0  # nothing above the top LiDAR row
+    assert 0.3 < (depth > 0).mean() < 0.8 and depth.max() < 90
+    assert np.median(normals[1, 340:370, 500:700]) < -0.9  # the road in front faces up
+    assert np.isfinite(normals).all()
+
+
+def test_rgb_copied_when_rgb8_else_reencoded(tmp_path):
+    tree = write_tiny_indoor(tmp_path / "i", sequences=("s",), n_per_seq=2)
+    rgba = cv2.cvtColor(cv2.imread(str(tree / "s/rgb/000001.png")), cv2.COLOR_BGR2BGRA)
+    cv2.imwrite(str(tree / "s/rgb/000001.png"), rgba)  # 4 channels: must be re-encoded as RGB
+    convert("indoor", tree, tmp_path / "p", progress=False)
+    assert (tmp_path / "p/train/rgb/s_000000.png").read_bytes() == (tree / "s/rgb/000000.png").read_bytes()
+    again = cv2.imread(str(tmp_path / "p/train/rgb/s_000001.png"), cv2.IMREAD_UNCHANGED)
+    assert again.shape == (48, 64, 3)
+    np.testing.assert_array_equal(again, rgba[..., :3])

@@ -48,7 +48,7 @@ def test_nearest_fills_hull_with_nearest_sample():
     inside = _delaunay_cover(sparse)
     np.testing.assert_array_equal(dense > 0, inside)
     sr, sc = np.nonzero(sparse)
-    for r, c in zip(*np.nonzero(inside & (sparse == 0))):
+    for r, c in zip(*np.nonzero(inside & (sparse == 0)), strict=True):
         dist2 = (sr - r) ** 2 + (sc - c) ** 2
         nearest_values = sparse[sr[dist2 == dist2.min()], sc[dist2 == dist2.min()]]
         assert dense[r, c] in nearest_values

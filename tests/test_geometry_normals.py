@@ -252,3 +252,15 @@ def test_pca_normals_on_plane():
     assert valid.sum() > 300 and (~valid).sum() > 10
     np.testing.assert_allclose(n[:, valid].T, np.tile(_up(normal), (valid.sum(), 1)), atol=1e-3)
     assert (n[:, ~valid] == np.array([0, 0, -1.0])[:, None]).all()
+
+
+def test_bit_identical_to_published_conv2d_port(real_data):
+    from psvdata.bench import sne_conv2d_reference
+
+    root = real_data / "kitti_road" / "testing"
+    depth = read_png_u16(root / "depth_u16" / "um_000000.png").astype(np.float32) / 1000.0
+    depth = depth[150:260, 300:700]  # a crop across the horizon and the LiDAR edge
+    k = _calib(root / "calib" / "um_000000.txt")["P2"].reshape(3, 4)[:, :3].copy()
+    k[0, 2] -= 300
+    k[1, 2] -= 150
+    np.testing.assert_array_equal(sne_normals(depth, k, horizon_mask=True), sne_conv2d_reference(depth, k))

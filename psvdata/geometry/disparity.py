@@ -64,7 +64,8 @@ def resize_disparity(
     (likewise rows), and the intrinsics follow the same map: ``fx' = fx sx``, ``cx' = (cx + 0.5) sx - 0.5``
     (``sx = W' / W``; likewise fy, cy with ``sy``). Disparity is horizontal, so ``d' = d sx``, stored
     back in the raw encoding ``p' = 1 + round((p - 1) sx)`` (clipped to 65535; a disparity that rounds
-    to 0 becomes ``p' = 1``, invalid); invalid values (0, 1) stay as they are. Depth from the result is unchanged: ``baseline fx' / d' = baseline fx / d``.
+    to 0 becomes ``p' = 1``, invalid); invalid values (0, 1) stay as they are. Depth from the result is
+    unchanged up to that rounding: ``baseline fx' / d' = baseline fx / d``.
 
     Args:
         disparity: (H,W) raw uint16 values.

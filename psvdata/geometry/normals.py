@@ -7,6 +7,7 @@ ahead of the camera is about ``(0, -1, 0)``), with invalid pixels set to exactly
 from __future__ import annotations
 
 import math
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import numpy as np
@@ -19,6 +20,10 @@ from psvdata.geometry._checks import check_depth2d
 # order of the published estimator's difference kernels (row-major over the 3x3 window, centre skipped).
 _NEIGHBOURS = ((0, 0), (0, 1), (0, 2), (1, 0), (1, 2), (2, 0), (2, 1), (2, 2))
 _PI32 = float(np.float32(3.141592657))  # the published constant, as float32 (== float32(pi))
+# Elements per band: below torch's intra-op grain size (32768) every op runs serially in its thread,
+# so bands run in parallel on a small thread pool without OpenMP barriers (which thrash when the
+# cores are shared) and each band's ~30 temporaries stay in the CPU cache.
+_BAND_ELEMENTS = 32768
 
 
 def _intrinsics_torch(K: Any, batch: int) -> tuple[torch.Tensor, ...]:
@@ -58,6 +63,11 @@ def sne_normals(depth: Any, K: Any, *, horizon_mask: bool = False) -> Any:
     6. ``theta = -atan((Sx cos(phi) + Sy sin(phi)) / Sz)``; ``n = (sin t cos p, sin t sin p, cos t)``.
     7. Pixels with a NaN normal become exactly ``(0, 0, -1)``; every normal with ``ny > 0`` is negated.
 
+    The result is bit-identical to a direct ``F.conv2d`` port of the published estimator
+    (:func:`psvdata.bench.sne_conv2d_reference`, tested). On CPU the image is processed in bands of rows
+    on ``torch.get_num_threads()`` threads (set it to 1 inside ``--jobs`` worker processes). Not
+    differentiable (the input is detached).
+
     Args:
         depth: Z-depth in metres, 0 = invalid: numpy (H,W) or torch (B,1,H,W).
         K: intrinsics (3,3) or projection (3,4) (numpy or torch), or torch/numpy (B,3,3) / (B,3,4)
@@ -73,21 +83,64 @@ def sne_normals(depth: Any, K: Any, *, horizon_mask: bool = False) -> Any:
         if depth.is_complex() or depth.dtype == torch.bool:
             raise ValueError(f"depth: expected a real-valued tensor, got dtype {depth.dtype}")
         z = depth.detach().to(dtype=torch.float32)
-        normals = _sne_torch(z, *_intrinsics_torch(K, z.shape[0]), horizon_mask=horizon_mask)
-        return normals.to(depth.device)
+        intrinsics = [t.to(z.device) for t in _intrinsics_torch(K, z.shape[0])]
+        return _sne_banded(z, *intrinsics, horizon_mask=horizon_mask)
     z = torch.from_numpy(np.ascontiguousarray(check_depth2d(depth))).reshape(1, 1, *np.shape(depth))
-    return _sne_torch(z, *_intrinsics_torch(K, 1), horizon_mask=horizon_mask)[0].numpy()
+    return _sne_banded(z, *_intrinsics_torch(K, 1), horizon_mask=horizon_mask)[0].numpy()
+
+
+def _sne_banded(
+    depth: torch.Tensor, fx: torch.Tensor, fy: torch.Tensor, cx: torch.Tensor, cy: torch.Tensor, *, horizon_mask: bool
+) -> torch.Tensor:
+    """:func:`_sne_torch` on CPU in bands of rows (with a 1-row halo), on ``torch.get_num_threads()`` threads.
+
+    The estimator is a 3x3 stencil, so a band computed with one extra row above and below gives exactly
+    the full-image values on its own rows (bit-identical). Other devices run in one piece.
+    """
+    b, _, h, w = depth.shape
+    if depth.device.type != "cpu":
+        return _sne_torch(depth, fx, fy, cx, cy, horizon_mask=horizon_mask)
+    band = max(1, _BAND_ELEMENTS // (w + 2) - 4)
+    out = torch.empty((b, 3, h, w), dtype=torch.float32)
+    tasks = [(i, r0) for i in range(b) for r0 in range(0, h, band)]
+
+    def run(task: tuple[int, int]) -> None:
+        i, r0 = task
+        r1 = min(h, r0 + band)
+        a, e = max(0, r0 - 1), min(h, r1 + 1)
+        one = slice(i, i + 1)
+        res = _sne_torch(depth[one, :, a:e], fx[one], fy[one], cx[one], cy[one], horizon_mask=horizon_mask, row0=a)
+        out[one, :, r0:r1] = res[:, :, r0 - a : r1 - a]
+
+    workers = min(torch.get_num_threads(), len(tasks))
+    if workers <= 1:
+        for task in tasks:
+            run(task)
+    else:
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            list(pool.map(run, tasks))
+    return out
 
 
 def _sne_torch(
-    depth: torch.Tensor, fx: torch.Tensor, fy: torch.Tensor, cx: torch.Tensor, cy: torch.Tensor, *, horizon_mask: bool
+    depth: torch.Tensor,
+    fx: torch.Tensor,
+    fy: torch.Tensor,
+    cx: torch.Tensor,
+    cy: torch.Tensor,
+    *,
+    horizon_mask: bool,
+    row0: int = 0,
 ) -> torch.Tensor:
-    """SNE on (B,1,H,W) float32 depth with (B,1,1,1) intrinsics -> (B,3,H,W) float32."""
-    b, _, h, w = depth.shape
-    v_map = torch.arange(h, dtype=torch.float32, device=depth.device).view(1, 1, h, 1)
+    """SNE on (B,1,H,W) float32 depth with (B,1,1,1) intrinsics -> (B,3,H,W) float32.
+
+    ``row0`` is the image row of the first row of ``depth`` (for bands of a larger image).
+    """
+    _, _, h, w = depth.shape
+    v_map = torch.arange(row0, row0 + h, dtype=torch.float32, device=depth.device).view(1, 1, h, 1)
     u_map = torch.arange(w, dtype=torch.float32, device=depth.device).view(1, 1, 1, w)
     Z = depth.clone()
-    Y = Z * (v_map - cy) / fx
+    Y = Z * (v_map - cy) / fy
     X = Z * (u_map - cx) / fx
     if horizon_mask:
         above = Y <= 0

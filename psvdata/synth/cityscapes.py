@@ -132,9 +132,9 @@ def _blob_mask(rng: np.random.Generator, h: int, w: int, fraction: float) -> np.
 
 
 def _hood(scene, camera_json: dict, vehicle: np.ndarray) -> None:
-    """The ego vehicle's bonnet: 1.5 m ahead of the camera, 0.42 m below it (label id 1)."""
+    """The ego vehicle's bonnet: 1.6 m ahead of the camera, 0.38 m below it (label id 1)."""
     e = camera_json["extrinsic"]
-    scene.box(vehicle + (e["x"] - 1.0, -0.95, 0.3), vehicle + (e["x"] + 1.5, 0.95, e["z"] - 0.42), mat("ego"))
+    scene.box(vehicle + (e["x"] - 1.0, -0.95, 0.3), vehicle + (e["x"] + 1.6, 0.95, e["z"] - 0.38), mat("ego"))
 
 
 def make_cityscapes_frame(cfg: CityscapesSynthConfig, split: str, city: str, seq: int):

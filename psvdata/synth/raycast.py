@@ -242,18 +242,22 @@ def _box(o: np.ndarray, d: np.ndarray, obj: Obj):
         rot = np.array([[cs, sn, 0.0], [-sn, cs, 0.0], [0.0, 0.0, 1.0]])  # world -> box frame
         o = rot @ (o - c) + c
         d = d @ rot.T
+    near, far, axis = None, None, None
     with np.errstate(divide="ignore", invalid="ignore"):
-        inv = 1.0 / d
-        t1 = (lo - o) * inv
-        t2 = (hi - o) * inv
-        tnear = np.fmin(t1, t2)  # fmin/fmax drop the NaN of 0 * inf (ray in a slab plane)
-        tfar = np.fmax(t1, t2)
-    axis = np.argmax(tnear, axis=1)
-    rows = np.arange(d.shape[0])
-    t0 = tnear[rows, axis]
-    ok = (t0 <= tfar.min(axis=1)) & (t0 > EPS)
-    t = np.where(ok, t0, np.inf)
+        for k in range(3):  # slab test one axis at a time (1-D arrays are faster than axis reductions)
+            inv = 1.0 / d[:, k]
+            t1 = (lo[k] - o[k]) * inv
+            t2 = (hi[k] - o[k]) * inv
+            tn, tf = np.fmin(t1, t2), np.fmax(t1, t2)  # fmin/fmax drop the NaN of 0 * inf
+            if near is None:
+                near, far, axis = tn, tf, np.zeros(tn.shape, np.int8)
+            else:
+                axis = np.where(tn > near, np.int8(k), axis)
+                near, far = np.fmax(near, tn), np.fmin(far, tf)
+    ok = (near <= far) & (near > EPS)
+    t = np.where(ok, near, np.inf)
     normal = np.zeros_like(d)
+    rows = np.arange(d.shape[0])
     normal[rows, axis] = -np.sign(d[rows, axis])
     if yaw:
         normal = normal @ rot

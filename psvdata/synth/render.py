@@ -64,14 +64,15 @@ def render_view(scene: Scene, cam: Pinhole, rng: np.random.Generator, *, shadows
     hits = scene.cast(origin, dirs, t_max=max_depth_m)
     h, w = cam.height, cam.width
     sun = scene.meta["sun"]
+    idx = np.flatnonzero(hits.hit)
+    points = origin + hits.t[idx, None] * dirs[idx]
     lit = None
     if shadows:
-        idx = np.flatnonzero(hits.hit)
         lit = np.ones(hits.t.size)
-        lit[idx] = shadow_mask(scene, origin + hits.t[idx, None] * dirs[idx], sun)
+        lit[idx] = shadow_mask(scene, points, sun)
     tex_seed = int(rng.integers(0, 2**31 - 1))
     rgb = shade(scene, hits, origin, dirs, w, h, rng, sun=sun, haze_m=haze_m, clouds=scene.meta.get("clouds", 0.4),
-                seed=tex_seed, lit=lit, noise=noise)
+                seed=tex_seed, lit=lit, noise=noise, points=points)
     depth = np.where(hits.hit, hits.t, 0.0).astype(np.float32).reshape(h, w)
     normals = cam.to_camera(hits.normal).astype(np.float32).T.reshape(3, h, w)
     return View(rgb, depth, normals, hits.material.reshape(h, w), hits)

@@ -9,6 +9,7 @@ towards the horizon colour, and mild sensor noise.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -60,22 +61,32 @@ def mat(name: str) -> int:
     return MATERIAL_ID[name]
 
 
-def _hash(ix: np.ndarray, iy: np.ndarray, seed: int) -> np.ndarray:
-    h = (ix * 374761393 + iy * 668265263 + seed * 2147483647) & 0xFFFFFFFF
-    h = ((h ^ (h >> 13)) * 1274126177) & 0xFFFFFFFF
-    return ((h ^ (h >> 16)) & 0xFFFFFF) / float(0xFFFFFF)
+@functools.cache
+def _lattice() -> np.ndarray:
+    """(256 * 256,) float32 fixed random lattice values in [0, 1] (built on first use)."""
+    return np.random.default_rng(20231).random(256 * 256).astype(np.float32)
 
 
 def value_noise(xy: np.ndarray, scale: float, seed: int = 0) -> np.ndarray:
-    """Smooth value noise in [0, 1] at points ``xy`` (M, 2) with a lattice of ``scale`` metres."""
-    p = xy / scale
+    """Smooth value noise in [0, 1] at points ``xy`` (M, 2) with a lattice of ``scale`` metres.
+
+    Lattice values come from a fixed 256 x 256 table (periodic, 256 cells), shifted by ``seed``.
+    """
+    table = _lattice()
+    p = (xy / scale).astype(np.float32)
     i = np.floor(p)
     f = p - i
     f = f * f * (3 - 2 * f)
-    ix, iy = i[:, 0].astype(np.int64), i[:, 1].astype(np.int64)
-    a, b = _hash(ix, iy, seed), _hash(ix + 1, iy, seed)
-    c, d = _hash(ix, iy + 1, seed), _hash(ix + 1, iy + 1, seed)
-    return (a + (b - a) * f[:, 0]) * (1 - f[:, 1]) + (c + (d - c) * f[:, 0]) * f[:, 1]
+    ix = (i[:, 0].astype(np.int64) + seed * 7919) & 255
+    iy = (i[:, 1].astype(np.int64) + seed * 104729) & 255
+    k = iy * 256 + ix
+    k1 = iy * 256 + ((ix + 1) & 255)
+    k2 = ((iy + 1) & 255) * 256
+    a, b = table.take(k), table.take(k1)
+    c, d = table.take(k2 + ix), table.take(k2 + ((ix + 1) & 255))
+    fx, fy = f[:, 0], f[:, 1]
+    top = a + (b - a) * fx
+    return top + (c + (d - c) * fx - top) * fy
 
 
 def fbm(xy: np.ndarray, scale: float, octaves: int = 3, seed: int = 0) -> np.ndarray:
@@ -110,7 +121,8 @@ def lane_mark_mask(points: np.ndarray, marks: list[tuple[float, float, bool]]) -
 
 def albedo(scene: Scene, hits: Hits, idx: np.ndarray, points: np.ndarray, seed: int) -> np.ndarray:
     """(M, 3) albedo of the hits ``idx`` at world ``points`` (M, 3)."""
-    out = np.zeros((idx.size, 3))
+    out = np.zeros((idx.size, 3), np.float32)
+    points = points.astype(np.float32)
     materials = hits.material[idx]
     normals = hits.normal[idx]
     tints = np.array([o.tint for o in scene.objects]) if scene.objects else np.ones((1, 3))
@@ -123,7 +135,7 @@ def albedo(scene: Scene, hits: Hits, idx: np.ndarray, points: np.ndarray, seed: 
         uv = surface_uv(p, n)
         tex = mt.texture
         if tex == "asphalt":
-            g = 0.80 + 0.35 * fbm(uv, 0.6, 3, seed) + 0.15 * value_noise(uv, 0.05, seed + 3)
+            g = 0.80 + 0.35 * fbm(uv, 0.6, 2, seed) + 0.15 * value_noise(uv, 0.05, seed + 3)
             col = base * g[:, None]
             patch = value_noise(uv, 7.0, seed + 5) > 0.72
             col[patch] *= 0.82
@@ -201,33 +213,39 @@ def sky_colour(dirs: np.ndarray, seed: int, clouds: float = 0.5) -> np.ndarray:
 
 def shade(scene: Scene, hits: Hits, origin: np.ndarray, dirs: np.ndarray, width: int, height: int,
           rng: np.random.Generator, *, sun: np.ndarray, haze_m: float = 350.0, clouds: float = 0.5,
-          seed: int = 0, lit: np.ndarray | None = None, noise: float = 0.012) -> np.ndarray:
+          seed: int = 0, lit: np.ndarray | None = None, noise: float = 0.012,
+          points: np.ndarray | None = None) -> np.ndarray:
     """Render ``hits`` of camera rays ``dirs`` (H*W, 3) into an (H, W, 3) uint8 RGB image.
 
     Args:
         sun: (3,) unit world direction towards the sun.
         lit: optional (H*W,) float in [0, 1], 0 where the hit is in shadow.
+        points: optional (M, 3) world hit points of the M hit pixels (computed when None).
     """
     n_px = dirs.shape[0]
-    rgb = np.empty((n_px, 3))
+    rgb = np.empty((n_px, 3), np.float32)
     hit = hits.hit
     idx = np.flatnonzero(hit)
     sky = np.flatnonzero(~hit)
     rgb[sky] = sky_colour(dirs[sky], seed, clouds)
     if idx.size:
-        points = origin + hits.t[idx, None] * dirs[idx]
-        alb = albedo(scene, hits, idx, points, seed)
-        n = hits.normal[idx]
-        diffuse = np.clip(n @ sun, 0.0, None)
+        if points is None:
+            points = origin + hits.t[idx, None] * dirs[idx]
+        alb = albedo(scene, hits, idx, points, seed).astype(np.float32)
+        n = hits.normal[idx].astype(np.float32)
+        light = np.clip(n @ sun.astype(np.float32), 0.0, None)
         if lit is not None:
-            diffuse = diffuse * lit[idx]
-        ambient = 0.42 + 0.16 * n[:, 2]
-        col = alb * (ambient + 0.75 * diffuse)[:, None] * np.array([1.0, 0.98, 0.94])
-        dist = hits.t[idx] * np.linalg.norm(dirs[idx], axis=1)
-        fog = (1.0 - np.exp(-dist / haze_m))[:, None]
-        rgb[idx] = col * (1 - fog) + np.array([0.78, 0.83, 0.88]) * fog
+            light *= lit[idx].astype(np.float32)
+        light = 0.75 * light + 0.42 + 0.16 * n[:, 2]
+        alb *= light[:, None]
+        alb *= np.array([1.0, 0.98, 0.94], np.float32)
+        dist = np.linalg.norm((points - origin).astype(np.float32), axis=1)
+        fog = 1.0 - np.exp(dist * np.float32(-1.0 / haze_m))
+        alb += fog[:, None] * (np.array([0.78, 0.83, 0.88], np.float32) - alb)
+        rgb[idx] = alb
     rgb += noise * rng.standard_normal(rgb.shape, dtype=np.float32)
-    code = (np.clip(rgb, 0.0, 1.0) * 1023.0 + 0.5).astype(np.int16)
+    np.clip(rgb, 0.0, 1.0, out=rgb)
+    code = (rgb * 1023.0 + 0.5).astype(np.int16)
     return _GAMMA_LUT[code].reshape(height, width, 3)
 
 

@@ -51,7 +51,7 @@ class PSVConfig:
 
     Paper profile: ``vertices`` 30 (KITTI) / 50 (Cityscapes), ``net1_base`` 16, ``net2_base`` 16,
     ``gcn_hidden`` 192, ``gcn_blocks`` 6, ``lr1`` 1e-3, ``lr2`` 1e-4, ``freeze_net1_after`` 3 (of 15
-    epochs), ``lambda_ssim`` 0.8, ``lambda_mse`` 0.2.
+    epochs), ``decoder_lr`` None, ``lambda_ssim`` 0.8, ``lambda_mse`` 0.2.
 
     Attributes:
         vertices: polyline vertices T.
@@ -60,6 +60,11 @@ class PSVConfig:
         net2_base: IFE width (16 = Pixel2Mesh); gcn_hidden, gcn_blocks: GCN width and residual blocks.
         net2_input: E2 input ``normals``, ``rgb`` or ``both``.
         lr1, lr2: Adam learning rates of Net-I and Net-II.
+        decoder_lr: Adam learning rate of D1 (None = ``lr1``); D1 has 9 weights and must learn two
+            colours quickly in the short demo schedule.
+        edge_weight: weight of the edge-length regulariser of the polyline (Pixel2Mesh's edge loss:
+            mean squared edge length over that of the evenly spaced initial polyline), which keeps
+            the vertices spread along the boundary (moving them along it does not change L2).
         freeze_net1_after: epochs after which Net-I is frozen.
         gumbel_start, gumbel_end: Gumbel-Softmax temperature schedule.
         sigma, mc_samples, kl_weight: Net-I likelihood std, Monte-Carlo samples K, KL weight.
@@ -78,7 +83,9 @@ class PSVConfig:
     gcn_blocks: int = 2
     net2_input: Net2Input = "normals"
     lr1: float = 3e-3
+    decoder_lr: float | None = 0.03
     lr2: float = 1e-3
+    edge_weight: float = 0.02
     freeze_net1_after: int = 2
     gumbel_start: float = 1.0
     gumbel_end: float = 0.5
@@ -162,7 +169,7 @@ class PSVMethod(Method):
         self.gumbel_temperature = float(c.gumbel_start * (c.gumbel_end / c.gumbel_start) ** t)
 
     def forward(self, batch: dict[str, torch.Tensor], epoch: int) -> dict[str, torch.Tensor]:
-        """Losses: ``net1`` (Net-I's, 0 once frozen), ``net2`` (L2 of the final polyline), ``loss`` = sum."""
+        """Losses: ``net1`` (Net-I's, 0 once frozen), ``net2`` (L2 of the final polyline + edge term), ``loss``."""
         c = self.config
         x = batch["normals"].float()
         label = batch["label"].long()
@@ -186,13 +193,23 @@ class PSVMethod(Method):
         target = torch.where(valid, label, pseudo).float()
         polyline = self.net2(self.net2_image(batch))[-1]
         loss2 = l2_loss(target, self.render(polyline), c.lambda_ssim, c.lambda_mse).mean()
+        out["l2"] = loss2.detach()
+        if c.edge_weight > 0:
+            edges = (polyline[:, 1:] - polyline[:, :-1]).pow(2).sum(-1).mean(1)
+            init = self.net2.init
+            reg = (edges / (init[1:] - init[:-1]).pow(2).sum(-1).mean()).mean()
+            out["edge"] = reg.detach()
+            loss2 = loss2 + c.edge_weight * reg
         out.update({"loss": loss1 + loss2, "net1": loss1.detach(), "net2": loss2.detach()})
         return out
 
     def make_optimizers(self) -> list[torch.optim.Optimizer]:
         """Adam for Net-I (``lr1``) and Net-II (``lr2``)."""
-        return [torch.optim.Adam(self.net1.parameters(), lr=self.config.lr1),
-                torch.optim.Adam(self.net2.parameters(), lr=self.config.lr2)]
+        c = self.config
+        groups = [{"params": list(self.net1.encoder.parameters())},
+                  {"params": list(self.net1.decoder.parameters()),
+                   "lr": c.lr1 if c.decoder_lr is None else c.decoder_lr}]
+        return [torch.optim.Adam(groups, lr=c.lr1), torch.optim.Adam(self.net2.parameters(), lr=c.lr2)]
 
     @torch.no_grad()
     def predict(self, batch: dict[str, torch.Tensor], head: str | None = None) -> dict[str, Any]:

@@ -17,6 +17,9 @@ class NetI(nn.Module):
     categorical VAE collapses to one class everywhere (the decoder never sees the second class and
     the KL to a prior below 0.5 almost everywhere favours "not navigable").
 
+    D1 starts at zero (a random init puts its two colours far from any unit normal, and the
+    reconstruction term then dominates for hundreds of steps).
+
     Args:
         prior: (H, W) navigable prior pi in (0, 1) at the input size.
         base, levels: U-Net width and depth.
@@ -27,6 +30,8 @@ class NetI(nn.Module):
         super().__init__()
         self.encoder = UNet(3, 2, base, levels)
         self.decoder = nn.Conv2d(2, 3, decoder_kernel, padding=decoder_kernel // 2)
+        nn.init.zeros_(self.decoder.weight)  # R1 starts at 0, not at a random colour far from any normal
+        nn.init.zeros_(self.decoder.bias)
         prior = prior.float().clamp(1e-4, 1 - 1e-4)
         self.register_buffer("prior_logits", torch.stack([torch.log1p(-prior), torch.log(prior)])[None])
 

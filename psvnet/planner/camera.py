@@ -64,7 +64,8 @@ class GroundCamera:
         """KITTI road camera: image = ``P2 · R0_rect · inv(Tr_cam_to_road)`` · road point.
 
         KITTI's road frame has the camera axes' orientation (y down, road plane ``y = 0``); the ground
-        frame G is re-centred below the camera centre and turned to the camera's horizontal heading.
+        frame G is re-centred below image_2's optical centre and turned to the horizontal heading of its
+        principal axis.
 
         Args:
             P2: (3, 4) projection of rectified camera coordinates into image_2.
@@ -79,8 +80,10 @@ class GroundCamera:
         R0 = np.eye(4)
         if R0_rect is not None:
             R0[:3, :3] = np.asarray(R0_rect, np.float64).reshape(3, 3)
-        centre = T[:3, 3]  # camera centre in road coordinates
-        axis = T[:3, 2]  # optical axis in road coordinates
+        centre_rect = -np.linalg.solve(P2[:, :3], P2[:, 3])  # image_2's optical centre, rectified coordinates
+        to_road = T @ np.linalg.inv(R0)  # rectified coordinates -> road
+        centre = (to_road @ np.append(centre_rect, 1.0))[:3]
+        axis = to_road[:3, :3] @ P2[2, :3]  # principal axis (third row of P2's left 3x3)
         forward = np.array([axis[0], 0.0, axis[2]])
         forward /= np.linalg.norm(forward)
         right = np.array([forward[2], 0.0, -forward[0]])

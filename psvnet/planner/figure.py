@@ -43,14 +43,14 @@ def draw_overlay(image: np.ndarray, planner: Planner, result: PlanResult, goal: 
     h, w = out.shape[:2]
     thick = max(1, round(w / 600))
     scale = 8  # sub-pixel drawing precision (cv2 shift bits = 3)
+    if goal is not None:  # under the arcs, wider than them, so a chosen arc along it stays visible
+        _goal_arrow(out, planner, goal, 4 * thick)
     for i in np.argsort(result.feasible_mask, kind="stable"):
         if result.index is not None and i == result.index:
             continue
         _polyline(out, planner, i, GREEN if result.feasible_mask[i] else DARK_GREEN, thick, scale)
     if result.index is not None:
         _polyline(out, planner, result.index, RED, 2 * thick, scale)
-    if goal is not None:
-        _goal_arrow(out, planner, goal, 2 * thick)
     label = (f"k = {result.chosen_curvature:+.3f} 1/m  cost {result.cost[result.index]:.3f}"
              if result.index is not None else "no feasible primitive")
     (tw, th), base = cv2.getTextSize(label, cv2.FONT_HERSHEY_SIMPLEX, 0.4 * thick, thick)

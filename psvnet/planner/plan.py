@@ -11,13 +11,14 @@ Both target costs lie in [0, 1]: progress along the goal direction, or the remai
 goal point, of the arc's end point ``end_i`` (L = arc length).
 
 Feasibility decisions: the ground just ahead of the vehicle projects below the image (KITTI: the
-first ~6 m; the bottom ``bottom_margin`` of the image rows counts as below it too), so each arc's samples before it first enters the image are checked against the memory of
-earlier frames where it knows the ground (``memory``, see :meth:`Planner.carry`) and otherwise not
-evaluated; from the first sample inside the image on every sample must stay inside the image (an arc leaving through
-the sides or the top enters unobserved space: infeasible), lie on a navigable pixel, and have at least
-``min_clearance_m`` of ground clearance (``psvnet.planner.sedf``: set it to half the vehicle width plus a
-margin). An arc that never enters the image is infeasible. Ties in cost go to the
-smaller |curvature|. When no arc is feasible the result says so (``feasible = False``); nothing is raised.
+first ~6 m; the bottom ``bottom_margin`` of the image rows counts as below it too), so each arc's
+samples before it first enters the image are checked against the memory of earlier frames where it
+knows the ground (``memory``, see :meth:`Planner.carry`) and are otherwise not evaluated. From the first
+sample inside the image on, every sample must stay inside the image (an arc leaving through the sides
+or the top enters unobserved space: infeasible), lie on a navigable pixel, and have at least
+``min_clearance_m`` of ground clearance (``psvnet.planner.sedf``; set it to half the vehicle width plus
+a margin). An arc that never enters the image is infeasible. Ties in cost go to the smaller
+|curvature|. When no arc is feasible the result says so (``feasible = False``); nothing is raised.
 """
 
 from __future__ import annotations
@@ -62,13 +63,8 @@ class Goal:
             return cls(point=(values[0], values[1]))
         raise ValueError(f"goal {text!r}: expected 1 (heading) or 2 (x,z) numbers, found {len(values)}")
 
-    def direction_deg(self) -> float:
-        """Heading of the goal in degrees (for the point: the bearing from the vehicle)."""
-        if self.heading_deg is not None:
-            return float(self.heading_deg)
-        return float(np.degrees(np.arctan2(self.point[0], self.point[1])))
-
     def to_dict(self) -> dict[str, Any]:
+        """JSON-ready goal."""
         return {"heading_deg": self.heading_deg, "point": None if self.point is None else list(self.point)}
 
 

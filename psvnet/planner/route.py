@@ -220,6 +220,19 @@ def footprint(config: RouteConfig) -> np.ndarray:
     return np.stack(np.meshgrid(x, z), -1).reshape(-1, 2)
 
 
+def sweep(world: World, pose: np.ndarray, curvature: float, distance_m: float, body: np.ndarray,
+          every_m: float) -> tuple[bool, float]:
+    """Check the footprint ``body`` (P, 2) along a drive of ``distance_m`` on an arc from ``pose``, every
+    ``every_m`` metres (both ends included).
+
+    Returns:
+        (collision: some footprint point is on a non-navigable cell, smallest footprint clearance in metres).
+    """
+    steps = np.linspace(0.0, distance_m, max(2, int(np.ceil(distance_m / every_m)) + 1))
+    points = np.stack([to_world(advance(pose, curvature, d), body) for d in steps])
+    return bool((world.lookup(points) != 1).any()), float(world.clearance(points).min())
+
+
 @dataclass(frozen=True)
 class RouteResult:
     """Outcome of a receding-horizon run.
@@ -301,9 +314,7 @@ def run_route(planner: Planner, config: RouteConfig, *, keep_frames: bool = Fals
         k = float(result.chosen_curvature)
         row.update(cost=float(result.cost[result.index]), collision_cost=float(result.collision_cost[result.index]),
                    target_cost=float(result.target_cost[result.index]))
-        checks = np.linspace(0.0, config.step_m, max(2, int(np.ceil(config.step_m / config.check_every_m)) + 1))
-        step_clear = min(float(world.clearance(to_world(advance(pose, k, d), body)).min()) for d in checks)
-        hit = any(bool((world.lookup(to_world(advance(pose, k, d), body)) != 1).any()) for d in checks)
+        hit, step_clear = sweep(world, pose, k, config.step_m, body, config.check_every_m)
         row.update(clearance_m=step_clear, collision=hit)
         rows.append(row)
         collisions += int(hit)

@@ -1,0 +1,337 @@
+"""``psvdata bench``: time the geometry hot paths on this machine, against naive baselines.
+
+Measured (median of ``repeats`` runs each):
+
+- ``sne_1242x375`` / ``sne_1280x720``: :func:`psvdata.geometry.sne_normals` on a KITTI ``depth_u16`` frame
+  and an ORFD ``dense_depth`` frame (synthetic road scenes of those sizes without the real files).
+  Baseline: a direct port of the published estimator (``F.conv2d`` for every difference), which gives
+  bit-identical normals.
+- ``projection``: :func:`psvdata.geometry.lidar_to_depth` of a real HDL-64E scan (a synthetic 120k-point
+  scan without the real files). Baseline: a per-point loop, timed on a subset and scaled to the scan.
+- ``densify_linear`` / ``densify_nearest``: :func:`psvdata.geometry.densify_depth` of that sparse map.
+  Baseline for linear: ``scipy.interpolate.LinearNDInterpolator`` evaluated on the whole image.
+- ``kitti_frame``: the compute path of one KITTI frame conversion: project + densify (linear) + SNE.
+"""
+
+from __future__ import annotations
+
+import os
+import statistics
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from psvdata.errors import DataError
+
+DEFAULT_REAL_ROOT = Path(__file__).resolve().parents[2] / "shared" / "data" / "real"
+SYNTHETIC_POINTS = 120_000
+TARGETS_MS = {"sne_1242x375": 50.0, "projection": 10.0, "kitti_frame": 500.0}
+
+
+@dataclass(frozen=True)
+class BenchConfig:
+    """Benchmark settings.
+
+    Attributes:
+        repeats: timed runs per measurement (the median is reported); baselines run at most 3 times.
+        threads: torch threads; 0 = all cores of this machine.
+        real_root: folder of the real sample files (``None``: the project's ``../shared/data/real``);
+            missing files are replaced by synthetic inputs of the same size.
+        baselines: also time the naive baselines (slow: seconds).
+    """
+
+    repeats: int = 5
+    threads: int = 0
+    real_root: str | None = None
+    baselines: bool = True
+
+    def __post_init__(self) -> None:
+        if self.repeats < 1:
+            raise ValueError(f"bench.repeats: expected an integer >= 1, got {self.repeats}")
+        if self.threads < 0:
+            raise ValueError(f"bench.threads: expected 0 (all cores) or a positive integer, got {self.threads}")
+
+
+@dataclass(frozen=True)
+class Timing:
+    """One benchmark row: medians in milliseconds."""
+
+    name: str
+    size: str
+    source: str
+    median_ms: float
+    target_ms: float | None
+    baseline: str | None
+    baseline_ms: float | None
+
+    @property
+    def speedup(self) -> float | None:
+        return self.baseline_ms / self.median_ms if self.baseline_ms else None
+
+    def to_dict(self) -> dict[str, Any]:
+        out = dict(self.__dict__)
+        out["speedup"] = self.speedup
+        out["meets_target"] = None if self.target_ms is None else self.median_ms <= self.target_ms
+        return out
+
+
+def median_ms(fn: Callable[[], Any], repeats: int) -> float:
+    """Median wall time of ``repeats`` calls of ``fn`` (after one warm-up call), in milliseconds."""
+    fn()
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return 1000.0 * statistics.median(times)
+
+
+def sne_conv2d_reference(depth: np.ndarray, K: np.ndarray, *, horizon_mask: bool = True) -> np.ndarray:
+    """Direct port of the published SNE estimator (every difference an ``F.conv2d``); the baseline.
+
+    Args:
+        depth: (H,W) metres, 0 = invalid. K: (3,3) or (3,4); only fx, fy, cx, cy are used.
+
+    Returns:
+        (3,H,W) float32 normals.
+    """
+    import torch
+    import torch.nn.functional as F
+
+    z = torch.from_numpy(np.array(depth, dtype=np.float32)).view(1, 1, *depth.shape)
+    k = np.asarray(K, dtype=np.float32)
+    fx, fy, cx, cy = (float(v) for v in (k[0, 0], k[1, 1], k[0, 2], k[1, 2]))
+    h, w = depth.shape
+    v_map = torch.arange(h, dtype=torch.float32).view(1, 1, h, 1).expand(1, 1, h, w)
+    u_map = torch.arange(w, dtype=torch.float32).view(1, 1, 1, w).expand(1, 1, h, w)
+    Y = z * (v_map - cy) / fx
+    X = z * (u_map - cx) / fx
+    if horizon_mask:
+        z[Y <= 0] = 0
+        Y[Y <= 0] = 0
+    z[torch.isnan(z)] = 0
+    inv = torch.ones(1, 1, h, w) / z
+
+    def conv(image: torch.Tensor, taps: list[float]) -> torch.Tensor:
+        return F.conv2d(image, torch.tensor(taps, dtype=torch.float32).view(1, 1, 3, 3), padding=1)
+
+    nx = conv(inv, [0, 0, 0, -1, 0, 1, 0, 0, 0]) * fx
+    ny = conv(inv, [0, -1, 0, 0, 0, 0, 0, 1, 0]) * fy
+    phi = torch.atan(ny / nx) + torch.ones(1, 1, h, w) * 3.141592657
+    sums = [torch.zeros(1, 1, h, w) for _ in range(3)]
+    for q in (0, 1, 2, 3, 5, 6, 7, 8):
+        taps = [0.0] * 9
+        taps[4], taps[q] = 1.0, -1.0
+        dx, dy, dz = conv(X, taps), conv(Y, taps), conv(z, taps)
+        nz = (nx * dx + ny * dy) / dz
+        norm = torch.sqrt(nx * nx + ny * ny + nz * nz)
+        for total, comp in zip(sums, (nx, ny, nz), strict=True):
+            unit = comp / norm
+            unit[torch.isnan(unit)] = 0
+            total += unit
+    theta = -torch.atan((sums[0] * torch.cos(phi) + sums[1] * torch.sin(phi)) / sums[2])
+    n = [torch.sin(theta) * torch.cos(phi), torch.sin(theta) * torch.sin(phi), torch.cos(theta)]
+    bad = torch.isnan(n[2])
+    n[0][bad], n[1][bad], n[2][bad] = 0, 0, -1
+    sign = torch.where(n[1] > 0, -1.0, 1.0)
+    return torch.cat([c * sign for c in n], dim=1)[0].numpy()
+
+
+def _loop_projection(points: np.ndarray, matrix: np.ndarray, height: int, width: int) -> np.ndarray:
+    """Per-point loop projection (the unvectorised baseline)."""
+    depth = np.zeros((height, width), np.float32)
+    for p in points:
+        x = matrix @ np.array([p[0], p[1], p[2], 1.0])
+        if x[2] <= 0:
+            continue
+        col, row = int(np.floor(x[0] / x[2] + 0.5)), int(np.floor(x[1] / x[2] + 0.5))
+        if 0 <= col < width and 0 <= row < height and (depth[row, col] == 0 or x[2] < depth[row, col]):
+            depth[row, col] = x[2]
+    return depth
+
+
+def _parse_calib(path: Path) -> dict[str, np.ndarray]:
+    out = {}
+    for line in path.read_text().splitlines():
+        if ":" in line:
+            key, values = line.split(":", 1)
+            try:
+                out[key.strip()] = np.array(values.split(), dtype=np.float64)
+            except ValueError as exc:
+                raise DataError(path, "'KEY: floats' calibration lines", f"{line!r}") from exc
+    return out
+
+
+def _synthetic_road_depth(height: int, width: int, K: np.ndarray) -> np.ndarray:
+    """A flat road 1.65 m below the camera with a wall 30 m ahead and nothing above the horizon."""
+    v = np.arange(height, dtype=np.float64)[:, None]
+    with np.errstate(divide="ignore"):
+        road = np.where(v > K[1, 2], 1.65 * K[1, 1] / (v - K[1, 2]), 0.0)
+    depth = np.minimum(np.where(road > 0, road, np.inf), 30.0)
+    depth = np.broadcast_to(depth, (height, width)).copy()
+    depth[: int(K[1, 2]) - 40] = 0
+    return depth.astype(np.float32)
+
+
+def _kitti_calib() -> dict[str, np.ndarray]:
+    """A typical KITTI calibration (for the synthetic scan)."""
+    return {
+        "P2": np.array([[721.5, 0, 609.6, 44.9], [0, 721.5, 172.9, 0.2], [0, 0, 1, 0.003]]),
+        "R0_rect": np.eye(3),
+        "Tr_velo_to_cam": np.array([[0.0, -1, 0, 0], [0, 0, -1, -0.08], [1, 0, 0, -0.27]]),
+    }
+
+
+def _synthetic_scan(n: int, seed: int = 0) -> np.ndarray:
+    """(n,4) float32 scan: 64 rings on a ground plane 1.73 m below the sensor, walls at 40 m."""
+    rng = np.random.default_rng(seed)
+    elevation = np.deg2rad(rng.choice(np.linspace(-24.8, 2.0, 64), n))
+    azimuth = rng.uniform(-np.pi, np.pi, n)
+    ground = np.where(elevation < 0, 1.73 / np.tan(-np.minimum(elevation, -1e-3)), np.inf)
+    rng_xy = np.minimum(ground, 40.0)
+    pts = np.stack([rng_xy * np.cos(azimuth), rng_xy * np.sin(azimuth), rng_xy * np.tan(elevation),
+                    rng.uniform(0, 1, n)], axis=1)
+    return pts.astype(np.float32)
+
+
+def _inputs(real: Path) -> dict[str, Any]:
+    """Real inputs where present, synthetic ones of the same sizes otherwise."""
+    from psvdata.io import read_png_u16
+
+    out: dict[str, Any] = {}
+    kitti = real / "kitti_road" / "testing"
+    if (kitti / "depth_u16" / "um_000000.png").is_file() and (kitti / "calib" / "um_000000.txt").is_file():
+        out["kitti_depth"] = read_png_u16(kitti / "depth_u16" / "um_000000.png").astype(np.float32) / 1000.0
+        out["kitti_K"] = _parse_calib(kitti / "calib" / "um_000000.txt")["P2"].reshape(3, 4)[:, :3]
+        out["kitti_src"] = "real depth_u16 um_000000"
+    else:
+        out["kitti_K"] = _kitti_calib()["P2"][:, :3]
+        out["kitti_depth"] = _synthetic_road_depth(375, 1242, out["kitti_K"])
+        out["kitti_src"] = "synthetic road"
+    orfd = real / "orfd" / "testing" / "y0613_1242"
+    calibs = sorted((orfd / "calib").glob("*.txt")) if orfd.is_dir() else []
+    if calibs and (orfd / "dense_depth" / f"{calibs[0].stem}.png").is_file():
+        out["orfd_depth"] = read_png_u16(orfd / "dense_depth" / f"{calibs[0].stem}.png").astype(np.float32) / 256.0
+        out["orfd_K"] = _parse_calib(calibs[0])["cam_K"].reshape(3, 3)
+        out["orfd_src"] = f"real ORFD dense_depth {calibs[0].stem}"
+    else:
+        out["orfd_K"] = np.array([[1487.8, 0, 625.0], [0, 1471.1, 376.5], [0, 0, 1]])
+        out["orfd_depth"] = _synthetic_road_depth(720, 1280, out["orfd_K"])
+        out["orfd_src"] = "synthetic road"
+    scan = real / "kitti_object" / "training"
+    if (scan / "velodyne" / "000001.bin").is_file() and (scan / "calib" / "000001.txt").is_file():
+        calib = _parse_calib(scan / "calib" / "000001.txt")
+        out["points"] = np.fromfile(scan / "velodyne" / "000001.bin", dtype="<f4").reshape(-1, 4)
+        out["scan_src"] = "real HDL-64E scan kitti_object 000001"
+    else:
+        calib = _kitti_calib()
+        out["points"] = _synthetic_scan(SYNTHETIC_POINTS)
+        out["scan_src"] = f"synthetic {SYNTHETIC_POINTS} points"
+    out["calib"] = (calib["P2"].reshape(3, 4), calib["R0_rect"].reshape(3, 3), calib["Tr_velo_to_cam"].reshape(3, 4))
+    return out
+
+
+def run_bench(config: BenchConfig, *, progress: bool = False) -> list[Timing]:
+    """Run every measurement and return the rows (medians in ms).
+
+    Args:
+        config: repeats, threads, real-data root, baselines on/off.
+        progress: show a tqdm bar over the measurements.
+    """
+    import torch
+
+    previous_threads = torch.get_num_threads()
+    torch.set_num_threads(_threads(config))
+    try:
+        return _run(config, progress)
+    finally:
+        torch.set_num_threads(previous_threads)
+
+
+def _threads(config: BenchConfig) -> int:
+    return config.threads or os.cpu_count() or 1
+
+
+def _run(config: BenchConfig, progress: bool) -> list[Timing]:
+    from tqdm import tqdm
+
+    from psvdata.geometry import densify_depth, lidar_to_depth, sne_normals, velo_to_image_matrix
+
+    data = _inputs(Path(config.real_root) if config.real_root else DEFAULT_REAL_ROOT)
+    n = config.repeats
+    nb = min(n, 3)
+    points, (p2, r0, tr) = data["points"], data["calib"]
+    h, w = 375, 1242
+    sparse = lidar_to_depth(points, p2, r0, tr, h, w)
+
+    def griddata_linear() -> np.ndarray:
+        from scipy.interpolate import LinearNDInterpolator
+
+        rows, cols = np.nonzero(sparse)
+        interp = LinearNDInterpolator(np.stack([cols, rows], 1).astype(float), sparse[rows, cols], fill_value=0)
+        v, u = np.mgrid[:h, :w]
+        return interp(np.stack([u.ravel(), v.ravel()], 1).astype(float)).reshape(h, w)
+
+    subset = points[:: max(1, len(points) // 10_000)]
+    matrix = velo_to_image_matrix(p2, r0, tr)
+
+    def kitti_frame() -> np.ndarray:
+        depth = densify_depth(lidar_to_depth(points, p2, r0, tr, h, w), "linear")
+        return sne_normals(depth, p2[:, :3], horizon_mask=True)
+
+    kd, kk, od, ok = data["kitti_depth"], data["kitti_K"], data["orfd_depth"], data["orfd_K"]
+    jobs: list[tuple[str, str, str, Callable[[], Any], str | None, Callable[[], float] | None]] = [
+        ("sne_1242x375", f"{kd.shape[1]}x{kd.shape[0]}", data["kitti_src"],
+         lambda: sne_normals(kd, kk, horizon_mask=True), "published conv2d SNE",
+         lambda: median_ms(lambda: sne_conv2d_reference(kd, kk), nb)),
+        ("sne_1280x720", f"{od.shape[1]}x{od.shape[0]}", data["orfd_src"],
+         lambda: sne_normals(od, ok), "published conv2d SNE",
+         lambda: median_ms(lambda: sne_conv2d_reference(od, ok, horizon_mask=False), nb)),
+        ("projection", f"{len(points)} points", data["scan_src"],
+         lambda: lidar_to_depth(points, p2, r0, tr, h, w), "per-point loop (scaled)",
+         lambda: median_ms(lambda: _loop_projection(subset, matrix, h, w), 1) * len(points) / len(subset)),
+        ("densify_linear", f"{w}x{h}, {int((sparse > 0).sum())} samples", data["scan_src"],
+         lambda: densify_depth(sparse, "linear"), "scipy LinearNDInterpolator", lambda: median_ms(griddata_linear, 1)),
+        ("densify_nearest", f"{w}x{h}", data["scan_src"], lambda: densify_depth(sparse, "nearest"), None, None),
+        ("kitti_frame", f"{w}x{h}", data["scan_src"] + ": project + linear + SNE", kitti_frame, None, None),
+    ]
+    rows: list[Timing] = []
+    for name, size, source, fn, base_name, base_fn in tqdm(jobs, desc="bench", unit="test", disable=not progress):
+        ours = median_ms(fn, n)
+        base = base_fn() if (config.baselines and base_fn is not None) else None
+        rows.append(Timing(name, size, source, ours, TARGETS_MS.get(name), base_name if base else None, base))
+    return rows
+
+
+def machine_info(config: BenchConfig) -> dict[str, Any]:
+    """Where the numbers come from: cores, torch threads, load average, library versions."""
+    import torch
+
+    return {
+        "cpu_count": os.cpu_count(),
+        "torch_threads": _threads(config),
+        "load_average_1min": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
+        "torch": torch.__version__,
+        "numpy": np.__version__,
+        "repeats": config.repeats,
+    }
+
+
+def format_table(rows: list[Timing]) -> str:
+    """A plain-text table of the medians, targets, baselines and speed-ups."""
+    header = f"{'measurement':<16} {'size':<28} {'median ms':>10} {'target':>8} {'baseline ms':>12} {'speed-up':>9}"
+    lines = [header, "-" * len(header)]
+    for r in rows:
+        target = f"{r.target_ms:.0f}" if r.target_ms is not None else "-"
+        base = f"{r.baseline_ms:.1f}" if r.baseline_ms is not None else "-"
+        speed = f"{r.speedup:.1f}x" if r.speedup is not None else "-"
+        lines.append(f"{r.name:<16} {r.size:<28} {r.median_ms:>10.1f} {target:>8} {base:>12} {speed:>9}")
+    baselines = sorted({f"{r.name}: {r.baseline}" for r in rows if r.baseline})
+    sources = sorted({r.source for r in rows})
+    lines.append("baselines: " + "; ".join(baselines))
+    lines.append("inputs: " + "; ".join(sources))
+    return "\n".join(lines)
