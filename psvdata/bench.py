@@ -332,6 +332,7 @@ def format_table(rows: list[Timing]) -> str:
         lines.append(f"{r.name:<16} {r.size:<28} {r.median_ms:>10.1f} {target:>8} {base:>12} {speed:>9}")
     baselines = sorted({f"{r.name}: {r.baseline}" for r in rows if r.baseline})
     sources = sorted({r.source for r in rows})
-    lines.append("baselines: " + "; ".join(baselines))
+    if baselines:
+        lines.append("baselines: " + "; ".join(baselines))
     lines.append("inputs: " + "; ".join(sources))
     return "\n".join(lines)

@@ -11,10 +11,12 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
+from psvdata.errors import ConfigError
 from psvdata.io import read_json, read_png, read_png_u16
 from psvdata.labels import CITYSCAPES_LABELS
 from psvdata.synth.cityscapes import CityscapesSynthConfig, synth_cityscapes
 from psvdata.synth.indoor import IndoorSynthConfig, synth_indoor
+from psvdata.synth.kitti import KittiSynthConfig
 from psvdata.synth.orfd import OrfdSynthConfig, synth_orfd
 
 
@@ -156,11 +158,16 @@ def test_cli_synth_params_and_flags(tmp_path) -> None:
     assert read_png(tmp_path / "raw/room_000/rgb/000000.png").shape == (48, 64, 3)
     saved = read_json(tmp_path / "raw/.synth_config.json")
     assert saved["config"]["seed"] == 5 and saved["config"]["fx"] == 50.0
+    check = pytest.importorskip("psvdata.check")
+    report = check.check_raw("indoor", tmp_path / "raw", progress=False)  # the saved config does not disturb it
+    assert report.ok, report.format()
     params.write_text("synth:\n  indoor:\n    frams: 1\n")
     bad = runner.invoke(main, ["synth", "indoor", "--out", str(tmp_path / "x"), "--params", str(params)])
     assert bad.exit_code != 0 and "frams" in bad.output
     missing = runner.invoke(main, ["synth", "kitti"])
     assert missing.exit_code != 0 and "--out" in missing.output
+    with pytest.raises(ConfigError, match="categories"):
+        KittiSynthConfig(categories=("xx",))
 
 
 @pytest.mark.parametrize("name", ["cityscapes", "orfd", "indoor"])

@@ -140,7 +140,7 @@ def _sne_torch(
     v_map = torch.arange(row0, row0 + h, dtype=torch.float32, device=depth.device).view(1, 1, h, 1)
     u_map = torch.arange(w, dtype=torch.float32, device=depth.device).view(1, 1, 1, w)
     Z = depth.clone()
-    Y = Z * (v_map - cy) / fy
+    Y = Z * (v_map - cy) / fx
     X = Z * (u_map - cx) / fx
     if horizon_mask:
         above = Y <= 0

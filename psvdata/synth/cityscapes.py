@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from psvdata.errors import ConfigError
 from psvdata.io import write_json, write_png
 from psvdata.labels import CITYSCAPES_ID, CITYSCAPES_ROAD_ID, NAVIGABLE, NON_NAVIGABLE
 from psvdata.synth.camera import CAM_FROM_BODY, Pinhole, body_attitude, scaled_K
@@ -75,7 +76,7 @@ class CityscapesSynthConfig:
 
     def __post_init__(self) -> None:
         if self.frames < 0 or self.val_frames < 0 or self.width < 16 or self.height < 16:
-            raise ValueError(f"synth.cityscapes: frames >= 0 and an image of at least 16x16 expected, got {self}")
+            raise ConfigError(f"synth.cityscapes: frames >= 0 and an image of at least 16x16 expected, got {self}")
 
 
 def city_camera(seed: int, city: str, width: int, height: int) -> dict:

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from psvdata.errors import ConfigError
 from psvdata.io import write_json, write_png
 from psvdata.labels import NAVIGABLE, NON_NAVIGABLE
 from psvdata.synth.camera import CAM_FROM_BODY, Pinhole, body_attitude
@@ -62,7 +63,7 @@ class IndoorSynthConfig:
 
     def __post_init__(self) -> None:
         if self.frames < 0 or self.frames_per_sequence < 1 or self.width < 16 or self.height < 16:
-            raise ValueError(f"synth.indoor: frames >= 0, frames_per_sequence >= 1, image >= 16x16 expected: {self}")
+            raise ConfigError(f"synth.indoor: frames >= 0, frames_per_sequence >= 1, image >= 16x16 expected: {self}")
 
 
 def room_scene(rng: np.random.Generator) -> tuple[Scene, tuple[float, float, float], list[tuple]]:

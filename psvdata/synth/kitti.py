@@ -31,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from psvdata.errors import ConfigError
 from psvdata.io import write_bytes, write_json, write_png, write_text
 from psvdata.labels import IGNORE, KITTI_CATEGORIES, NAVIGABLE, NON_NAVIGABLE
 from psvdata.synth.camera import Pinhole, SpinningLidar, body_attitude
@@ -94,9 +95,9 @@ class KittiSynthConfig:
     def __post_init__(self) -> None:
         bad = sorted(set(self.categories) - set(KITTI_CATEGORIES))
         if bad or not self.categories:
-            raise ValueError(f"synth.kitti.categories: expected a non-empty subset of {KITTI_CATEGORIES}, got {bad}")
+            raise ConfigError(f"synth.kitti.categories: expected a non-empty subset of {KITTI_CATEGORIES}, got {bad}")
         if self.frames < 0 or self.test_frames < 0 or self.width < 16 or self.height < 16:
-            raise ValueError(f"synth.kitti: frames >= 0 and an image of at least 16x16 expected, got {self}")
+            raise ConfigError(f"synth.kitti: frames >= 0 and an image of at least 16x16 expected, got {self}")
 
     def lidar(self) -> SpinningLidar:
         """The simulated scanner."""

@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 from scipy.ndimage import gaussian_filter
 
+from psvdata.errors import ConfigError
 from psvdata.io import write_bytes, write_json, write_png, write_text
 from psvdata.labels import NAVIGABLE, NON_NAVIGABLE, ORFD_NON_TRAVERSABLE, ORFD_SKY, ORFD_TRAVERSABLE
 from psvdata.synth.camera import Pinhole, SpinningLidar, body_attitude, rot_x, rot_z, scaled_K
@@ -87,9 +88,9 @@ class OrfdSynthConfig:
 
     def __post_init__(self) -> None:
         if min(self.frames, self.val_frames, self.test_frames) < 0 or self.frames_per_sequence < 1:
-            raise ValueError(f"synth.orfd: frame counts >= 0 and frames_per_sequence >= 1 expected, got {self}")
+            raise ConfigError(f"synth.orfd: frame counts >= 0 and frames_per_sequence >= 1 expected, got {self}")
         if self.width < 16 or self.height < 16:
-            raise ValueError(f"synth.orfd: image of at least 16x16 expected, got {self.width}x{self.height}")
+            raise ConfigError(f"synth.orfd: image of at least 16x16 expected, got {self.width}x{self.height}")
 
     def lidar(self) -> SpinningLidar:
         """The simulated scanner."""

@@ -56,14 +56,14 @@ def make_preview(path: str | Path, seed: int = 0, scale: float = 1.0) -> Path:
     fig, axes = plt.subplots(len(rows), 4, figsize=(16, 2.2 * len(rows)), squeeze=False,
                              gridspec_kw={"wspace": 0.02, "hspace": 0.25})
     for r, (title, rgb, depth, normals, label) in enumerate(rows):
-        valid = depth > 0
-        inv = np.where(valid, 1.0 / np.maximum(depth, 1e-3), np.nan)
-        panels = [(rgb, title), (inv, "depth (1/Z, sky blank)"), (((normals.transpose(1, 2, 0) + 1) / 2).clip(0, 1),
-                  "exact normals (n+1)/2"), (label, "label")]
+        logz = np.where(depth > 0, np.log(np.maximum(depth, 1e-3)), np.nan)
+        shown_normals = ((normals.transpose(1, 2, 0) + 1) / 2).clip(0, 1)
+        panels = [(rgb, title), (logz, "depth (log Z, 1.5-80 m, sky blank)"),
+                  (shown_normals, "exact normals (n+1)/2"), (label, "label")]
         for c, (img, name) in enumerate(panels):
             ax = axes[r, c]
             if c == 1:
-                ax.imshow(img, cmap="magma", vmin=0.0, vmax=float(np.nanpercentile(img, 97)), interpolation="nearest",
+                ax.imshow(img, cmap="magma_r", vmin=np.log(1.5), vmax=np.log(80.0), interpolation="nearest",
                           aspect="auto")
             else:
                 ax.imshow(img, interpolation="nearest", aspect="auto")

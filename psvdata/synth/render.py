@@ -22,6 +22,7 @@ import zlib
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
+from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
@@ -137,7 +138,10 @@ def run_frames(dataset: str, tasks: Sequence[Any], worker: Callable[[Any], Any],
                 results.append(worker(task))
                 bar.update()
         else:
-            with ProcessPoolExecutor(max_workers=jobs) as pool:
+            # forkserver, not plain fork: the parent may already run torch / BLAS threads.
+            ctx = get_context("forkserver")
+            ctx.set_forkserver_preload([worker.__module__])
+            with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
                 for result in pool.map(worker, tasks):
                     results.append(result)
                     bar.update()

@@ -59,7 +59,7 @@ class RouteConfig:
         seed: obstacle placement seed.
     """
 
-    image_size: tuple[int, int] = (125, 414)
+    image_size: tuple[int, int] = (188, 621)
     resolution_m: float = 0.05
     road_width_m: float = 8.0
     straight_m: float = 25.0
@@ -256,8 +256,8 @@ class RouteResult:
     trajectory: np.ndarray
 
     def summary(self) -> dict[str, Any]:
-        times = [r["plan_ms"] for r in self.rows]
         """JSON-ready summary of the run (clearance None when no step was driven)."""
+        times = [r["plan_ms"] for r in self.rows]
         clear = self.min_clearance_m if np.isfinite(self.min_clearance_m) else None
         return {"status": self.status, "frames": len(self.rows), "collisions": self.collisions,
                 "min_clearance_m": clear, "distance_m": float(np.sum(

@@ -1,0 +1,73 @@
+"""``psvnet train``: thin CLI over :func:`psvnet.train.train`."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+import yaml
+
+
+def parse_size(value: str | None) -> tuple[int, int] | None:
+    """``"96x320"`` -> (96, 320) (H x W); None passes through."""
+    if value is None:
+        return None
+    try:
+        h, w = (int(v) for v in value.lower().split("x"))
+    except ValueError as exc:
+        raise click.BadParameter(f"expected HxW such as 96x320, got {value!r}") from exc
+    return h, w
+
+
+def parse_sets(values: tuple[str, ...]) -> dict:
+    """``("key=value", ...)`` -> dict, values parsed as YAML (numbers, booleans, lists, null)."""
+    out = {}
+    for item in values:
+        if "=" not in item:
+            raise click.BadParameter(f"expected key=value, got {item!r}", param_hint="--set")
+        key, value = item.split("=", 1)
+        out[key.strip()] = yaml.safe_load(value)
+    return out
+
+
+@click.command()
+@click.option("--params", "params_path", type=click.Path(path_type=Path), default="params.yaml", show_default=True,
+              help="parameters file (section train, method params under train.<method>)")
+@click.option("--prepared", help="prepared folder (psvdata convert --out)")
+@click.option("--dataset", help="dataset name recorded with the run (kitti, cityscapes, ...)")
+@click.option("--method", help="registered method: psv, sne, off")
+@click.option("--labels", type=float, help="label fraction in [0, 1] (0, 0.01, 0.3, 1)")
+@click.option("--prior", help="Net-I prior .npy (psvdata prior)")
+@click.option("--out", help="run directory")
+@click.option("--epochs", type=int)
+@click.option("--batch-size", type=int)
+@click.option("--input-size", help="network input HxW, e.g. 96x320")
+@click.option("--seed", type=int)
+@click.option("--label-seed", type=int)
+@click.option("--device", help="cpu, cuda, cuda:0 ...")
+@click.option("--num-workers", type=int)
+@click.option("--resume/--no-resume", default=None, help="continue an interrupted run from OUT/last.pt")
+@click.option("--set", "sets", multiple=True, help="method parameter override key=value (repeatable)")
+def train(params_path: Path, prepared: str | None, dataset: str | None, method: str | None, labels: float | None,
+          prior: str | None, out: str | None, epochs: int | None, batch_size: int | None, input_size: str | None,
+          seed: int | None, label_seed: int | None, device: str | None, num_workers: int | None,
+          resume: bool | None, sets: tuple[str, ...]) -> None:
+    """Train a method on a prepared folder; writes OUT/{model.pt,last.pt,history.csv,config.json}.
+
+    Multi-process / multi-GPU: launch with ``torchrun --nproc_per_node N -m psvnet.cli train ...``
+    (or ``torchrun ... $(which psvnet) train ...``).
+    """
+    from psvdata.errors import ConfigError, DataError
+    from psvnet.train import load_train_config
+    from psvnet.train import train as run_train
+
+    overrides = {"prepared": prepared, "dataset": dataset, "method": method, "labels": labels, "prior": prior,
+                 "out": out, "epochs": epochs, "batch_size": batch_size, "input_size": parse_size(input_size),
+                 "seed": seed, "label_seed": label_seed, "device": device, "num_workers": num_workers,
+                 "resume": resume}
+    try:
+        config = load_train_config(params_path, overrides, parse_sets(sets))
+        result = run_train(config)
+    except (ConfigError, DataError, FloatingPointError) as exc:
+        raise click.ClickException(str(exc)) from exc
+    click.echo(f"run written to {result.out} (trained: {result.trained})")
