@@ -11,7 +11,7 @@ from psvdata.config import build_config
 from psvdata.errors import ConfigError, DataError
 from psvdata.io import read_png
 from psvnet.planner import Goal, GroundCamera, PlannerConfig, bench_planner, make_planner
-from psvnet.planner.camera import read_kitti_calib_txt
+from psvnet.planner.files import read_calib
 from psvnet.planner.plan import Planner
 from psvnet.planner.primitives import advance, arc_points, to_vehicle, to_world
 from psvnet.planner.sedf import UNKNOWN
@@ -59,7 +59,7 @@ def test_resized_camera_scales_pixel_centres() -> None:
 
 def test_kitti_calib_places_camera_over_the_road(real_data) -> None:
     root = real_data / "kitti_road" / "training"
-    calib = read_kitti_calib_txt(root / "calib" / "um_000000.txt")
+    calib = read_calib(root / "calib" / "um_000000.txt")
     camera = GroundCamera.from_calib(calib, SIZE)
     _, _, vt = np.linalg.svd(camera.P)
     centre = vt[-1, :3] / vt[-1, 3]  # camera centre in the ground frame
@@ -78,8 +78,8 @@ def test_calib_without_height_or_road_transform_is_a_clear_error(tmp_path) -> No
         GroundCamera.from_calib({"K": K}, SIZE, source="x.json")
     bad = tmp_path / "calib.txt"
     bad.write_text("P2: 1 2 3\n")
-    with pytest.raises(DataError, match="line 1"):
-        read_kitti_calib_txt(bad)
+    with pytest.raises(DataError, match="calib.txt"):
+        read_calib(bad)
 
 
 def test_arcs_and_poses_are_consistent() -> None:

@@ -163,7 +163,7 @@ def kitti_sensors(rng: np.random.Generator, width: int, height: int, ego_y: floa
     return cam, R_wv, p_v, calib
 
 
-def lidar_reflectance(scene, marks):
+def lidar_reflectance(marks: list[tuple[float, float, bool]]):
     """Reflectance callable for ``SpinningLidar.scan``: material reflectance x incidence, bright marks."""
     def reflectance(hits: Hits, points: np.ndarray, dirs: np.ndarray) -> np.ndarray:
         cos = np.abs(np.einsum("ij,ij->i", hits.normal, dirs)) / np.linalg.norm(dirs, axis=1)
@@ -201,7 +201,7 @@ def make_kitti_frame(cfg: KittiSynthConfig, split: str, category: str, index: in
     gt = np.zeros((*label.shape, 3), np.uint8)
     gt[label != IGNORE] = (255, 0, 0)
     gt[label == NAVIGABLE] = (255, 0, 255)
-    scan, _ = cfg.lidar().scan(scene, R_wv, p_v, rng, lidar_reflectance(scene, scene.meta["marks"]))
+    scan, _ = cfg.lidar().scan(scene, R_wv, p_v, rng, lidar_reflectance(scene.meta["marks"]))
     return KittiFrame(name, view, gt, label, calib, scan)
 
 

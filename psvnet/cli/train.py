@@ -54,8 +54,8 @@ def train(params_path: Path, prepared: str | None, dataset: str | None, method: 
           resume: bool | None, sets: tuple[str, ...]) -> None:
     """Train a method on a prepared folder; writes OUT/{model.pt,last.pt,history.csv,config.json}.
 
-    Multi-process / multi-GPU: launch with ``torchrun --nproc_per_node N -m psvnet.cli train ...``
-    (or ``torchrun ... $(which psvnet) train ...``).
+    Multi-process / multi-GPU: ``torchrun --nproc_per_node N $(which psvnet) train ...`` (DDP; gloo on
+    CPU, nccl on CUDA; only rank 0 writes).
     """
     from psvdata.errors import ConfigError, DataError
     from psvnet.train import load_train_config

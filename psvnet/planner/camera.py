@@ -169,26 +169,6 @@ class GroundCamera:
         return xz, in_front & (np.abs(w) > 1e-12)
 
 
-def read_kitti_calib_txt(path: str | Path) -> dict[str, np.ndarray]:
-    """Parse a KITTI calib ``.txt`` (lines ``KEY: floats``) into arrays (3x4 for P*/Tr_*, 3x3 for R0_rect)."""
-    path = Path(path)
-    if not path.is_file():
-        raise DataError(path, "a KITTI calibration text file", "no such file")
-    out: dict[str, np.ndarray] = {}
-    for number, line in enumerate(path.read_text().splitlines(), 1):
-        if not line.strip():
-            continue
-        key, sep, values = line.partition(":")
-        try:
-            numbers = np.array([float(v) for v in values.split()], np.float64)
-        except ValueError as exc:
-            raise DataError(path, "lines 'KEY: float ...'", f"line {number}: {line[:60]!r}") from exc
-        if not sep or numbers.size not in (9, 12):
-            raise DataError(path, "lines 'KEY: 9 or 12 floats'", f"line {number}: {line[:60]!r}")
-        out[key.strip()] = numbers.reshape(3, 3) if numbers.size == 9 else numbers.reshape(3, 4)
-    return out
-
-
 def _check_K(K: np.ndarray) -> np.ndarray:
     K = np.asarray(K, np.float64)
     if K.shape != (3, 3):

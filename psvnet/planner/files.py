@@ -3,6 +3,7 @@ prediction, and writing the chosen primitive (JSON), its picture (PNG) and a rou
 
 from __future__ import annotations
 
+import dataclasses
 import io
 from dataclasses import dataclass
 from pathlib import Path
@@ -15,7 +16,7 @@ from PIL import Image
 from psvdata.config import to_dict
 from psvdata.errors import DataError
 from psvdata.io import atomic_path, read_json, read_png, write_json, write_png, write_text
-from psvnet.planner.camera import read_kitti_calib_txt
+from psvdata.readers.kitti import read_kitti_calib
 from psvnet.planner.config import PlannerConfig
 from psvnet.planner.figure import plan_figure
 from psvnet.planner.plan import Goal, Planner, PlanResult, make_planner
@@ -46,7 +47,9 @@ def read_calib(path: str | Path) -> dict[str, Any]:
     """A prepared calib JSON (``psvdata.layout``) or a KITTI calib ``.txt``, as arrays."""
     path = Path(path)
     if path.suffix == ".txt":
-        return dict(read_kitti_calib_txt(path))
+        calib = read_kitti_calib(path)
+        matrices = {f.name: getattr(calib, f.name) for f in dataclasses.fields(calib)}
+        return {"K": calib.K, **{k: v for k, v in matrices.items() if v is not None}}
     raw = read_json(path)
     if not isinstance(raw, dict):
         raise DataError(path, "a calibration JSON object with 'K'", type(raw).__name__)
