@@ -25,9 +25,11 @@ does not list (frames of other parameters, skipped frames, leftovers of an inter
 
 Failures: every frame is computed fully in memory before its first file is written, and each file is
 written atomically, so no frame is ever half-written. With ``on_error="fail"`` the first bad frame
-stops the run: the frames already finished are indexed (manifest ``status: "failed"`` with the error)
-and the error is raised; with ``on_error="skip"`` the frame is left out and recorded under
-``skipped`` with its error text. ``index.csv`` and ``manifest.json`` are written last.
+stops the run: the frames already finished are listed in ``index.partial.csv`` (so that a rerun
+reuses them) while ``index.csv`` is removed, so nothing downstream can load the folder as complete
+(manifest ``status: "failed"`` with the error), and the error is raised; with ``on_error="skip"``
+the frame is left out and recorded under ``skipped`` with its error text.
+``index.csv`` and ``manifest.json`` are written last.
 
 Paths in ``index.csv``: prepared files relative to the prepared folder, ``src_*`` relative to the raw
 root (recorded in the manifest), ``""`` where a frame has no such file.
@@ -51,7 +53,15 @@ from psvdata import __version__
 from psvdata.config import build_config, to_dict
 from psvdata.errors import ConfigError, DataError
 from psvdata.io import write_bytes, write_json, write_npy, write_png, write_text
-from psvdata.layout import DEPTH_SCALE, INDEX_COLUMNS, INDEX_FILE, MANIFEST_FILE, MODALITIES, frame_path
+from psvdata.layout import (
+    DEPTH_SCALE,
+    INDEX_COLUMNS,
+    INDEX_FILE,
+    MANIFEST_FILE,
+    MODALITIES,
+    PARTIAL_INDEX_FILE,
+    frame_path,
+)
 from psvdata.readers import DATASETS, get_reader
 from psvdata.readers.base import RawFrame, check_same_size
 
@@ -444,7 +454,8 @@ def _previous_rows(out: Path, dataset: str, root: Path, params: dict[str, Any]) 
 
     try:
         manifest = json.loads((out / MANIFEST_FILE).read_text())
-        index = pd.read_csv(out / INDEX_FILE, dtype=str, keep_default_na=False)
+        index_path = out / (PARTIAL_INDEX_FILE if manifest.get("status") == "failed" else INDEX_FILE)
+        index = pd.read_csv(index_path, dtype=str, keep_default_na=False)
     except (OSError, ValueError):
         return {}
     same = (manifest.get("dataset") == dataset and manifest.get("root") == str(root)
@@ -566,10 +577,13 @@ def convert(dataset: str, root: str | Path, out: str | Path, config: Any = None,
     }
     if failure is not None:
         manifest["error"] = str(failure)
+        (out / INDEX_FILE).unlink(missing_ok=True)
+        write_text(out / PARTIAL_INDEX_FILE, index.to_csv(index=False))
+        write_json(out / MANIFEST_FILE, manifest)
+        raise failure
     write_text(out / INDEX_FILE, index.to_csv(index=False))
     write_json(out / MANIFEST_FILE, manifest)
-    if failure is not None:
-        raise failure
+    (out / PARTIAL_INDEX_FILE).unlink(missing_ok=True)
     _remove_stale(out, rows)
     return ConvertResult(dataset, out, len(rows) - up_to_date, up_to_date, skipped, counts)
 

@@ -34,6 +34,7 @@ from psvdata.errors import DataError
 from psvdata.io import read_json, read_png, read_png_u16
 
 INDEX_FILE = "index.csv"
+PARTIAL_INDEX_FILE = "index.partial.csv"  # frames finished by a failed conversion (resume only)
 MANIFEST_FILE = "manifest.json"
 DEPTH_SCALE = 256.0  # prepared depth PNG: metres = value / DEPTH_SCALE
 MODALITIES = ("rgb", "depth", "normals", "label", "calib")
@@ -57,8 +58,10 @@ def load_index(root: str | Path, split: str | None = None) -> pd.DataFrame:
     root = Path(root)
     path = root / INDEX_FILE
     if not path.is_file():
-        raise DataError(path, f"a prepared dataset folder with {INDEX_FILE} (run `psvdata convert`)",
-                        "no index file")
+        found = "no index file"
+        if (root / PARTIAL_INDEX_FILE).is_file():
+            found += f" but {PARTIAL_INDEX_FILE}: the last conversion failed (see {MANIFEST_FILE})"
+        raise DataError(path, f"a prepared dataset folder with {INDEX_FILE} (run `psvdata convert`)", found)
     index = pd.read_csv(path, dtype={"frame": str, "category": str, "sequence": str}, keep_default_na=False)
     missing = [c for c in INDEX_COLUMNS if c not in index.columns]
     if missing:

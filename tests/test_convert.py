@@ -9,6 +9,7 @@ import shutil
 
 import cv2
 import numpy as np
+import pandas as pd
 import pytest
 from click.testing import CliRunner
 from tinytrees import write_tiny_cityscapes, write_tiny_indoor, write_tiny_kitti, write_tiny_orfd
@@ -16,7 +17,7 @@ from tinytrees import write_tiny_cityscapes, write_tiny_indoor, write_tiny_kitti
 from psvdata.cli import main
 from psvdata.convert import convert, make_config
 from psvdata.errors import ConfigError, DataError
-from psvdata.layout import INDEX_COLUMNS, load_index, load_manifest, prepared_frames
+from psvdata.layout import INDEX_COLUMNS, PARTIAL_INDEX_FILE, load_index, load_manifest, prepared_frames
 from psvdata.readers.kitti import KittiRoad
 
 
@@ -170,7 +171,10 @@ def test_bad_kitti_input_fail_and_skip(tmp_path, what):
         convert("kitti", tree, out, make_config("kitti", FAST), progress=False)
     assert str(broken) in str(info.value)  # the error names the file
     assert _no_temp_files(out) == []
-    assert list(load_index(out).frame) == ["um_000000"]  # finished frames only
+    with pytest.raises(DataError, match="last conversion failed"):
+        load_index(out)  # a failed run cannot be loaded as a dataset
+    partial = pd.read_csv(out / PARTIAL_INDEX_FILE, dtype=str)
+    assert list(partial.frame) == ["um_000000"]  # finished frames only, kept for the rerun
     assert not list(out.rglob("umm_000000*"))  # nothing of the bad frame
     assert load_manifest(out)["status"] == "failed"
     result = convert("kitti", tree, out, make_config("kitti", FAST | {"on_error": "skip"}), progress=False)
@@ -187,7 +191,7 @@ def test_fail_in_parallel_leaves_no_partial_frames(tmp_path):
     with pytest.raises(DataError, match="umm_000000.png"):
         convert("kitti", tree, out, make_config("kitti", FAST | {"jobs": 2}), progress=False)
     assert _no_temp_files(out) == []
-    indexed = set(load_index(out).frame)
+    indexed = set(pd.read_csv(out / PARTIAL_INDEX_FILE, dtype=str).frame)
     assert "umm_000000" not in indexed
     for p in out.glob("*/*/*"):
         assert p.stem in indexed  # every written file belongs to an indexed frame
