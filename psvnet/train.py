@@ -312,11 +312,15 @@ def _train(config: TrainConfig, device: torch.device, rank: int, world: int) -> 
             bar.set_postfix(loss=f"{loss.item():.4f}")
         for s in schedulers:
             s.step()
-        means = torch.tensor([sums[k] / max(1, steps) for k in sorted(sums)], dtype=torch.float64)
-        if world > 1:
-            dist.all_reduce(means)
-            means /= world
-        row: dict[str, float] = {"epoch": epoch + 1, **dict(zip(sorted(sums), means.tolist()))}
+        counts = {k: steps for k in sums}
+        if world > 1:  # loss keys may differ between ranks (e.g. a CE term only with labelled frames)
+            gathered: list[Any] = [None] * world
+            dist.all_gather_object(gathered, (sums, steps))
+            sums, counts = {}, {}
+            for part, n in gathered:
+                for k, v in part.items():
+                    sums[k], counts[k] = sums.get(k, 0.0) + v, counts.get(k, 0) + n
+        row: dict[str, float] = {"epoch": epoch + 1, **{k: sums[k] / max(1, counts[k]) for k in sorted(sums)}}
         for k, o in enumerate(optimizers):
             row[f"lr{k}"] = o.param_groups[0]["lr"]
         row["seconds"] = round(time.perf_counter() - t0, 3)

@@ -1,0 +1,179 @@
+"""``psvnet bench``: renderer, inference and training-step timings (medians of repeats, not a test).
+
+* Renderer forward + backward at 384x1248 with 30 + 3 vertices: the banded renderer in polygon and
+  triangle mode against the naive all-edges version, measured in the same run (ratios reported).
+* Inference frames per second (batch 1) at 192x624 and 384x1248: PSV-Net's E2 (``predict`` runs
+  only E2 and renders the hard mask) and every other registered method that imports, through
+  ``Method.predict``.
+* One training step (forward, backward, optimiser step) of Net-I, of Net-II and of each other
+  method at the demo input size and batch.
+
+Methods are built with random weights (speed does not depend on them) from their demo-profile
+Config, or from ``params`` (e.g. the paper profile) when given.
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+
+from psvnet.methods import METHODS, build_method
+from psvnet.render import auxiliary_points, close_region, render_polygon_naive, render_region
+
+
+@dataclass(frozen=True)
+class BenchConfig:
+    """What to time.
+
+    Attributes:
+        render_size: (H, W) of the renderer benchmark; vertices: polyline vertices (+ ``n_aux``).
+        sizes: inference sizes (H, W).
+        train_size, train_batch: size and batch of the training-step benchmark.
+        repeats, warmup: timed and untimed repetitions.
+        threads: torch threads (the 2 CPU cores of the reference machine).
+        methods: registry names to include (default all registered).
+        params: per-method parameter overrides (e.g. the paper profile).
+        naive: also time the naive all-edges renderer.
+    """
+
+    render_size: tuple[int, int] = (384, 1248)
+    vertices: int = 30
+    n_aux: int = 3
+    sizes: tuple[tuple[int, int], ...] = ((192, 624), (384, 1248))
+    train_size: tuple[int, int] = (96, 320)
+    train_batch: int = 4
+    repeats: int = 5
+    warmup: int = 1
+    threads: int = 2
+    methods: tuple[str, ...] = tuple(METHODS)
+    params: dict[str, dict[str, Any]] = field(default_factory=dict)
+    naive: bool = True
+
+
+def median_time(fn: Callable[[], Any], repeats: int, warmup: int = 1) -> float:
+    """Median wall time in seconds of ``repeats`` calls of ``fn`` after ``warmup`` untimed ones."""
+    for _ in range(warmup):
+        fn()
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def _polyline(size: tuple[int, int], n: int, seed: int = 0) -> torch.Tensor:
+    h, w = size
+    g = torch.Generator().manual_seed(seed)
+    xs = torch.linspace(-0.5, w - 0.5, n)
+    ys = h * 0.45 + h * 0.08 * torch.randn(n, generator=g)
+    return torch.stack([xs, ys], 1)[None]
+
+
+def bench_renderer(config: BenchConfig) -> dict[str, Any]:
+    """Forward + backward seconds of the renderer modes (and the naive version) with their ratios."""
+    size = config.render_size
+    base = _polyline(size, config.vertices)
+    out: dict[str, Any] = {"size": list(size), "vertices": config.vertices, "aux": config.n_aux}
+
+    def step(mode: str) -> Callable[[], None]:
+        def run() -> None:
+            v = base.clone().requires_grad_()
+            render_region(v, size, mode=mode, n_aux=config.n_aux).sum().backward()  # type: ignore[arg-type]
+        return run
+
+    out["polygon_s"] = median_time(step("polygon"), config.repeats, config.warmup)
+    out["triangles_s"] = median_time(step("triangles"), config.repeats, config.warmup)
+    if config.naive:
+        def naive() -> None:
+            v = base.clone().requires_grad_()
+            render_polygon_naive(close_region(v, auxiliary_points(size, config.n_aux)), size).sum().backward()
+        out["naive_s"] = median_time(naive, max(1, config.repeats // 2), 0)
+        out["naive_over_polygon"] = out["naive_s"] / out["polygon_s"]
+        out["naive_over_triangles"] = out["naive_s"] / out["triangles_s"]
+    return out
+
+
+def _prior(size: tuple[int, int]) -> np.ndarray:
+    h, w = size
+    rows, cols = np.mgrid[0:h, 0:w]
+    inside = (rows > 0.45 * h) & (np.abs(cols - w / 2) < (rows - 0.45 * h) / (0.55 * h) * 0.45 * w + 0.05 * w)
+    return np.where(inside, 0.8, 0.1).astype(np.float32)
+
+
+def _batch(size: tuple[int, int], b: int) -> dict[str, torch.Tensor]:
+    h, w = size
+    g = torch.Generator().manual_seed(0)
+    normals = torch.nn.functional.normalize(torch.randn(b, 3, h, w, generator=g), dim=1)
+    label = (torch.rand(b, h, w, generator=g) > 0.5).long()
+    return {"normals": normals, "rgb": torch.rand(b, 3, h, w, generator=g), "label": label,
+            "has_label": torch.ones(b, dtype=torch.bool), "index": torch.arange(b)}
+
+
+def _build(name: str, config: BenchConfig, size: tuple[int, int]) -> Any:
+    return build_method(name, dict(config.params.get(name, {})), size, _prior(size))
+
+
+def bench_inference(config: BenchConfig) -> dict[str, Any]:
+    """Frames per second of ``Method.predict`` (batch 1) per method and size; errors recorded, not raised."""
+    out: dict[str, Any] = {}
+    for name in config.methods:
+        out[name] = {}
+        for size in config.sizes:
+            key = f"{size[0]}x{size[1]}"
+            try:
+                method = _build(name, config, size).eval()
+            except Exception as exc:  # a method that does not import or build is reported, not fatal
+                out[name][key] = {"error": f"{type(exc).__name__}: {exc}"}
+                continue
+            batch = _batch(size, 1)
+            seconds = median_time(lambda m=method, b=batch: m.predict(b), config.repeats, config.warmup)
+            out[name][key] = {"seconds": seconds, "fps": 1.0 / seconds}
+    return out
+
+
+def bench_train_steps(config: BenchConfig) -> dict[str, Any]:
+    """Seconds of one training step (forward, backward, optimiser steps) per network."""
+    size, out = config.train_size, {}
+    batch = _batch(size, config.train_batch)
+    for name in config.methods:
+        try:
+            method = _build(name, config, size).train()
+        except Exception as exc:
+            out[name] = {"error": f"{type(exc).__name__}: {exc}"}
+            continue
+        optimizers = method.make_optimizers()
+        phases = [("net1", 0), ("net2", 10 ** 6)] if name == "psv" else [(name, 0)]
+        for label, epoch in phases:
+            def step(m=method, e=epoch, opts=optimizers) -> None:
+                losses = m(batch, e)
+                for o in opts:
+                    o.zero_grad(set_to_none=True)
+                losses["loss"].backward()
+                for o in opts:
+                    o.step()
+            method.on_epoch_start(epoch)
+            key = f"{name}:{label}" if name == "psv" else name
+            out[key] = {"seconds": median_time(step, config.repeats, config.warmup), "size": list(size),
+                        "batch": config.train_batch}
+    if "psv:net1" in out and "psv:net2" in out:
+        out["psv:net1"]["note"] = "Net-I and Net-II together (epochs before the freeze)"
+        out["psv:net2"]["note"] = "Net-II alone (Net-I frozen, pseudo label by one encoder pass)"
+    return out
+
+
+def bench(config: BenchConfig) -> dict[str, Any]:
+    """All three benchmarks; returns a JSON-ready dict."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(config.threads)
+    try:
+        return {"threads": config.threads, "torch": torch.__version__, "renderer": bench_renderer(config),
+                "inference": bench_inference(config), "train_step": bench_train_steps(config)}
+    finally:
+        torch.set_num_threads(threads)

@@ -1,0 +1,51 @@
+"""``psvnet bench``: thin CLI over :func:`psvnet.bench.bench`."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import click
+
+from psvnet.cli.train import parse_size
+
+
+@click.command()
+@click.option("--json", "json_path", type=click.Path(path_type=Path), help="write the results as JSON here")
+@click.option("--repeats", type=int, default=5, show_default=True)
+@click.option("--threads", type=int, default=2, show_default=True)
+@click.option("--size", "sizes", multiple=True, help="inference size HxW (repeatable; default 192x624, 384x1248)")
+@click.option("--method", "methods", multiple=True, help="methods to include (default: all registered)")
+@click.option("--params", "params_path", type=click.Path(path_type=Path), default=None,
+              help="params file whose train.<method> sections configure the methods (e.g. the paper profile)")
+@click.option("--no-naive", is_flag=True, help="skip the naive all-edges renderer (slow)")
+def bench(json_path: Path | None, repeats: int, threads: int, sizes: tuple[str, ...], methods: tuple[str, ...],
+          params_path: Path | None, no_naive: bool) -> None:
+    """Renderer fwd+bwd (banded vs naive), inference fps per method, one training step per network."""
+    from psvdata.config import read_params
+    from psvdata.io import write_json
+    from psvnet.bench import BenchConfig
+    from psvnet.bench import bench as run_bench
+    from psvnet.methods import METHODS
+
+    names = tuple(methods) or tuple(METHODS)
+    params = {m: read_params(params_path, "train", m) for m in names} if params_path else {}
+    kwargs = {"repeats": repeats, "threads": threads, "methods": names, "params": params, "naive": not no_naive}
+    if sizes:
+        kwargs["sizes"] = tuple(parse_size(s) for s in sizes)
+    result = run_bench(BenchConfig(**kwargs))
+    r = result["renderer"]
+    click.echo(f"renderer {r['size'][0]}x{r['size'][1]}, {r['vertices']}+{r['aux']} vertices, fwd+bwd: "
+               f"polygon {r['polygon_s']:.3f} s, triangles {r['triangles_s']:.3f} s"
+               + (f", naive {r['naive_s']:.3f} s ({r['naive_over_polygon']:.0f}x polygon)" if "naive_s" in r else ""))
+    for name, per_size in result["inference"].items():
+        for key, v in per_size.items():
+            click.echo(f"inference {name} {key}: " + (f"{v['fps']:.1f} fps" if "fps" in v else v["error"]))
+    for name, v in result["train_step"].items():
+        click.echo(f"train step {name}: " + (f"{v['seconds']:.3f} s (batch {v['batch']}, {v['size'][0]}x"
+                                             f"{v['size'][1]})" if "seconds" in v else v["error"]))
+    if json_path is not None:
+        write_json(json_path, result)
+        click.echo(f"-> {json_path}")
+    else:
+        click.echo(json.dumps(result, indent=2))
