@@ -25,8 +25,6 @@ from typing import Any
 
 import numpy as np
 
-from psvdata.errors import DataError
-
 DEFAULT_REAL_ROOT = Path(__file__).resolve().parents[2] / "shared" / "data" / "real"
 SYNTHETIC_POINTS = 120_000
 TARGETS_MS = {"sne_1242x375": 50.0, "projection": 10.0, "kitti_frame": 500.0}
@@ -154,18 +152,6 @@ def _loop_projection(points: np.ndarray, matrix: np.ndarray, height: int, width:
     return depth
 
 
-def _parse_calib(path: Path) -> dict[str, np.ndarray]:
-    out = {}
-    for line in path.read_text().splitlines():
-        if ":" in line:
-            key, values = line.split(":", 1)
-            try:
-                out[key.strip()] = np.array(values.split(), dtype=np.float64)
-            except ValueError as exc:
-                raise DataError(path, "'KEY: floats' calibration lines", f"{line!r}") from exc
-    return out
-
-
 def _synthetic_road_depth(height: int, width: int, K: np.ndarray) -> np.ndarray:
     """A flat road 1.65 m below the camera with a wall 30 m ahead and nothing above the horizon."""
     v = np.arange(height, dtype=np.float64)[:, None]
@@ -201,12 +187,14 @@ def _synthetic_scan(n: int, seed: int = 0) -> np.ndarray:
 def _inputs(real: Path) -> dict[str, Any]:
     """Real inputs where present, synthetic ones of the same sizes otherwise."""
     from psvdata.io import read_png_u16
+    from psvdata.readers.kitti import read_kitti_calib, read_velodyne
+    from psvdata.readers.orfd import read_orfd_calib
 
     out: dict[str, Any] = {}
     kitti = real / "kitti_road" / "testing"
     if (kitti / "depth_u16" / "um_000000.png").is_file() and (kitti / "calib" / "um_000000.txt").is_file():
         out["kitti_depth"] = read_png_u16(kitti / "depth_u16" / "um_000000.png").astype(np.float32) / 1000.0
-        out["kitti_K"] = _parse_calib(kitti / "calib" / "um_000000.txt")["P2"].reshape(3, 4)[:, :3]
+        out["kitti_K"] = read_kitti_calib(kitti / "calib" / "um_000000.txt").K
         out["kitti_src"] = "real depth_u16 um_000000"
     else:
         out["kitti_K"] = _kitti_calib()["P2"][:, :3]
@@ -216,7 +204,7 @@ def _inputs(real: Path) -> dict[str, Any]:
     calibs = sorted((orfd / "calib").glob("*.txt")) if orfd.is_dir() else []
     if calibs and (orfd / "dense_depth" / f"{calibs[0].stem}.png").is_file():
         out["orfd_depth"] = read_png_u16(orfd / "dense_depth" / f"{calibs[0].stem}.png").astype(np.float32) / 256.0
-        out["orfd_K"] = _parse_calib(calibs[0])["cam_K"].reshape(3, 3)
+        out["orfd_K"] = read_orfd_calib(calibs[0]).cam_K
         out["orfd_src"] = f"real ORFD dense_depth {calibs[0].stem}"
     else:
         out["orfd_K"] = np.array([[1487.8, 0, 625.0], [0, 1471.1, 376.5], [0, 0, 1]])
@@ -224,8 +212,9 @@ def _inputs(real: Path) -> dict[str, Any]:
         out["orfd_src"] = "synthetic road"
     scan = real / "kitti_object" / "training"
     if (scan / "velodyne" / "000001.bin").is_file() and (scan / "calib" / "000001.txt").is_file():
-        calib = _parse_calib(scan / "calib" / "000001.txt")
-        out["points"] = np.fromfile(scan / "velodyne" / "000001.bin", dtype="<f4").reshape(-1, 4)
+        real_calib = read_kitti_calib(scan / "calib" / "000001.txt")
+        calib = {"P2": real_calib.P2, "R0_rect": real_calib.R0_rect, "Tr_velo_to_cam": real_calib.Tr_velo_to_cam}
+        out["points"] = read_velodyne(scan / "velodyne" / "000001.bin")
         out["scan_src"] = "real HDL-64E scan kitti_object 000001"
     else:
         calib = _kitti_calib()
