@@ -8,16 +8,17 @@ import torch
 import torch.nn.functional as F
 
 
-def _gaussian_window(size: int, sigma: float, dtype: torch.dtype, device: torch.device) -> torch.Tensor:
+def _gaussian_1d(size: int, sigma: float, dtype: torch.dtype, device: torch.device) -> torch.Tensor:
     x = torch.arange(size, dtype=dtype, device=device) - (size - 1) / 2
     g = torch.exp(-(x * x) / (2 * sigma * sigma))
-    g = g / g.sum()
-    return (g[:, None] * g[None, :]).view(1, 1, size, size)
+    return g / g.sum()
 
 
 def ssim(a: torch.Tensor, b: torch.Tensor, window: int = 11, sigma: float = 1.5, data_range: float = 1.0,
          weight: torch.Tensor | None = None) -> torch.Tensor:
     """Structural similarity per image (Wang et al. 2004: Gaussian window 11, sigma 1.5, K1 0.01, K2 0.03).
+
+    The Gaussian filter is applied separably (1 x 11 then 11 x 1) to the five moment maps at once.
 
     Args:
         a, b: (B, H, W) or (B, 1, H, W) images with values in ``[0, data_range]``.
@@ -28,22 +29,18 @@ def ssim(a: torch.Tensor, b: torch.Tensor, window: int = 11, sigma: float = 1.5,
     """
     if a.shape != b.shape:
         raise ValueError(f"ssim: shapes differ, {tuple(a.shape)} vs {tuple(b.shape)}")
-    if a.ndim == 3:
-        a, b = a[:, None], b[:, None]
-    win = _gaussian_window(window, sigma, a.dtype, a.device)
+    if a.ndim == 4:
+        a, b = a[:, 0], b[:, 0]
+    g = _gaussian_1d(window, sigma, a.dtype, a.device)
     pad = window // 2
     mode = "reflect" if min(a.shape[-2:]) > pad else "replicate"
-
-    def blur(x: torch.Tensor) -> torch.Tensor:
-        return F.conv2d(F.pad(x, (pad, pad, pad, pad), mode=mode), win)
-
+    stack = torch.stack([a, b, a * a, b * b, a * b], 1)
+    stack = F.pad(stack, (pad, pad, pad, pad), mode=mode)
+    stack = F.conv2d(stack, g.view(1, 1, 1, -1).expand(5, 1, 1, window), groups=5)
+    mu_a, mu_b, e_aa, e_bb, e_ab = F.conv2d(stack, g.view(1, 1, -1, 1).expand(5, 1, window, 1), groups=5).unbind(1)
     c1, c2 = (0.01 * data_range) ** 2, (0.03 * data_range) ** 2
-    mu_a, mu_b = blur(a), blur(b)
-    var_a = blur(a * a) - mu_a * mu_a
-    var_b = blur(b * b) - mu_b * mu_b
-    cov = blur(a * b) - mu_a * mu_b
+    var_a, var_b, cov = e_aa - mu_a * mu_a, e_bb - mu_b * mu_b, e_ab - mu_a * mu_b
     ssim_map = ((2 * mu_a * mu_b + c1) * (2 * cov + c2)) / ((mu_a ** 2 + mu_b ** 2 + c1) * (var_a + var_b + c2))
-    ssim_map = ssim_map[:, 0]
     if weight is None:
         return ssim_map.flatten(1).mean(1)
     weight = weight.to(ssim_map)

@@ -3,7 +3,6 @@ steps, checkpoints and local ImageNet weights (issue 5)."""
 
 from __future__ import annotations
 
-import logging
 import math
 
 import numpy as np
@@ -123,11 +122,10 @@ def test_paper_profile_parameter_counts() -> None:
     assert 24e6 < n_off < 26e6  # MiT-b2 + 256-channel all-MLP head + gate: 24.7 M
 
 
-def test_parameter_count_is_logged(caplog) -> None:
-    with caplog.at_level(logging.INFO, logger="psvnet.methods.pixelwise"):
-        method = build_method("off", {"variant": "b0"}, (64, 96))
-    assert method.n_parameters == count_parameters(method.net)
-    assert f"{method.n_parameters / 1e6:.2f} M parameters" in caplog.text
+def test_parameter_count_is_printed(capsys) -> None:
+    method = build_method("off", {"variant": "b0"}, (64, 96))
+    assert method.n_parameters == count_parameters(method.net) == 3_714_691
+    assert capsys.readouterr().out == "off: OFF-Net MiT-b0 (from scratch), 3.71 M parameters, input 64x96\n"
 
 
 @pytest.mark.parametrize("size", [(384, 1248), (704, 1280)])

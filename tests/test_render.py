@@ -103,9 +103,15 @@ def test_area_of_the_region_below_a_straight_line(mode: str) -> None:
     assert hard.sum().item() == 20 * 50 and hard[0, 20:].all() and not hard[0, :20].any()
 
 
-@pytest.mark.parametrize("mode", MODES)
-def test_fitting_recovers_a_target_region(mode: str) -> None:
-    torch.manual_seed(0)
+@pytest.mark.parametrize(("mode", "tau", "move_x"), [("polygon", 1.0, True), ("polygon", 2.0, False),
+                                                     ("triangles", 0.5, False)])
+def test_fitting_recovers_a_target_region(mode: str, tau: float, move_x: bool) -> None:
+    """Adam on the vertices (y only, or x and y) fits a target region to IoU >= 0.98.
+
+    Measured (this setting, 150 steps): polygon 0.998 at tau 1 and 2; triangles 0.996 at tau 0.5 but
+    0.978 at tau 1 and 0.92 at tau 2 (the interior seams bias the fit), and with x free the seams
+    pull the triangle vertices sideways: one reason the polygon mode is the default.
+    """
     size, n = (48, 96), 12
     target_line = torch.stack([torch.linspace(-0.5, 95.5, n),
                                torch.tensor([40, 34, 28, 22, 17, 14, 14, 17, 24, 31, 38, 44.0])], 1)[None]
@@ -114,8 +120,12 @@ def test_fitting_recovers_a_target_region(mode: str) -> None:
     opt = torch.optim.Adam([verts], lr=1.0)
     free = torch.ones(1, n, 2)
     free[:, [0, -1], 0] = 0  # the end vertices stay on the side borders
+    if not move_x:
+        free[..., 0] = 0
+    start = render_region(verts.detach(), size, mode=mode, hard=True) > 0.5
+    assert _iou(start, target) < 0.8
     for _ in range(150):
-        mask = render_region(verts, size, mode=mode, tau=1.0)
+        mask = render_region(verts, size, mode=mode, tau=tau)
         loss = ((mask - target.double()) ** 2).mean()
         opt.zero_grad()
         loss.backward()

@@ -12,7 +12,6 @@ are fed as they come, in [-1, 1] (already zero-centred), in both methods.
 
 from __future__ import annotations
 
-import logging
 from typing import Any, Literal
 
 import numpy as np
@@ -22,8 +21,6 @@ from torch import nn
 
 from psvdata.labels import IGNORE
 from psvnet.methods.base import Method
-
-log = logging.getLogger(__name__)
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
@@ -78,10 +75,10 @@ class PixelwiseMethod(Method):
         self.register_buffer("rgb_std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
 
     def _announce(self, description: str) -> None:
-        """Record and log the parameter count once the network is built."""
+        """Record the parameter count once the network is built and print it (one line, stdout)."""
         self.n_parameters = count_parameters(self.net)
-        log.info("%s: %s, %.2f M parameters, input %dx%d", self.name, description, self.n_parameters / 1e6,
-                 *self.input_size)
+        print(f"{self.name}: {description}, {self.n_parameters / 1e6:.2f} M parameters, "
+              f"input {self.input_size[0]}x{self.input_size[1]}")
 
     def logits(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
         """(B, 2, h, w) logits of the network for a batch (``rgb`` in [0, 1], ``normals`` in [-1, 1])."""

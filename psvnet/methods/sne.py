@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import logging
 from dataclasses import dataclass
 from typing import Literal
 
@@ -11,8 +10,6 @@ import numpy as np
 from psvnet.methods.pixelwise import PixelwiseMethod, RgbNorm
 from psvnet.models.resnet import load_torchvision_weights
 from psvnet.models.sne_roadseg import SNERoadSeg
-
-log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -74,7 +71,7 @@ class SNERoadSegMethod(PixelwiseMethod):
         for encoder in (self.net.encoder_rgb, self.net.encoder_normal):
             load_torchvision_weights(encoder, self.config.pretrained)
         self.pretrained_loaded = True
-        log.info("sne: loaded ImageNet weights from %s into both encoders", self.config.pretrained)
+        print(f"sne: loaded ImageNet weights from {self.config.pretrained} into both encoders")
 
     def on_epoch_start(self, epoch: int) -> None:
         """At epoch 0 (a fresh run), load the ImageNet weights if configured."""
