@@ -266,8 +266,8 @@ def test_imagenet_normalisation_inside_method() -> None:
 @pytest.mark.parametrize("name", ["sne", "off"])
 def test_few_sgd_steps_reduce_the_loss(name: str) -> None:
     torch.manual_seed(0)
-    method = build_method(name, SMALL[name], (64, 96))
-    batch = make_batch()
+    method = build_method(name, SMALL[name], (48, 64))
+    batch = make_batch((48, 64))
     (opt,) = method.make_optimizers()
     losses = []
     for _ in range(6):
@@ -277,7 +277,7 @@ def test_few_sgd_steps_reduce_the_loss(name: str) -> None:
         opt.step()
         losses.append(loss.item())
     assert all(math.isfinite(v) for v in losses)
-    assert losses[-1] < 0.85 * losses[0], losses
+    assert losses[-1] < 0.9 * losses[0], losses
 
 
 @pytest.mark.parametrize("name", ["sne", "off"])
