@@ -13,10 +13,12 @@ of SoftRas. Two modes:
   ``1 - exp(-sum_t softplus(sd_t / tau))``). Interior triangle edges leave a faint seam of value
   ``1 - (1 - D)(1 - D') ~ 0.75`` at soft temperatures: a property of the paper's route.
 
-Default "by measurement" (``psvnet bench``, 2 CPU cores, 384x1248, 30 + 3 vertices, tau 1 px):
-polygon mode is several times faster than triangle mode and has no seams, and both fit a target
-region to IoU >= 0.98 in the tests; so ``polygon`` is the default and ``triangles`` is kept for
-faithfulness to the paper.
+Default "by measurement" (``psvnet bench``, 2 CPU threads, 384x1248, 30 + 3 vertices, tau 1 px,
+forward + backward): polygon 0.012 s, triangles 0.057 s, naive all-edges polygon 0.88 s. Fitting a
+target region by gradient descent on the vertices (tests/test_render.py, 150 Adam steps): polygon
+IoU 0.998 at tau 1 and 2; triangles 0.996 at tau 0.5 but 0.978 at tau 1 and 0.92 at tau 2 (the
+seams bias the fit, and with x free they pull vertices sideways). So ``polygon`` is the default and
+``triangles`` is kept for faithfulness to the paper.
 
 Speed: only pixels within ``band * tau`` pixels of an edge need a distance. Those (edge, pixel)
 pairs are enumerated row by row from each edge's capsule (no all-pixels x all-edges tensor), their

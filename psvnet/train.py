@@ -8,7 +8,8 @@ Run directory contract::
 
     RUNDIR/model.pt      final checkpoint (psvnet.checkpoint.load_method)
     RUNDIR/last.pt       resume state, written after every epoch
-    RUNDIR/history.csv   one row per epoch: epoch, mean of every loss term, lr<k> of each optimiser,
+    RUNDIR/history.csv   one row per epoch: epoch, mean of every loss term over the epoch's steps (a
+                         term a step does not return counts as 0), lr<k> of each optimiser,
                          seconds, train_iou (mean IoU of up to ``monitor_frames`` train frames with
                          GT; a monitor only, computed on frames whose labels may be hidden from training)
     RUNDIR/config.json   resolved config, method params, labelled frames, git revision, ``trained``
@@ -79,8 +80,8 @@ class TrainConfig:
     method: str = "psv"
     dataset: str = "kitti"
     labels: float = 0.0
-    epochs: int = 5
-    batch_size: int = 4
+    epochs: int = 6
+    batch_size: int = 2
     input_size: tuple[int, int] = (96, 320)
     seed: int = 0
     label_seed: int = 0
@@ -272,7 +273,8 @@ def _train(config: TrainConfig, device: torch.device, rank: int, world: int) -> 
         method.on_epoch_start(epoch)
         if world > 1 and _trainable(method) != trainable:
             trainable = _trainable(method)
-            ddp = torch.nn.parallel.DistributedDataParallel(method, find_unused_parameters=True)
+            ddp = torch.nn.parallel.DistributedDataParallel(
+                method, device_ids=[device.index] if device.type == "cuda" else None, find_unused_parameters=True)
         model = ddp if ddp is not None else method
         if world > 1:
             sampler = DistributedSampler(train_set, num_replicas=world, rank=rank, shuffle=True, seed=config.seed)

@@ -23,7 +23,13 @@ Decisions (model-spec [decide] items; the numbers were chosen on the synthetic s
 * Renderer: polygon mode (measured faster than the triangle route, no seams; see
   :mod:`psvnet.render`), tau = 1 px at the network input size, 3 auxiliary bottom points placed
   ``render_margin`` px outside the image (the end vertices slide on vertical lines as far outside).
-* Net-II's loss is applied to the polyline after the second move.
+* Net-II's loss is applied to the polyline after the second move, plus a small edge-length term.
+* Net-II's vertices keep their x within +-0.45 of the initial spacing and y is hard-clamped to the
+  image (see :class:`psvnet.models.netii.NetII`); each IFE level's samples pass a LayerNorm.
+
+Demo profile (defaults, with ``psvnet.train`` defaults 6 epochs, batch 2, 96x320): on 40 frames of
+the test fixture's synthetic road scenes about 20-25 s on one CPU thread; test mIoU prior 0.777,
+Net-I 0.947, Net-II 0.936 (measured during development, see the report).
 """
 
 from __future__ import annotations
@@ -84,9 +90,9 @@ class PSVConfig:
     net2_input: Net2Input = "normals"
     lr1: float = 3e-3
     decoder_lr: float | None = 0.03
-    lr2: float = 1e-3
+    lr2: float = 5e-4
     edge_weight: float = 0.02
-    freeze_net1_after: int = 2
+    freeze_net1_after: int = 3
     gumbel_start: float = 1.0
     gumbel_end: float = 0.5
     sigma: float = 0.3

@@ -35,12 +35,14 @@ def initial_polyline(n_vertices: int, size: tuple[int, int], prior: np.ndarray |
     return torch.tensor(np.stack([xs, ys], axis=1), dtype=torch.float32)
 
 
-def sample_features(maps: list[torch.Tensor], vertices: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
+def sample_features(maps: list[torch.Tensor], vertices: torch.Tensor, size: tuple[int, int],
+                    norms: nn.ModuleList | None = None) -> torch.Tensor:
     """Bilinear samples of every feature map at the vertices, concatenated with the normalised coordinates.
 
     Args:
         maps: feature maps (B, C_l, H_l, W_l) covering the whole image.
         vertices: (B, T, 2) pixel coordinates (x, y) in the (H, W) = ``size`` image.
+        norms: optional per-level LayerNorm applied to each level's samples.
 
     Returns:
         (B, T, sum C_l + 2).
@@ -49,19 +51,30 @@ def sample_features(maps: list[torch.Tensor], vertices: torch.Tensor, size: tupl
     grid = torch.stack([(vertices[..., 0] + 0.5) / w * 2 - 1, (vertices[..., 1] + 0.5) / h * 2 - 1], dim=-1)
     feats = [F.grid_sample(m, grid[:, None], mode="bilinear", padding_mode="border", align_corners=False)[:, :, 0]
              for m in maps]
-    return torch.cat([f.transpose(1, 2) for f in feats] + [grid], dim=-1)
+    feats = [f.transpose(1, 2) for f in feats]
+    if norms is not None:
+        feats = [norm(f) for norm, f in zip(norms, feats, strict=True)]
+    return torch.cat(feats + [grid], dim=-1)
 
 
 class NetII(nn.Module):
     """E2: image -> polyline. IFE runs once; the GCN moves the vertices twice, re-sampling the features.
+
+    Each level's sampled features pass a LayerNorm (decision: the four levels differ in scale by
+    orders of magnitude, and unnormalised they either vanish or blow the first offsets up).
 
     Args:
         in_channels: image channels (3 or 6).
         size: input (H, W).
         init: (T, 2) initial vertices in pixels (see :func:`initial_polyline`).
         base: IFE width; hidden, blocks: GCN width and residual blocks.
-        margin: end vertices slide along x = -0.5 - margin and x = W - 0.5 + margin (their x is fixed);
-            vertices are clamped to the image (+ margin) with a straight-through gradient.
+        margin: end vertices slide along x = -0.5 - margin and x = W - 0.5 + margin (their x is fixed).
+
+    Decision: a vertex's x stays within +-0.45 of the initial spacing around its initial x (so the
+    chain never folds over itself: vertices that pass each other make the even-odd region flip and
+    training collapse), and y is clamped to [-0.5, H - 0.5 + margin] (a hard clamp: with a
+    straight-through gradient the vertices below a non-navigable bottom border run away downwards,
+    the offsets grow without bound and training diverges).
     """
 
     def __init__(self, in_channels: int, size: tuple[int, int], init: torch.Tensor, base: int = 16,
@@ -71,20 +84,25 @@ class NetII(nn.Module):
         self.margin = float(margin)
         self.ife = VGG16P2M(in_channels, base)
         c = sum(self.ife.channels) + 2
+        self.norms = nn.ModuleList([nn.LayerNorm(ch) for ch in self.ife.channels])
         self.gcn1 = GCNDeformer(c, hidden, blocks)
         self.gcn2 = GCNDeformer(c + hidden, hidden, blocks)
         self.register_buffer("init", init.clone().float())
         mask = torch.ones(init.shape[0], 2)
         mask[0, 0] = mask[-1, 0] = 0.0
         self.register_buffer("move_mask", mask)
+        spacing = (init[1:, 0] - init[:-1, 0]).abs().min().item() if init.shape[0] > 1 else 1.0
+        self.register_buffer("x_low", init[:, 0].float() - 0.45 * spacing, persistent=False)
+        self.register_buffer("x_high", init[:, 0].float() + 0.45 * spacing, persistent=False)
 
     def _move(self, vertices: torch.Tensor, offsets: torch.Tensor) -> torch.Tensor:
+        """Add offsets (units of half the image size); keep x in the vertex's slot, y in the image."""
         h, w = self.size
-        step = offsets * self.move_mask * offsets.new_tensor([w / 2.0, h / 2.0])
-        moved = vertices + step
+        moved = vertices + offsets * self.move_mask * offsets.new_tensor([w / 2.0, h / 2.0])
         m = self.margin
-        clamped = torch.stack([moved[..., 0].clamp(-0.5 - m, w - 0.5 + m), moved[..., 1].clamp(-0.5, h - 0.5 + m)], -1)
-        return moved + (clamped - moved).detach()  # straight-through: a clamped vertex still gets gradients
+        x = torch.minimum(torch.maximum(moved[..., 0], self.x_low), self.x_high)
+        y = moved[..., 1].clamp(-0.5, h - 0.5 + m)
+        return torch.stack([x, y], -1)
 
     def forward(self, image: torch.Tensor) -> list[torch.Tensor]:
         """(B, C, H, W) image -> [vertices after move 1, after move 2], each (B, T, 2) pixel coordinates."""
@@ -92,7 +110,7 @@ class NetII(nn.Module):
             raise ValueError(f"Net-II expects images of size {self.size}, got {tuple(image.shape[-2:])}")
         maps = self.ife(image)
         v0 = self.init.to(image.dtype).expand(image.shape[0], -1, -1)
-        off1, hidden = self.gcn1(sample_features(maps, v0, self.size))
+        off1, hidden = self.gcn1(sample_features(maps, v0, self.size, self.norms))
         v1 = self._move(v0, off1)
-        off2, _ = self.gcn2(torch.cat([sample_features(maps, v1, self.size), hidden], -1))
+        off2, _ = self.gcn2(torch.cat([sample_features(maps, v1, self.size, self.norms), hidden], -1))
         return [v1, self._move(v1, off2)]

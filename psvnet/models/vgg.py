@@ -3,7 +3,8 @@
 Layers (``base`` = 16 in Pixel2Mesh; channels scale with it): conv0_1-2 (base, stride 1), conv1_1-3
 (2 base, stride 2), conv2_1-3 (4 base, stride 4), conv3_1-3 (8 base, stride 8), conv4_1-3 (16 base,
 stride 16, 5x5 first), conv5_1-4 (32 base, stride 32, 5x5 first); returns conv2_3, conv3_3, conv4_3,
-conv5_4.
+conv5_4. He (Kaiming-normal) initialisation: with PyTorch's default the features of the deeper
+layers shrink towards zero at initialisation and the GCN learns only the mean polyline.
 """
 
 from __future__ import annotations
@@ -35,6 +36,10 @@ class VGG16P2M(nn.Module):
         self.stage5 = nn.Sequential(_conv(16 * b, 32 * b, 5, 2), _conv(32 * b, 32 * b), _conv(32 * b, 32 * b),
                                     _conv(32 * b, 32 * b))
         self.channels = (4 * b, 8 * b, 16 * b, 32 * b)
+        for m in self.modules():  # He init keeps the activations' scale through 16 ReLU layers
+            if isinstance(m, nn.Conv2d):
+                nn.init.kaiming_normal_(m.weight, nonlinearity="relu")
+                nn.init.zeros_(m.bias)
 
     def forward(self, x: torch.Tensor) -> list[torch.Tensor]:
         x = self.stage1(self.stage0(x))

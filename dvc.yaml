@@ -1,0 +1,196 @@
+# The paper pipeline: raw data -> prepared inputs -> training matrix -> evaluation -> reports.
+# Every stage is one CLI command; every parameter it reads is declared under `params`.
+# Demo profile in params.yaml (synthetic data); the paper profile is params-paper.yaml (README).
+stages:
+  synth:
+    foreach: [kitti, cityscapes, orfd, indoor]
+    do:
+      cmd: psvdata synth ${item} --out data/raw/${item} --truth data/truth/${item} --quiet
+      params:
+        - synth.${item}
+      outs:
+        - data/raw/${item}
+        - data/truth/${item}
+
+  convert:
+    foreach: [kitti, cityscapes, orfd, indoor]
+    do:
+      cmd: psvdata convert ${item} --root data/raw/${item} --out data/prepared/${item} --quiet
+      deps:
+        - data/raw/${item}
+      params:
+        - convert.${item}
+      outs:
+        - data/prepared/${item}
+
+  prior:
+    foreach: [kitti, cityscapes]
+    do:
+      cmd: psvdata prior --dataset ${item} --prepared data/prepared/${item} --out data/priors/${item}.npy
+      deps:
+        - data/prepared/${item}
+      params:
+        - prior.${item}
+      outs:
+        - data/priors/${item}.npy
+        - data/priors/${item}.png
+        - data/priors/${item}.json
+
+  prior-indoor:
+    cmd: psvdata prior --dataset indoor --prepared data/prepared/indoor --parametric --out data/priors/indoor.npy
+    deps:
+      - data/prepared/indoor
+    params:
+      - prior.indoor
+    outs:
+      - data/priors/indoor.npy
+      - data/priors/indoor.png
+      - data/priors/indoor.json
+
+  train:
+    matrix:
+      dataset: [kitti, cityscapes]
+      method: [psv, sne, off]
+      labels: [0, 1, 30, 100]
+    cmd: psvnet train --dataset ${item.dataset} --method ${item.method} --labels ${item.labels}%
+    deps:
+      - data/prepared/${item.dataset}
+      - data/priors/${item.dataset}.npy
+    params:
+      - train.common
+      - train.${item.method}
+      - datasets.${item.dataset}
+    outs:
+      - runs/${item.dataset}/${item.method}/labels_${item.labels}
+
+  train-indoor:
+    cmd: psvnet train --dataset indoor --method psv --labels 0%
+    deps:
+      - data/prepared/indoor
+      - data/priors/indoor.npy
+    params:
+      - train.common
+      - train.psv
+      - datasets.indoor
+    outs:
+      - runs/indoor/psv/labels_0
+
+  evaluate:
+    matrix:
+      dataset: [kitti, cityscapes]
+      method: [psv, sne, off]
+      labels: [0, 1, 30, 100]
+    cmd: >-
+      psvnet evaluate --checkpoint runs/${item.dataset}/${item.method}/labels_${item.labels}/model.pt
+      --prepared data/prepared/${item.dataset} --dataset ${item.dataset}
+      --out evals/${item.dataset}/${item.method}/labels_${item.labels}/metrics.json
+    deps:
+      - runs/${item.dataset}/${item.method}/labels_${item.labels}
+      - data/prepared/${item.dataset}
+    params:
+      - evaluate
+      - data_source
+    metrics:
+      - evals/${item.dataset}/${item.method}/labels_${item.labels}/metrics.json:
+          cache: false
+    outs:
+      - evals/${item.dataset}/${item.method}/labels_${item.labels}/metrics_per_image.csv
+      - evals/${item.dataset}/${item.method}/labels_${item.labels}/metrics_pr.csv
+      - evals/${item.dataset}/${item.method}/labels_${item.labels}/metrics_examples
+
+  cross-evaluate:
+    matrix:
+      method: [psv, sne, off]
+      labels: [0, 1, 30, 100]
+    cmd: >-
+      psvnet evaluate --checkpoint runs/kitti/${item.method}/labels_${item.labels}/model.pt
+      --prepared data/prepared/orfd --dataset orfd --fit bottom_crop
+      --out evals/kitti_to_orfd/${item.method}/labels_${item.labels}/metrics.json
+    deps:
+      - runs/kitti/${item.method}/labels_${item.labels}
+      - data/prepared/orfd
+    params:
+      - evaluate
+      - data_source
+    metrics:
+      - evals/kitti_to_orfd/${item.method}/labels_${item.labels}/metrics.json:
+          cache: false
+    outs:
+      - evals/kitti_to_orfd/${item.method}/labels_${item.labels}/metrics_per_image.csv
+      - evals/kitti_to_orfd/${item.method}/labels_${item.labels}/metrics_pr.csv
+      - evals/kitti_to_orfd/${item.method}/labels_${item.labels}/metrics_examples
+
+  ablation:
+    foreach: [kitti, cityscapes]
+    do:
+      cmd: >-
+        psvnet evaluate --checkpoint runs/${item}/psv/labels_0/model.pt --head net1
+        --prepared data/prepared/${item} --dataset ${item}
+        --out evals/${item}/psv_net1/labels_0/metrics.json
+      deps:
+        - runs/${item}/psv/labels_0
+        - data/prepared/${item}
+      params:
+        - evaluate
+        - data_source
+      metrics:
+        - evals/${item}/psv_net1/labels_0/metrics.json:
+            cache: false
+      outs:
+        - evals/${item}/psv_net1/labels_0/metrics_per_image.csv
+        - evals/${item}/psv_net1/labels_0/metrics_pr.csv
+        - evals/${item}/psv_net1/labels_0/metrics_examples
+
+  evaluate-indoor:
+    cmd: >-
+      psvnet evaluate --checkpoint runs/indoor/psv/labels_0/model.pt --prepared data/prepared/indoor
+      --dataset indoor --split train --examples 3 --out evals/indoor/psv/labels_0/metrics.json
+    deps:
+      - runs/indoor/psv/labels_0
+      - data/prepared/indoor
+    params:
+      - evaluate
+      - data_source
+    outs:
+      - evals/indoor/psv/labels_0
+
+  speed:
+    cmd: psvnet bench --json evals/speed.json
+    params:
+      - bench
+    outs:
+      - evals/speed.json:
+          cache: false
+
+  plan:
+    cmd: psvnet plan --route --out evals/planner --no-progress
+    params:
+      - planner
+    outs:
+      - evals/planner
+
+  report:
+    cmd: >-
+      psvnet report --runs evals --out reports --speed evals/speed.json
+      --dataflow-checkpoint runs/kitti/psv/labels_0/model.pt --dataflow-prepared data/prepared/kitti
+    deps:
+      - evals
+      - runs/kitti/psv/labels_0
+      - data/prepared/kitti
+    params:
+      - report
+      - data_source
+    outs:
+      - reports/README.md:
+          cache: false
+      - reports/figures:
+          cache: false
+      - reports/tables:
+          cache: false
+    plots:
+      - reports/tables/label_efficiency_kitti.csv:
+          x: labels_pct
+          y: miou
+      - reports/tables/label_efficiency_cityscapes.csv:
+          x: labels_pct
+          y: miou

@@ -1,0 +1,42 @@
+"""PSV-Net learns on the tiny synthetic road scenes with 0% labels: beats the prior; Net-II keeps up with Net-I."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from prepared_fixture import write_tiny_prepared, write_tiny_prior
+
+from psvdata.labels import IGNORE
+from psvnet.checkpoint import load_method
+from psvnet.data import PreparedDataset
+from psvnet.train import TrainConfig, train
+
+
+def _mean_iou(pred: torch.Tensor, label: torch.Tensor) -> float:
+    valid = label != IGNORE
+    inter = ((pred & (label == 1)) & valid).flatten(1).sum(1).float()
+    union = ((pred | (label == 1)) & valid).flatten(1).sum(1).float()
+    return float((inter / union).mean())
+
+
+@pytest.mark.slow
+def test_zero_label_training_beats_the_prior(tmp_path: Path) -> None:
+    size = (48, 160)
+    prepared = write_tiny_prepared(tmp_path / "p", n_train=16, n_test=8, size=size, seed=3)
+    prior_path = write_tiny_prior(prepared, tmp_path / "prior.npy")
+    train(TrainConfig(prepared=str(prepared), out=str(tmp_path / "run"), prior=str(prior_path), epochs=10,
+                      batch_size=2, input_size=size, labels=0.0, monitor_frames=0))
+    method, _ = load_method(tmp_path / "run" / "model.pt")
+    test = PreparedDataset(prepared, "test", size)
+    batch = {k: torch.stack([test[i][k] for i in range(len(test))]) for k in ("normals", "rgb", "label")}
+    prior = torch.from_numpy(np.load(prior_path) > 0.5).expand(len(test), -1, -1)
+    iou_prior = _mean_iou(prior, batch["label"])
+    iou_net1 = _mean_iou(method.predict(batch, head="net1")["prob"] > 0.5, batch["label"])
+    iou_net2 = _mean_iou(method.predict(batch)["prob"] > 0.5, batch["label"])
+    print(f"test mIoU: prior {iou_prior:.3f}, Net-I {iou_net1:.3f}, Net-II {iou_net2:.3f}")
+    assert iou_net1 > iou_prior + 0.05
+    assert iou_net2 > iou_prior + 0.05
+    assert iou_net2 >= iou_net1 - 0.02
