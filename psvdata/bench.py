@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import os
 import statistics
+import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -27,7 +28,7 @@ import numpy as np
 
 DEFAULT_REAL_ROOT = Path(__file__).resolve().parents[2] / "shared" / "data" / "real"
 SYNTHETIC_POINTS = 120_000
-TARGETS_MS = {"sne_1242x375": 50.0, "projection": 10.0, "kitti_frame": 500.0}
+TARGETS_MS = {"sne_1242x375": 50.0, "projection": 10.0, "kitti_frame": 500.0, "synth_kitti_frame": 1000.0}
 
 
 @dataclass(frozen=True)
@@ -249,6 +250,7 @@ def _run(config: BenchConfig, progress: bool) -> list[Timing]:
     from tqdm import tqdm
 
     from psvdata.geometry import densify_depth, lidar_to_depth, sne_normals, velo_to_image_matrix
+    from psvdata.synth.kitti import KittiSynthConfig, make_kitti_frame, write_kitti_frame
 
     data = _inputs(Path(config.real_root) if config.real_root else DEFAULT_REAL_ROOT)
     n = config.repeats
@@ -272,6 +274,14 @@ def _run(config: BenchConfig, progress: bool) -> list[Timing]:
         depth = densify_depth(lidar_to_depth(points, p2, r0, tr, h, w), "linear")
         return sne_normals(depth, p2[:, :3], horizon_mask=True)
 
+    synth_config, synth_count = KittiSynthConfig(), iter(range(10**6))
+
+    def synth_frame() -> None:
+        i = next(synth_count)
+        frame = make_kitti_frame(synth_config, "training", ("um", "umm", "uu")[i % 3], i)
+        with tempfile.TemporaryDirectory() as tmp:
+            write_kitti_frame(frame, Path(tmp), None, "training")
+
     kd, kk, od, ok = data["kitti_depth"], data["kitti_K"], data["orfd_depth"], data["orfd_K"]
     jobs: list[tuple[str, str, str, Callable[[], Any], str | None, Callable[[], float] | None]] = [
         ("sne_1242x375", f"{kd.shape[1]}x{kd.shape[0]}", data["kitti_src"],
@@ -287,6 +297,8 @@ def _run(config: BenchConfig, progress: bool) -> list[Timing]:
          lambda: densify_depth(sparse, "linear"), "scipy LinearNDInterpolator", lambda: median_ms(griddata_linear, 1)),
         ("densify_nearest", f"{w}x{h}", data["scan_src"], lambda: densify_depth(sparse, "nearest"), None, None),
         ("kitti_frame", f"{w}x{h}", data["scan_src"] + ": project + linear + SNE", kitti_frame, None, None),
+        ("synth_kitti_frame", f"{w}x{h} + 64-beam scan", "psvdata synth kitti: render + write",
+         synth_frame, None, None),
     ]
     rows: list[Timing] = []
     for name, size, source, fn, base_name, base_fn in tqdm(jobs, desc="bench", unit="test", disable=not progress):

@@ -2,9 +2,10 @@
 
 * Renderer forward + backward at 384x1248 with 30 + 3 vertices: the banded renderer in polygon and
   triangle mode against the naive all-edges version, measured in the same run (ratios reported).
-* Inference frames per second (batch 1) at 192x624 and 384x1248: PSV-Net's E2 (``predict`` runs
-  only E2 and renders the hard mask) and every other registered method that imports, through
-  ``Method.predict``.
+* Inference frames per second (batch 1) at 192x624 and 384x1248 of PSV-Net's E2 (``predict`` runs
+  only E2 and renders the hard mask), SNE-RoadSeg and OFF-Net through ``Method.predict``, timed
+  round-robin in one run (demo-profile variants, or the paper's with ``variants=PAPER_VARIANTS``).
+* One planning step of the visual planner (21 primitives at 375x1242).
 * One training step (forward, backward, optimiser step) of Net-I, of Net-II and of each other
   method at the demo input size and batch.
 
@@ -26,6 +27,18 @@ import torch
 from psvnet.methods import METHODS, build_method
 from psvnet.render import auxiliary_points, close_region, render_polygon_naive, render_region
 
+PAPER_PSV = {"vertices": 30, "net1_base": 16, "net1_levels": 4, "net2_base": 16, "gcn_hidden": 192, "gcn_blocks": 6}
+DEMO_VARIANTS: tuple[tuple[str, str, dict[str, Any]], ...] = (
+    ("psv", "PSV-Net E2 (demo profile)", {}),
+    ("sne", "SNE-RoadSeg-18", {"depth": 18}),
+    ("off", "OFF-Net-b0", {"variant": "b0"}),
+)
+PAPER_VARIANTS: tuple[tuple[str, str, dict[str, Any]], ...] = (
+    ("psv", "PSV-Net E2 (paper profile)", PAPER_PSV),
+    ("sne", "SNE-RoadSeg-152", {"depth": 152}),
+    ("off", "OFF-Net-b2", {"variant": "b2"}),
+)
+
 
 @dataclass(frozen=True)
 class BenchConfig:
@@ -37,9 +50,12 @@ class BenchConfig:
         train_size, train_batch: size and batch of the training-step benchmark.
         repeats, warmup: timed and untimed repetitions.
         threads: torch threads (the 2 CPU cores of the reference machine).
-        methods: registry names to include (default all registered).
-        params: per-method parameter overrides (e.g. the paper profile).
+        methods: registry names of the training-step benchmark (default all registered).
+        params: per-method parameter overrides of the training-step benchmark (e.g. the paper profile).
+        variants: (registry name, label, method params) triples of the inference benchmark
+            (``DEMO_VARIANTS``, ``PAPER_VARIANTS``).
         naive: also time the naive all-edges renderer.
+        planner: also time one planning step (21 primitives at 375x1242, ``psvnet.planner``).
     """
 
     render_size: tuple[int, int] = (384, 1248)
@@ -53,7 +69,9 @@ class BenchConfig:
     threads: int = 2
     methods: tuple[str, ...] = tuple(METHODS)
     params: dict[str, dict[str, Any]] = field(default_factory=dict)
+    variants: tuple[tuple[str, str, dict[str, Any]], ...] = DEMO_VARIANTS
     naive: bool = True
+    planner: bool = True
 
 
 def median_time(fn: Callable[[], Any], repeats: int, warmup: int = 1) -> float:
@@ -120,22 +138,59 @@ def _build(name: str, config: BenchConfig, size: tuple[int, int]) -> Any:
     return build_method(name, dict(config.params.get(name, {})), size, _prior(size))
 
 
-def bench_inference(config: BenchConfig) -> dict[str, Any]:
-    """Frames per second of ``Method.predict`` (batch 1) per method and size; errors recorded, not raised."""
-    out: dict[str, Any] = {}
-    for name in config.methods:
-        out[name] = {}
-        for size in config.sizes:
-            key = f"{size[0]}x{size[1]}"
+def bench_inference(config: BenchConfig) -> list[dict[str, Any]]:
+    """Frames per second of ``Method.predict`` (batch 1, as the paper) per variant and size.
+
+    PSV-Net's ``predict`` runs only E2 (IFE + GCN, mask rendered), the baselines their whole network
+    plus the softmax. At each size all variants are built first and the timed calls go round-robin
+    (one call of each per round), so a change in machine load affects every method alike.
+
+    Returns:
+        One row per (variant, size): ``method``, ``label``, ``size`` "HxW", ``params_m`` (millions,
+        the whole method: PSV-Net's count includes Net-I, which does not run at inference),
+        ``median_s``, ``fps``; a variant that does not build gets ``error`` instead.
+    """
+    rows: list[dict[str, Any]] = []
+    rounds = config.warmup + config.repeats
+    for h, w in config.sizes:
+        batch = _batch((h, w), 1)
+        built: list[tuple[dict[str, Any], Any]] = []
+        for name, label, params in config.variants:
+            row: dict[str, Any] = {"method": name, "label": label, "size": f"{h}x{w}"}
+            torch.manual_seed(0)
             try:
-                method = _build(name, config, size).eval()
-            except Exception as exc:  # a method that does not import or build is reported, not fatal
-                out[name][key] = {"error": f"{type(exc).__name__}: {exc}"}
+                method = build_method(name, dict(params), (h, w), _prior((h, w))).eval()
+            except ImportError as exc:  # a method whose module is missing is reported, not fatal
+                rows.append({**row, "error": f"not available ({exc})"})
                 continue
-            batch = _batch(size, 1)
-            seconds = median_time(lambda m=method, b=batch: m.predict(b), config.repeats, config.warmup)
-            out[name][key] = {"seconds": seconds, "fps": 1.0 / seconds}
-    return out
+            row["params_m"] = sum(p.numel() for p in method.parameters()) / 1e6
+            built.append((row, method))
+        times: list[list[float]] = [[] for _ in built]
+        with torch.inference_mode():
+            for r in range(rounds):
+                for (_, method), record in zip(built, times, strict=True):
+                    start = time.perf_counter()
+                    method.predict(batch)
+                    if r >= config.warmup:
+                        record.append(time.perf_counter() - start)
+        for (row, _), record in zip(built, times, strict=True):
+            median = statistics.median(record)
+            rows.append({**row, "median_s": median, "fps": 1.0 / median})
+    return rows
+
+
+def markdown_table(rows: list[dict[str, Any]]) -> str:
+    """Inference rows as a Markdown table (frames per second per variant and size)."""
+    sizes = list(dict.fromkeys(r["size"] for r in rows))
+    labels = list(dict.fromkeys(r["label"] for r in rows))
+    params = {r["label"]: r["params_m"] for r in rows if "params_m" in r}
+    cell = {(r["label"], r["size"]): ("n/a" if "error" in r else f"{r['fps']:.2f}") for r in rows}
+    lines = ["| method | parameters (M) | " + " | ".join(f"fps at {s}" for s in sizes) + " |",
+             "|---|---|" + "---|" * len(sizes)]
+    for label in labels:
+        n = f"{params[label]:.1f}" if label in params else "n/a"
+        lines.append(f"| {label} | {n} | " + " | ".join(cell.get((label, s), "n/a") for s in sizes) + " |")
+    return "\n".join(lines)
 
 
 def bench_train_steps(config: BenchConfig) -> dict[str, Any]:
@@ -173,7 +228,12 @@ def bench(config: BenchConfig) -> dict[str, Any]:
     threads = torch.get_num_threads()
     torch.set_num_threads(config.threads)
     try:
-        return {"threads": config.threads, "torch": torch.__version__, "renderer": bench_renderer(config),
-                "inference": bench_inference(config), "train_step": bench_train_steps(config)}
+        result = {"threads": config.threads, "torch": torch.__version__, "renderer": bench_renderer(config),
+                  "inference": bench_inference(config), "train_step": bench_train_steps(config)}
+        if config.planner:
+            from psvnet.planner.bench import bench_planner
+
+            result["planner"] = bench_planner(repeats=max(20, 10 * config.repeats))
+        return result
     finally:
         torch.set_num_threads(threads)

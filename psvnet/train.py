@@ -113,16 +113,39 @@ class TrainResult:
     trained: bool
 
 
+def run_dir(runs: str | Path, dataset: str, method: str, labels: float) -> Path:
+    """Default run directory ``<runs>/<dataset>/<method>/labels_<percent>`` (e.g. ``labels_1``)."""
+    return Path(runs) / dataset / method / f"labels_{round(100 * labels, 6):g}"
+
+
 def load_train_config(params_path: str | Path | None, overrides: dict[str, Any],
                       method_overrides: dict[str, Any] | None = None) -> TrainConfig:
-    """Resolve a TrainConfig: ``params.yaml`` section ``train`` (method params from ``train.<method>``),
-    then the CLI ``overrides`` (None values ignored) and ``method_overrides`` (``--set key=value``)."""
+    """Resolve a TrainConfig from ``params.yaml`` and the CLI, later sources winning:
+
+    1. ``train.common`` (schedule shared by every run),
+    2. ``datasets.<dataset>`` (``prepared``, ``prior``, ``input_size`` and ``runs`` of one dataset, plus
+       optional per-method sections such as ``psv: {vertices: 50}``),
+    3. the CLI ``overrides`` (None values ignored).
+    Method params: ``train.<method>``, then ``datasets.<dataset>.<method>``, then ``method_overrides``
+    (``--set key=value``). Without ``--out`` the run goes to :func:`run_dir` under ``runs`` (default
+    ``runs``), so ``psvnet train --dataset kitti --method psv --labels 0.01`` needs no other flag.
+    """
     section = read_params(params_path, "train") if params_path is not None else {}
-    base = {k: v for k, v in section.items() if k not in METHODS}
-    values = merge(base, overrides)
+    unknown = sorted(set(section) - {"common", *METHODS})
+    if unknown:
+        raise ConfigError(f"{params_path}: section train has unknown keys {unknown}; "
+                          f"expected 'common' and method sections {sorted(METHODS)}")
+    values = dict(section.get("common") or {})
+    dataset = overrides.get("dataset") or values.get("dataset", "kitti")
+    per_dataset = dict(read_params(params_path, "datasets", dataset)) if params_path is not None else {}
+    dataset_methods = {m: per_dataset.pop(m) for m in list(per_dataset) if m in METHODS}
+    runs = per_dataset.pop("runs", "runs")
+    values = merge(merge(values, per_dataset), overrides)
+    values["dataset"] = dataset
     method = values.get("method", "psv")
-    params = dict(section.get(method) or {})
-    params.update(method_overrides or {})
+    if not values.get("out"):
+        values["out"] = str(run_dir(runs, dataset, method, float(values.get("labels", 0.0))))
+    params = {**(section.get(method) or {}), **(dataset_methods.get(method) or {}), **(method_overrides or {})}
     values["params"] = params
     return build_config(TrainConfig, values, where="train")
 

@@ -5,12 +5,13 @@ from __future__ import annotations
 import pytest
 from click.testing import CliRunner
 
-from psvnet.inference_bench import BenchConfig, bench_inference, main, markdown_table
+from psvnet.bench import BenchConfig, bench_inference, markdown_table
+from psvnet.cli import main
 
 
 def test_bench_rows_and_table() -> None:
     config = BenchConfig(sizes=((32, 64),), repeats=2, warmup=1,
-                         methods=(("sne", "SNE-RoadSeg-18", {"depth": 18}), ("off", "OFF-Net-b0", {"variant": "b0"})))
+                         variants=(("sne", "SNE-RoadSeg-18", {"depth": 18}), ("off", "OFF-Net-b0", {"variant": "b0"})))
     rows = bench_inference(config)
     assert [r["label"] for r in rows] == ["SNE-RoadSeg-18", "OFF-Net-b0"]
     for r in rows:
@@ -24,6 +25,6 @@ def test_bench_rows_and_table() -> None:
 
 def test_bench_unknown_method_and_bad_size() -> None:
     with pytest.raises(ValueError, match="unknown method 'nosuch'"):
-        bench_inference(BenchConfig(sizes=((32, 64),), methods=(("nosuch", "x", {}),)))
-    result = CliRunner().invoke(main, ["--size", "192by624"])
+        bench_inference(BenchConfig(sizes=((32, 64),), variants=(("nosuch", "x", {}),)))
+    result = CliRunner().invoke(main, ["bench", "--size", "192by624"])
     assert result.exit_code != 0 and "expected HxW" in result.output

@@ -12,7 +12,8 @@ from psvdata.bench import BenchConfig, _loop_projection, _synthetic_scan, format
 from psvdata.cli import main
 from psvdata.geometry import lidar_to_depth, velo_to_image_matrix
 
-NAMES = ["sne_1242x375", "sne_1280x720", "projection", "densify_linear", "densify_nearest", "kitti_frame"]
+NAMES = ["sne_1242x375", "sne_1280x720", "projection", "densify_linear", "densify_nearest", "kitti_frame",
+         "synth_kitti_frame"]
 
 
 def test_run_bench_synthetic_inputs(tmp_path):
@@ -39,7 +40,7 @@ def test_cli_bench_writes_json(tmp_path, real_data):
     result = CliRunner().invoke(main, ["bench", "-n", "1", "--threads", "1", "--no-baselines", "--real",
                                        str(real_data), "--json", str(out), "--params", str(tmp_path / "none.yaml")])
     assert result.exit_code == 0, result.output
-    assert "bench: 6 measurements" in result.output and "targets met" in result.output
+    assert "bench: 7 measurements" in result.output and "targets met" in result.output
     data = json.loads(out.read_text())
     assert [r["name"] for r in data["results"]] == NAMES
     assert data["config"]["repeats"] == 1 and data["machine"]["torch_threads"] == 1

@@ -53,8 +53,11 @@ def runs(tmp_path_factory):
 
 def test_full_report(runs, tmp_path):
     speed = tmp_path / "speed.json"
-    speed.write_text(json.dumps({"inference": {"psv": {"fps_192x624": 20.5, "ms": 48.7}, "sne": {"fps_192x624": 3.0},
-                                               "off": {"fps_192x624": 5.25}}}))
+    speed.write_text(json.dumps({"inference": [
+        {"method": "psv", "label": "PSV-Net E2", "size": "192x624", "params_m": 1.25, "fps": 20.5},
+        {"method": "psv", "label": "PSV-Net E2", "size": "384x1248", "params_m": 1.25, "fps": 6.0},
+        {"method": "sne", "label": "SNE-RoadSeg-18", "size": "192x624", "params_m": 28.4, "fps": 3.0},
+        {"method": "off", "label": "OFF-Net-b0", "size": "192x624", "error": "not available"}]}))
     out = tmp_path / "reports"
     psv_ckpt = runs / "runs" / "kitti" / "psv" / "labels_0" / "model.pt"
     summary = report([runs / "runs"], out, ReportConfig(), speed=speed, dataflow_checkpoint=psv_ckpt,
@@ -84,7 +87,9 @@ def test_full_report(runs, tmp_path):
     assert ablation.loc[("kitti", "gain"), "IoU"] == pytest.approx(100 * 2 / 12)
     assert ablation.loc[("cityscapes", "Net-II"), "paper_IoU"] == 58.4
     speed_md = (out / "speed.md").read_text()
-    assert "fps_192x624" in speed_md and "20.5" in speed_md and "missing" in speed_md  # sne has no ms
+    assert "| PSV-Net E2 | 1.2 | 20.50 | 6.00 |" in speed_md
+    assert "| SNE-RoadSeg-18 | 28.4 | 3.00 | missing |" in speed_md  # not measured at 384x1248
+    assert "| OFF-Net-b0 | missing | missing | missing |" in speed_md  # an error row
     statuses = {c["claim"]: c["status"] for c in summary["claims"]}
     assert all(s == "holds" for s in statuses.values()), statuses
     assert len(statuses) == 2 * (1 + 3) + 2 + 1

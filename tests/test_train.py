@@ -7,18 +7,20 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
+import click
 import numpy as np
 import pytest
 import torch
 from click.testing import CliRunner
 from prepared_fixture import write_tiny_prepared, write_tiny_prior
 
-from psvdata.errors import DataError
+from psvdata.errors import ConfigError, DataError
 from psvnet.checkpoint import load_method
 from psvnet.cli import main
+from psvnet.cli.train import parse_labels
 from psvnet.methods import METHODS
 from psvnet.methods.base import Method
-from psvnet.train import TrainConfig, load_prior, train
+from psvnet.train import TrainConfig, load_prior, load_train_config, run_dir, train
 
 SIZE = (36, 120)
 TINY_PSV = {"vertices": 8, "net1_base": 4, "net1_levels": 2, "net2_base": 2, "gcn_hidden": 8, "gcn_blocks": 1,
@@ -166,7 +168,7 @@ def test_nan_loss_names_epoch_step_and_frames(data: tuple[Path, Path], tmp_path:
 def test_cli_train_with_params_file_and_overrides(data: tuple[Path, Path], tmp_path: Path) -> None:
     prepared, prior = data
     params = tmp_path / "params.yaml"
-    params.write_text("train:\n  epochs: 3\n  batch_size: 6\n  input_size: [36, 120]\n"
+    params.write_text("train:\n  common:\n    epochs: 3\n    batch_size: 6\n    input_size: [36, 120]\n"
                       "  psv:\n    vertices: 8\n    net1_base: 4\n    net1_levels: 2\n    net2_base: 2\n"
                       "    gcn_hidden: 8\n    gcn_blocks: 1\n  sne:\n    depth: 18\n")
     run = tmp_path / "run"
@@ -179,3 +181,24 @@ def test_cli_train_with_params_file_and_overrides(data: tuple[Path, Path], tmp_p
     bad = CliRunner().invoke(main, ["train", "--params", str(params), "--prepared", str(prepared), "--prior",
                                     str(prior), "--out", str(run), "--set", "nonsense=1"])
     assert bad.exit_code != 0 and "unknown keys" in bad.output
+
+
+def test_dataset_defaults_percent_labels_and_default_run_dir(tmp_path: Path) -> None:
+    params = tmp_path / "params.yaml"
+    params.write_text("train:\n  common: {epochs: 2, input_size: [32, 96]}\n  psv: {vertices: 30}\n"
+                      "datasets:\n  cityscapes: {prepared: P, prior: Q.npy, input_size: [48, 96], runs: R,\n"
+                      "               psv: {vertices: 50}}\n")
+    config = load_train_config(params, {"dataset": "cityscapes", "method": "psv", "labels": 0.3})
+    assert (config.prepared, config.prior, config.input_size) == ("P", "Q.npy", (48, 96))
+    assert config.epochs == 2 and config.params["vertices"] == 50
+    assert Path(config.out) == Path("R/cityscapes/psv/labels_30")
+    override = load_train_config(params, {"dataset": "cityscapes", "input_size": (24, 48), "out": "X"},
+                                 {"vertices": 7})
+    assert override.input_size == (24, 48) and override.out == "X" and override.params["vertices"] == 7
+    assert run_dir("runs", "kitti", "sne", 0.01) == Path("runs/kitti/sne/labels_1")
+    assert parse_labels("1%") == pytest.approx(0.01) and parse_labels("0.3") == pytest.approx(0.3)
+    with pytest.raises(click.BadParameter):
+        parse_labels("some")
+    params.write_text("train:\n  epochs: 3\n")
+    with pytest.raises(ConfigError, match="unknown keys \\['epochs'\\]"):
+        load_train_config(params, {"dataset": "kitti"})

@@ -19,18 +19,23 @@ from psvnet.cli.train import parse_size
 @click.option("--params", "params_path", type=click.Path(path_type=Path), default=None,
               help="params file whose train.<method> sections configure the methods (e.g. the paper profile)")
 @click.option("--no-naive", is_flag=True, help="skip the naive all-edges renderer (slow)")
+@click.option("--variants", type=click.Choice(["demo", "paper", "both"]), default="demo", show_default=True,
+              help="inference variants: demo (PSV demo, SNE-18, OFF-b0), paper (PSV paper, SNE-152, OFF-b2)")
+@click.option("--no-planner", is_flag=True, help="skip the planning-step benchmark")
 def bench(json_path: Path | None, repeats: int, threads: int, sizes: tuple[str, ...], methods: tuple[str, ...],
-          params_path: Path | None, no_naive: bool) -> None:
+          params_path: Path | None, no_naive: bool, variants: str, no_planner: bool) -> None:
     """Renderer fwd+bwd (banded vs naive), inference fps per method, one training step per network."""
     from psvdata.config import read_params
     from psvdata.io import write_json
-    from psvnet.bench import BenchConfig
+    from psvnet.bench import DEMO_VARIANTS, PAPER_VARIANTS, BenchConfig, markdown_table
     from psvnet.bench import bench as run_bench
     from psvnet.methods import METHODS
 
     names = tuple(methods) or tuple(METHODS)
     params = {m: read_params(params_path, "train", m) for m in names} if params_path else {}
-    kwargs = {"repeats": repeats, "threads": threads, "methods": names, "params": params, "naive": not no_naive}
+    chosen = {"demo": DEMO_VARIANTS, "paper": PAPER_VARIANTS, "both": DEMO_VARIANTS + PAPER_VARIANTS}[variants]
+    kwargs = {"repeats": repeats, "threads": threads, "methods": names, "params": params, "naive": not no_naive,
+              "variants": tuple(v for v in chosen if v[0] in names), "planner": not no_planner}
     if sizes:
         kwargs["sizes"] = tuple(parse_size(s) for s in sizes)
     result = run_bench(BenchConfig(**kwargs))
@@ -38,12 +43,14 @@ def bench(json_path: Path | None, repeats: int, threads: int, sizes: tuple[str, 
     click.echo(f"renderer {r['size'][0]}x{r['size'][1]}, {r['vertices']}+{r['aux']} vertices, fwd+bwd: "
                f"polygon {r['polygon_s']:.3f} s, triangles {r['triangles_s']:.3f} s"
                + (f", naive {r['naive_s']:.3f} s ({r['naive_over_polygon']:.0f}x polygon)" if "naive_s" in r else ""))
-    for name, per_size in result["inference"].items():
-        for key, v in per_size.items():
-            click.echo(f"inference {name} {key}: " + (f"{v['fps']:.1f} fps" if "fps" in v else v["error"]))
+    click.echo(markdown_table(result["inference"]))
     for name, v in result["train_step"].items():
         click.echo(f"train step {name}: " + (f"{v['seconds']:.3f} s (batch {v['batch']}, {v['size'][0]}x"
                                              f"{v['size'][1]})" if "seconds" in v else v["error"]))
+    if "planner" in result:
+        p = result["planner"]
+        click.echo(f"planner {p['n_primitives']} primitives at {p['size'][0]}x{p['size'][1]}: "
+                   f"median {p['median_ms']:.2f} ms per frame")
     if json_path is not None:
         write_json(json_path, result)
         click.echo(f"-> {json_path}")

@@ -30,13 +30,24 @@ def parse_sets(values: tuple[str, ...]) -> dict:
     return out
 
 
+def parse_labels(value: str | None) -> float | None:
+    """``"0.01"`` or ``"1%"`` -> 0.01; None passes through."""
+    if value is None:
+        return None
+    try:
+        return float(value[:-1]) / 100.0 if value.endswith("%") else float(value)
+    except ValueError as exc:
+        raise click.BadParameter(f"expected a fraction such as 0.01 or a percentage such as 1%, got {value!r}",
+                                 param_hint="--labels") from exc
+
+
 @click.command()
 @click.option("--params", "params_path", type=click.Path(path_type=Path), default="params.yaml", show_default=True,
               help="parameters file (section train, method params under train.<method>)")
 @click.option("--prepared", help="prepared folder (psvdata convert --out)")
 @click.option("--dataset", help="dataset name recorded with the run (kitti, cityscapes, ...)")
 @click.option("--method", help="registered method: psv, sne, off")
-@click.option("--labels", type=float, help="label fraction in [0, 1] (0, 0.01, 0.3, 1)")
+@click.option("--labels", help="label fraction: 0, 0.01, 0.3, 1, or a percentage such as 1%")
 @click.option("--prior", help="Net-I prior .npy (psvdata prior)")
 @click.option("--out", help="run directory")
 @click.option("--epochs", type=int)
@@ -48,7 +59,7 @@ def parse_sets(values: tuple[str, ...]) -> dict:
 @click.option("--num-workers", type=int)
 @click.option("--resume/--no-resume", default=None, help="continue an interrupted run from OUT/last.pt")
 @click.option("--set", "sets", multiple=True, help="method parameter override key=value (repeatable)")
-def train(params_path: Path, prepared: str | None, dataset: str | None, method: str | None, labels: float | None,
+def train(params_path: Path, prepared: str | None, dataset: str | None, method: str | None, labels: str | None,
           prior: str | None, out: str | None, epochs: int | None, batch_size: int | None, input_size: str | None,
           seed: int | None, label_seed: int | None, device: str | None, num_workers: int | None,
           resume: bool | None, sets: tuple[str, ...]) -> None:
@@ -61,7 +72,8 @@ def train(params_path: Path, prepared: str | None, dataset: str | None, method: 
     from psvnet.train import load_train_config
     from psvnet.train import train as run_train
 
-    overrides = {"prepared": prepared, "dataset": dataset, "method": method, "labels": labels, "prior": prior,
+    overrides = {"prepared": prepared, "dataset": dataset, "method": method, "labels": parse_labels(labels),
+                 "prior": prior,
                  "out": out, "epochs": epochs, "batch_size": batch_size, "input_size": parse_size(input_size),
                  "seed": seed, "label_seed": label_seed, "device": device, "num_workers": num_workers,
                  "resume": resume}

@@ -145,44 +145,26 @@ def ablation(evals: dict[RunKey, dict], datasets: tuple[str, ...], fraction: flo
             "latex": latex_table(header, rows, caption, "tab:ablation")}
 
 
-def _numeric_leaves(obj: Any, prefix: str = "") -> dict[str, float]:
-    out: dict[str, float] = {}
-    if isinstance(obj, dict):
-        for k, v in obj.items():
-            out.update(_numeric_leaves(v, f"{prefix}{k}."))
-    elif isinstance(obj, (int, float)) and not isinstance(obj, bool):
-        out[prefix[:-1]] = float(obj)
-    return out
-
-
 def speed(speed_json: dict[str, Any] | None, methods: tuple[str, ...]) -> dict[str, Any]:
-    """Inference-speed table from ``psvnet bench --json``: one row per method found, one column per
-    numeric value recorded for it (dotted keys for nested entries).
-
-    The bench file is read loosely: a method's entry is the first mapping found under the method's
-    registry name (at any depth) or a record of a list with ``"method": name``.
-    """
-    entries: dict[str, dict[str, float]] = {}
-
-    def visit(obj: Any) -> None:
-        if isinstance(obj, dict):
-            for k, v in obj.items():
-                if k in methods and isinstance(v, dict) and k not in entries:
-                    entries[k] = _numeric_leaves(v)
-                else:
-                    visit(v)
-        elif isinstance(obj, list):
-            for item in obj:
-                if isinstance(item, dict) and item.get("method") in methods and item["method"] not in entries:
-                    entries[item["method"]] = _numeric_leaves({k: v for k, v in item.items() if k != "method"})
-                else:
-                    visit(item)
-
-    visit(speed_json or {})
-    columns = sorted({c for e in entries.values() for c in e})
-    frame = pd.DataFrame([{"method": m, **entries.get(m, {}), "present": m in entries} for m in methods])
-    rows = [[METHOD_NAMES.get(m, m), *[MISSING if m not in entries or c not in entries[m] else f"{entries[m][c]:.4g}"
-                                       for c in columns]] for m in methods]
-    header = ["method", *columns]
-    return {"frame": frame, "markdown": markdown_table(header, rows) if columns else "", "columns": columns,
-            "present": sorted(entries)}
+    """Inference-speed table from ``psvnet bench --json`` (its ``inference`` rows: ``method``,
+    ``label``, ``size`` "HxW", ``params_m``, ``fps``): one row per measured variant of ``methods``,
+    the parameter count and one frames-per-second column per size."""
+    records = [r for r in (speed_json or {}).get("inference", []) if isinstance(r, dict) and r.get("method") in methods]
+    sizes = list(dict.fromkeys(r["size"] for r in records))
+    labels = list(dict.fromkeys(r["label"] for r in records))
+    by = {(r["label"], r["size"]): r for r in records}
+    table_rows, frame_rows = [], []
+    for label in labels:
+        cells = [by.get((label, s)) for s in sizes]
+        params = next((c["params_m"] for c in cells if c and "params_m" in c), None)
+        fps = [c["fps"] if c and "fps" in c else None for c in cells]
+        table_rows.append([label, MISSING if params is None else f"{params:.1f}",
+                           *[MISSING if f is None else f"{f:.2f}" for f in fps]])
+        method = next(c["method"] for c in cells if c)
+        frame_rows.append({"method": method, "label": label, "params_m": params,
+                           **{f"fps_{s}": f for s, f in zip(sizes, fps, strict=True)}})
+    header = ["method", "parameters (M)", *[f"fps at {s}" for s in sizes]]
+    present = sorted({r["method"] for r in records if "fps" in r})
+    return {"frame": pd.DataFrame(frame_rows, columns=["method", "label", "params_m", *[f"fps_{s}" for s in sizes]]),
+            "markdown": markdown_table(header, table_rows) if table_rows else "", "columns": header,
+            "present": present}
