@@ -50,7 +50,7 @@ stages:
   train:
     matrix:
       dataset: [kitti, cityscapes]
-      method: [psv, sne, off]
+      method: [psv, sne, "off"]
       labels: [0, 1, 30, 100]
     cmd: psvnet train --dataset ${item.dataset} --method ${item.method} --labels ${item.labels}%
     deps:
@@ -78,7 +78,7 @@ stages:
   evaluate:
     matrix:
       dataset: [kitti, cityscapes]
-      method: [psv, sne, off]
+      method: [psv, sne, "off"]
       labels: [0, 1, 30, 100]
     cmd: >-
       psvnet evaluate --checkpoint runs/${item.dataset}/${item.method}/labels_${item.labels}/model.pt
@@ -89,7 +89,6 @@ stages:
       - data/prepared/${item.dataset}
     params:
       - evaluate
-      - data_source
     metrics:
       - evals/${item.dataset}/${item.method}/labels_${item.labels}/metrics.json:
           cache: false
@@ -100,7 +99,7 @@ stages:
 
   cross-evaluate:
     matrix:
-      method: [psv, sne, off]
+      method: [psv, sne, "off"]
       labels: [0, 1, 30, 100]
     cmd: >-
       psvnet evaluate --checkpoint runs/kitti/${item.method}/labels_${item.labels}/model.pt
@@ -111,7 +110,6 @@ stages:
       - data/prepared/orfd
     params:
       - evaluate
-      - data_source
     metrics:
       - evals/kitti_to_orfd/${item.method}/labels_${item.labels}/metrics.json:
           cache: false
@@ -132,7 +130,6 @@ stages:
         - data/prepared/${item}
       params:
         - evaluate
-        - data_source
       metrics:
         - evals/${item}/psv_net1/labels_0/metrics.json:
             cache: false
@@ -150,24 +147,26 @@ stages:
       - data/prepared/indoor
     params:
       - evaluate
-      - data_source
     outs:
       - evals/indoor/psv/labels_0
 
   speed:
-    cmd: psvnet bench --json evals/speed.json
+    cmd: >-
+      psvnet bench --json evals/speed.json --repeats ${speed.repeats} --size ${speed.size}
+      --variants ${speed.variants} --no-naive
     params:
-      - bench
+      - speed
     outs:
       - evals/speed.json:
           cache: false
 
   plan:
-    cmd: psvnet plan --route --out evals/planner --no-progress
+    cmd: psvnet plan --route --out reports/planner --no-progress
     params:
       - planner
     outs:
-      - evals/planner
+      - reports/planner:
+          cache: false
 
   report:
     cmd: >-
@@ -179,18 +178,44 @@ stages:
       - data/prepared/kitti
     params:
       - report
-      - data_source
     outs:
       - reports/README.md:
           cache: false
-      - reports/figures:
+      - reports/summary.json:
           cache: false
-      - reports/tables:
+      - reports/label_efficiency_kitti.png:
           cache: false
-    plots:
-      - reports/tables/label_efficiency_kitti.csv:
-          x: labels_pct
-          y: miou
-      - reports/tables/label_efficiency_cityscapes.csv:
-          x: labels_pct
-          y: miou
+      - reports/label_efficiency_kitti.csv:
+          cache: false
+      - reports/label_efficiency_cityscapes.png:
+          cache: false
+      - reports/label_efficiency_cityscapes.csv:
+          cache: false
+      - reports/domain_adaptation.md:
+          cache: false
+      - reports/domain_adaptation.tex:
+          cache: false
+      - reports/domain_adaptation.csv:
+          cache: false
+      - reports/ablation.md:
+          cache: false
+      - reports/ablation.tex:
+          cache: false
+      - reports/ablation.csv:
+          cache: false
+      - reports/qualitative_kitti.png:
+          cache: false
+      - reports/qualitative_cityscapes.png:
+          cache: false
+      - reports/dataflow.png:
+          cache: false
+      - reports/indoor_examples.png:
+          cache: false
+      - reports/speed.md:
+          cache: false
+      - reports/speed.csv:
+          cache: false
+
+plots:
+  - reports/label_efficiency_kitti.csv
+  - reports/label_efficiency_cityscapes.csv

@@ -1,8 +1,6 @@
 # Demo profile: synthetic data, small sizes, short schedules; `make demo` runs it end to end on
 # 2 CPU cores. The paper profile (real data roots, paper sizes and schedules) is params-paper.yaml:
 #   cp params-paper.yaml params.yaml && dvc repro      (see README, "Paper profile")
-data_source: synthetic        # synthetic | real (recorded in metrics and reports)
-
 synth:                        # psvdata synth <dataset>: procedural scenes in the raw formats
   kitti: {frames: 12, test_frames: 1, categories: [um, umm, uu], width: 1242, height: 375, seed: 0, jobs: 2}
   cityscapes: {frames: 16, val_frames: 6, width: 768, height: 384, seed: 1, jobs: 2}
@@ -20,3 +18,56 @@ prior:                        # psvdata prior: the Net-I prior
   kitti: {n: 10, seed: 0, alpha: 1.0, split: train}
   cityscapes: {n: 10, seed: 0, alpha: 1.0, split: train}
   indoor: {parametric: true, size: [96, 128], horizon: 0.45, top_width: 0.15, bottom_width: 0.5, softness: 0.03}
+
+datasets:                     # per-dataset training inputs: `psvnet train --dataset D` needs no other path
+  kitti: {prepared: data/prepared/kitti, prior: data/priors/kitti.npy, input_size: [96, 320], runs: runs,
+          psv: {vertices: 30}}
+  cityscapes: {prepared: data/prepared/cityscapes, prior: data/priors/cityscapes.npy, input_size: [96, 192],
+               runs: runs, psv: {vertices: 50}}
+  indoor: {prepared: data/prepared/indoor, prior: data/priors/indoor.npy, input_size: [96, 128], runs: runs,
+           psv: {vertices: 30}}
+
+train:                        # psvnet train (paper: epochs 15, batch 1; Net-I frozen after epoch 3)
+  common: {epochs: 6, batch_size: 2, seed: 0, label_seed: 0, device: cpu, num_workers: 0, monitor_frames: 8}
+  psv: {n_aux: 3, net1_base: 8, net1_levels: 3, decoder_kernel: 1, net2_base: 8, gcn_hidden: 64, gcn_blocks: 2,
+        net2_input: normals, lr1: 0.003, decoder_lr: 0.03, lr2: 0.0005, edge_weight: 0.02, freeze_net1_after: 3,
+        gumbel_start: 1.0, gumbel_end: 0.5, sigma: 0.3, mc_samples: 2, kl_weight: 1.0, ce_weight: 1.0,
+        lambda_ssim: 0.8, lambda_mse: 0.2, render_mode: polygon, render_tau: 1.0, render_band: 8.0,
+        render_margin: 3.0}
+  sne: {depth: 18, pretrained: null, rgb_norm: imagenet, lr: 0.001, momentum: 0.9, weight_decay: 0.0005,
+        lr_step_epochs: 25, lr_gamma: 0.9}
+  "off": {variant: b0, embed_dim: 256, drop_path_rate: 0.1, rgb_norm: imagenet, lr: 0.001, momentum: 0.9,
+        weight_decay: 0.0005, lr_step_epochs: 25, lr_gamma: 0.9}
+
+evaluate: {split: test, head: null, fit: resize, threshold: 0.5, batch_size: 4, examples: 3, kitti_bev: true,
+           device: cpu, data_source: synthetic}     # data_source: synthetic | real (stated in the reports)
+
+report: {methods: [sne, "off", psv], fractions: [0.0, 0.01, 0.3, 1.0], curve_datasets: [kitti, cityscapes],
+         domain_train: kitti, domain_test: orfd, ablation_datasets: [kitti, cityscapes], ablation_fraction: 0.0,
+         ablation_reduction: pooled, qualitative_frames: 3, indoor_frames: 3, dataflow_split: test,
+         dataflow_frame: null, dataflow_method: psv, dpi: 110, data_source: synthetic}
+
+speed: {repeats: 3, size: 192x624, variants: demo}   # the `speed` stage (README figures: `make bench`)
+
+planner:                      # psvnet plan (SEDF + motion primitives); no published values: demo = paper
+  n_primitives: 21
+  max_curvature: 0.1
+  arc_length_m: 15.0
+  n_samples: 48
+  clearance_radius_m: 2.0
+  min_clearance_m: 1.1
+  bev_resolution_m: 0.1
+  bottom_margin: 0.02
+  w_collision: 1.0
+  w_target: 2.0
+  fx: 721.5377
+  fy: 721.5377
+  cx: 609.5593
+  cy: 172.854
+  image_size: [375, 1242]
+  camera_height_m: 1.65
+  camera_pitch_rad: 0.0
+  route: {image_size: [188, 621], resolution_m: 0.05, road_width_m: 8.0, straight_m: 25.0, bend_deg: 30.0,
+          bend_length_m: 30.0, n_obstacles: 4, obstacle_radius_m: [0.5, 0.8], obstacle_offset_m: [1.2, 2.2],
+          step_m: 2.0, lookahead_m: 15.0, goal_radius_m: 3.0, max_steps: 60, vehicle_width_m: 1.8,
+          vehicle_length_m: 4.0, front_overhang_m: 2.0, check_every_m: 0.25, seed: 0}
