@@ -6,6 +6,8 @@ stages:
     foreach: [kitti, cityscapes, orfd, indoor]
     do:
       cmd: psvdata synth ${item} --out data/raw/${item} --truth data/truth/${item} --quiet
+      deps:
+        - psvdata/synth
       params:
         - synth.${item}
       outs:
@@ -13,15 +15,18 @@ stages:
         - data/truth/${item}
 
   convert:
-    foreach: [kitti, cityscapes, orfd, indoor]
+    foreach: ${raw}             # dataset -> raw root (params.yaml `raw`: the synthetic trees in the demo)
     do:
-      cmd: psvdata convert ${item} --root data/raw/${item} --out data/prepared/${item} --quiet
+      cmd: psvdata convert ${key} --root ${item} --out data/prepared/${key} --quiet
       deps:
-        - data/raw/${item}
+        - ${item}
+        - psvdata/readers
+        - psvdata/geometry
+        - psvdata/convert.py
       params:
-        - convert.${item}
+        - convert.${key}
       outs:
-        - data/prepared/${item}
+        - data/prepared/${key}
 
   prior:
     foreach: [kitti, cityscapes]
@@ -29,6 +34,7 @@ stages:
       cmd: psvdata prior --dataset ${item} --prepared data/prepared/${item} --out data/priors/${item}.npy
       deps:
         - data/prepared/${item}
+        - psvdata/prior.py
       params:
         - prior.${item}
       outs:
@@ -40,6 +46,7 @@ stages:
     cmd: psvdata prior --dataset indoor --prepared data/prepared/indoor --parametric --out data/priors/indoor.npy
     deps:
       - data/prepared/indoor
+      - psvdata/prior.py
     params:
       - prior.indoor
     outs:
@@ -56,6 +63,12 @@ stages:
     deps:
       - data/prepared/${item.dataset}
       - data/priors/${item.dataset}.npy
+      - psvnet/train.py
+      - psvnet/data.py
+      - psvnet/methods
+      - psvnet/models
+      - psvnet/render.py
+      - psvnet/losses.py
     params:
       - train.common
       - train.${item.method}
@@ -68,6 +81,12 @@ stages:
     deps:
       - data/prepared/indoor
       - data/priors/indoor.npy
+      - psvnet/train.py
+      - psvnet/data.py
+      - psvnet/methods
+      - psvnet/models
+      - psvnet/render.py
+      - psvnet/losses.py
     params:
       - train.common
       - train.psv
@@ -87,6 +106,8 @@ stages:
     deps:
       - runs/${item.dataset}/${item.method}/labels_${item.labels}
       - data/prepared/${item.dataset}
+      - psvnet/evaluate.py
+      - psvnet/metrics.py
     params:
       - evaluate
     metrics:
@@ -108,6 +129,8 @@ stages:
     deps:
       - runs/kitti/${item.method}/labels_${item.labels}
       - data/prepared/orfd
+      - psvnet/evaluate.py
+      - psvnet/metrics.py
     params:
       - evaluate
     metrics:
@@ -128,6 +151,8 @@ stages:
       deps:
         - runs/${item}/psv/labels_0
         - data/prepared/${item}
+        - psvnet/evaluate.py
+        - psvnet/metrics.py
       params:
         - evaluate
       metrics:
@@ -145,6 +170,8 @@ stages:
     deps:
       - runs/indoor/psv/labels_0
       - data/prepared/indoor
+      - psvnet/evaluate.py
+      - psvnet/metrics.py
     params:
       - evaluate
     outs:
@@ -154,6 +181,11 @@ stages:
     cmd: >-
       psvnet bench --json evals/speed.json --repeats ${speed.repeats} --size ${speed.size}
       --variants ${speed.variants} --no-naive
+    deps:
+      - psvnet/bench.py
+      - psvnet/methods
+      - psvnet/models
+      - psvnet/render.py
     params:
       - speed
     outs:
@@ -162,6 +194,8 @@ stages:
 
   plan:
     cmd: psvnet plan --route --out reports/planner --no-progress
+    deps:
+      - psvnet/planner
     params:
       - planner
     outs:
@@ -176,6 +210,7 @@ stages:
       - evals
       - runs/kitti/psv/labels_0
       - data/prepared/kitti
+      - psvnet/report
     params:
       - report
     outs:

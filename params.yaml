@@ -1,6 +1,12 @@
 # Demo profile: synthetic data, small sizes, short schedules; `make demo` runs it end to end on
 # 2 CPU cores. The paper profile (real data roots, paper sizes and schedules) is params-paper.yaml:
 #   cp params-paper.yaml params.yaml && dvc repro      (see README, "Paper profile")
+raw:                          # raw dataset roots read by `convert` (paper profile: the real downloads)
+  kitti: data/raw/kitti
+  cityscapes: data/raw/cityscapes
+  orfd: data/raw/orfd
+  indoor: data/raw/indoor
+
 synth:                        # psvdata synth <dataset>: procedural scenes in the raw formats
   kitti: {frames: 12, test_frames: 1, categories: [um, umm, uu], width: 1242, height: 375, seed: 0, jobs: 2}
   cityscapes: {frames: 16, val_frames: 6, width: 768, height: 384, seed: 1, jobs: 2}

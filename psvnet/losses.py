@@ -85,7 +85,7 @@ def categorical_kl(q: torch.Tensor, prior: torch.Tensor) -> torch.Tensor:
 
 
 def neti_loss(x: torch.Tensor, recons: torch.Tensor, q: torch.Tensor, prior: torch.Tensor, sigma: float,
-              kl_weight: float = 1.0) -> dict[str, torch.Tensor]:
+              kl_weight: float = 1.0, observed: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
     """Net-I loss per image, normalised per pixel (the negative ELBO divided by J)::
 
         kl_weight * KL(q || p) / J + 1 / (2 K J sigma^2) * sum_k ( ||x - R1_k||^2 + (J / 2) log sigma^2 )
@@ -99,6 +99,8 @@ def neti_loss(x: torch.Tensor, recons: torch.Tensor, q: torch.Tensor, prior: tor
         q: (B, 2, H, W) encoder probabilities.
         prior: (H, W) navigable prior pi.
         sigma: standard deviation of the Gaussian likelihood (normal units).
+        observed: optional (B, 1, H, W) mask of pixels whose normal was measured; the likelihood
+            covers only those (no data, no likelihood: there q is held by the KL to the prior).
 
     Returns:
         dict of (B,) tensors: ``loss``, ``kl`` (per pixel), ``recon`` (per pixel).
@@ -106,6 +108,12 @@ def neti_loss(x: torch.Tensor, recons: torch.Tensor, q: torch.Tensor, prior: tor
     k = recons.shape[0]
     j = x.shape[-1] * x.shape[-2]
     kl = categorical_kl(q, prior).flatten(1).mean(1)
-    sq = ((recons - x[None]) ** 2).flatten(2).sum(2)  # (K, B)
-    recon = (sq + j / 2 * math.log(sigma ** 2)).sum(0) / (2 * k * j * sigma ** 2)
+    err = (recons - x[None]) ** 2
+    if observed is None:
+        n = torch.full((x.shape[0],), float(j), device=x.device)
+    else:
+        err = err * observed[None]
+        n = observed.flatten(1).sum(1)
+    sq = err.flatten(2).sum(2)  # (K, B)
+    recon = (sq + n / 2 * math.log(sigma ** 2)).sum(0) / (2 * k * j * sigma ** 2)
     return {"loss": kl_weight * kl + recon, "kl": kl, "recon": recon}

@@ -107,6 +107,14 @@ class PSVConfig:
     render_margin: float = 3.0
 
 
+def observed_normals(normals: torch.Tensor, tol: float = 1e-3) -> torch.Tensor:
+    """(B, 1, H, W) float mask of measured normals: SNE writes exactly (0, 0, -1) where depth is
+    missing (above the LiDAR's top row, holes), and those pixels carry no evidence for Net-I;
+    without this mask the VAE's most salient binary split is "measured vs missing", not road."""
+    missing = (normals - normals.new_tensor([0.0, 0.0, -1.0]).view(1, 3, 1, 1)).abs().amax(1, keepdim=True) <= tol
+    return (~missing).float()
+
+
 class PSVMethod(Method):
     """PSV-Net: Net-I pseudo labels + Net-II polyline fitted through the differentiable renderer.
 
@@ -188,7 +196,7 @@ class PSVMethod(Method):
             loss1 = x.new_zeros(())
         else:
             logits, q, recons = self.net1(x, self.gumbel_temperature, c.mc_samples)
-            terms = neti_loss(x, recons, q, self.prior, c.sigma, c.kl_weight)
+            terms = neti_loss(x, recons, q, self.prior, c.sigma, c.kl_weight, observed_normals(x))
             loss1 = terms["loss"].mean()
             out["kl"], out["recon"] = terms["kl"].mean().detach(), terms["recon"].mean().detach()
             if valid.any():
