@@ -1,0 +1,80 @@
+# Paper profile: the real datasets at the paper's sizes and schedules (Chen et al., RA-L 2023).
+# Use:  cp params-paper.yaml params.yaml  (edit the `raw` roots)  then  dvc repro report
+# (`dvc repro report` reproduces everything the report needs from the real roots; the `synth` stages
+# are not upstream of it once `raw` points at real data). Needs a GPU for reasonable run times.
+raw:                          # where the downloaded datasets are (layouts in README, "Datasets")
+  kitti: /datasets/kitti_road               # data_road.zip + data_road_velodyne.zip merged
+  cityscapes: /datasets/cityscapes          # leftImg8bit, disparity, camera, gtFine
+  orfd: /datasets/ORFD                      # training / validation / testing
+  indoor: /datasets/indoor                  # <sequence>/{rgb,depth}/ + camera.json
+
+synth:                        # unused by `dvc repro report`; kept small in case `dvc repro` runs them
+  kitti: {frames: 1, test_frames: 1, categories: [um, umm, uu], width: 1242, height: 375, seed: 0, jobs: 2}
+  cityscapes: {frames: 1, val_frames: 1, width: 2048, height: 1024, seed: 1, jobs: 2}
+  orfd: {frames: 1, val_frames: 1, test_frames: 1, frames_per_sequence: 1, width: 1280, height: 720, seed: 2, jobs: 2}
+  indoor: {frames: 1, frames_per_sequence: 1, width: 640, height: 480, seed: 3, jobs: 2}
+
+convert:
+  kitti: {categories: [um, umm], test_fraction: 0.25, split_seed: 0, depth_source: velodyne, densify: linear,
+          horizon_mask: true, include_testing: false, jobs: 8, on_error: skip}
+  cityscapes: {cities: [], max_depth: 80.0, ignore_void: false, horizon_mask: false, jobs: 8, on_error: skip}
+  orfd: {ignore_sky: false, require_gt: true, horizon_mask: false, jobs: 8, on_error: skip}
+  indoor: {horizon_mask: false, jobs: 8, on_error: skip}
+
+prior:
+  kitti: {n: 10, seed: 0, alpha: 1.0, split: train}
+  cityscapes: {n: 10, seed: 0, alpha: 1.0, split: train}
+  indoor: {parametric: true, size: [384, 512], horizon: 0.45, top_width: 0.15, bottom_width: 0.5, softness: 0.03}
+
+datasets:
+  kitti: {prepared: data/prepared/kitti, prior: data/priors/kitti.npy, input_size: [384, 1248], runs: runs,
+          psv: {vertices: 30}}
+  cityscapes: {prepared: data/prepared/cityscapes, prior: data/priors/cityscapes.npy, input_size: [512, 1024],
+               runs: runs, psv: {vertices: 50}}
+  indoor: {prepared: data/prepared/indoor, prior: data/priors/indoor.npy, input_size: [384, 512], runs: runs,
+           psv: {vertices: 30}}
+
+train:                        # the paper: 15 epochs, batch 1, Adam 1e-3 / 1e-4, Net-I frozen after epoch 3
+  common: {epochs: 15, batch_size: 1, seed: 0, label_seed: 0, device: cuda, num_workers: 4, monitor_frames: 8}
+  psv: {n_aux: 3, net1_base: 16, net1_levels: 4, decoder_kernel: 1, net2_base: 16, gcn_hidden: 192, gcn_blocks: 6,
+        net2_input: normals, lr1: 0.001, decoder_lr: null, lr2: 0.0001, edge_weight: 0.02, freeze_net1_after: 3,
+        gumbel_start: 1.0, gumbel_end: 0.5, sigma: 0.3, mc_samples: 2, kl_weight: 1.0, ce_weight: 1.0,
+        lambda_ssim: 0.8, lambda_mse: 0.2, render_mode: polygon, render_tau: 1.0, render_band: 8.0,
+        render_margin: 3.0}
+  sne: {depth: 152, pretrained: null, rgb_norm: imagenet, lr: 0.001, momentum: 0.9, weight_decay: 0.0005,
+        lr_step_epochs: 25, lr_gamma: 0.9}    # pretrained: a local torchvision resnet152 file if you have one
+  "off": {variant: b2, embed_dim: 256, drop_path_rate: 0.1, rgb_norm: imagenet, lr: 0.001, momentum: 0.9,
+          weight_decay: 0.0005, lr_step_epochs: 25, lr_gamma: 0.9}
+
+evaluate: {split: test, head: null, fit: resize, threshold: 0.5, batch_size: 4, examples: 3, kitti_bev: true,
+           device: cuda, data_source: real}
+
+report: {methods: [sne, "off", psv], fractions: [0.0, 0.01, 0.3, 1.0], curve_datasets: [kitti, cityscapes],
+         domain_train: kitti, domain_test: orfd, ablation_datasets: [kitti, cityscapes], ablation_fraction: 0.0,
+         ablation_reduction: pooled, qualitative_frames: 3, indoor_frames: 3, dataflow_split: test,
+         dataflow_frame: null, dataflow_method: psv, dpi: 150, data_source: real}
+
+speed: {repeats: 10, size: 384x1248, variants: paper}
+
+planner:
+  n_primitives: 21
+  max_curvature: 0.1
+  arc_length_m: 15.0
+  n_samples: 48
+  clearance_radius_m: 2.0
+  min_clearance_m: 1.1
+  bev_resolution_m: 0.1
+  bottom_margin: 0.02
+  w_collision: 1.0
+  w_target: 2.0
+  fx: 721.5377
+  fy: 721.5377
+  cx: 609.5593
+  cy: 172.854
+  image_size: [375, 1242]
+  camera_height_m: 1.65
+  camera_pitch_rad: 0.0
+  route: {image_size: [375, 1242], resolution_m: 0.05, road_width_m: 8.0, straight_m: 25.0, bend_deg: 30.0,
+          bend_length_m: 30.0, n_obstacles: 4, obstacle_radius_m: [0.5, 0.8], obstacle_offset_m: [1.2, 2.2],
+          step_m: 2.0, lookahead_m: 15.0, goal_radius_m: 3.0, max_steps: 60, vehicle_width_m: 1.8,
+          vehicle_length_m: 4.0, front_overhang_m: 2.0, check_every_m: 0.25, seed: 0}

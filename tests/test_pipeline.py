@@ -1,0 +1,199 @@
+"""End to end: the real ``dvc repro`` of dvc.yaml on a shrunken demo profile, in a temporary copy of the project.
+
+Every stage runs (synth -> convert -> prior -> train matrix -> evaluate / cross-evaluate / ablation /
+evaluate-indoor -> speed -> plan -> report); the test then checks the report stage's outputs (read from
+dvc.yaml, so it follows the pipeline), the planner's route, every evaluation's metrics, and that a second
+``dvc repro`` has nothing left to do.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+
+PROJECT_ROOT = Path(__file__).resolve().parents[1]
+BIN = Path(sys.executable).parent
+DVC = BIN / "dvc"
+TIMEOUT_S = 600
+
+DATASETS = ("kitti", "cityscapes")
+METHODS = ("psv", "sne", "off")
+LABELS = (0, 1, 30, 100)
+
+# The shrunken profile, merged into the real params.yaml (nested dicts are merged, everything else replaced).
+OVERRIDES: dict[str, Any] = {
+    "synth": {
+        "kitti": {"width": 310, "height": 94, "frames": 2, "test_frames": 1, "categories": ["um", "umm"], "jobs": 1},
+        "cityscapes": {"width": 128, "height": 64, "frames": 3, "val_frames": 2, "jobs": 1},
+        "orfd": {"width": 160, "height": 90, "frames": 1, "val_frames": 1, "test_frames": 2,
+                 "frames_per_sequence": 2, "jobs": 1},
+        "indoor": {"width": 80, "height": 60, "frames": 2, "frames_per_sequence": 2, "jobs": 1},
+    },
+    "convert": {
+        "kitti": {"test_fraction": 0.5, "jobs": 1},
+        "cityscapes": {"jobs": 1},
+        "orfd": {"jobs": 1},
+        "indoor": {"jobs": 1},
+    },
+    "prior": {"kitti": {"n": 2}, "cityscapes": {"n": 2}, "indoor": {"size": [24, 32]}},
+    "datasets": {
+        "kitti": {"input_size": [32, 96], "psv": {"vertices": 8}},
+        "cityscapes": {"input_size": [32, 64], "psv": {"vertices": 8}},
+        "indoor": {"input_size": [24, 32], "psv": {"vertices": 8}},
+    },
+    "train": {
+        "common": {"epochs": 1, "batch_size": 2, "monitor_frames": 1},
+        "psv": {"net1_base": 4, "net1_levels": 2, "net2_base": 4, "gcn_hidden": 16, "gcn_blocks": 1,
+                "freeze_net1_after": 1},
+        "off": {"embed_dim": 32},
+    },
+    "evaluate": {"examples": 1},
+    "report": {"qualitative_frames": 1, "indoor_frames": 1},
+    "speed": {"repeats": 1, "size": "32x96", "variants": "demo"},
+    # the short route of tests/test_planner_route.py (reaches its goal without a collision)
+    "planner": {"route": {"image_size": [94, 310], "straight_m": 12.0, "bend_deg": 20.0, "bend_length_m": 16.0,
+                          "n_obstacles": 2, "max_steps": 30, "seed": 3}},
+}
+
+
+def _merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for key, value in override.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _merge(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
+def _dvc_deps(stages: dict[str, Any]) -> set[str]:
+    """Top-level folders / files of the source trees the stages depend on (psvdata/..., psvnet/...)."""
+    roots = set()
+    for stage in stages.values():
+        body = stage.get("do", stage)
+        for dep in body.get("deps", []):
+            top = dep.split("/")[0]
+            if "$" not in top and (PROJECT_ROOT / top).exists() and top not in ("data", "runs", "evals"):
+                roots.add(top)
+    return roots
+
+
+def _run(args: list[str], cwd: Path, env: dict[str, str]) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(args, cwd=cwd, env=env, capture_output=True, text=True, timeout=TIMEOUT_S, check=False)
+
+
+def _tail(proc: subprocess.CompletedProcess[str], n: int = 6000) -> str:
+    return f"rc={proc.returncode}\n--- stdout ---\n{proc.stdout[-n:]}\n--- stderr ---\n{proc.stderr[-n:]}"
+
+
+@pytest.fixture(scope="module")
+def pipeline(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    """Run ``dvc repro`` twice in a shrunken copy of the project; returns the copy and both runs."""
+    if not DVC.is_file():
+        pytest.skip(f"dvc not found next to {sys.executable} (expected {DVC}); install the project's dependencies")
+    root = tmp_path_factory.mktemp("pipeline")
+    shutil.copy2(PROJECT_ROOT / "dvc.yaml", root / "dvc.yaml")
+    dvc_yaml = yaml.safe_load((PROJECT_ROOT / "dvc.yaml").read_text())
+    for top in sorted(_dvc_deps(dvc_yaml["stages"])):
+        source = PROJECT_ROOT / top
+        if source.is_dir():
+            shutil.copytree(source, root / top, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+        else:
+            shutil.copy2(source, root / top)
+
+    params = _merge(yaml.safe_load((PROJECT_ROOT / "params.yaml").read_text()), OVERRIDES)
+    text = yaml.safe_dump(params, sort_keys=False)
+    reloaded = yaml.safe_load(text)
+    assert "off" in reloaded["train"] and False not in reloaded["train"], "the key 'off' must stay a string"
+    assert reloaded == params
+    (root / "params.yaml").write_text(text)
+
+    env = {**os.environ, "PATH": f"{BIN}{os.pathsep}{os.environ.get('PATH', '')}", "DVC_NO_ANALYTICS": "1"}
+    init = _run([str(DVC), "init", "--no-scm", "-q"], root, env)
+    assert init.returncode == 0, _tail(init)
+    shutil.copy2(PROJECT_ROOT / ".dvc" / "config", root / ".dvc" / "config")
+    config = _run([str(DVC), "config", "core.analytics", "false"], root, env)
+    assert config.returncode == 0, _tail(config)
+
+    t0 = time.perf_counter()
+    first = _run([str(DVC), "repro"], root, env)
+    first_s = time.perf_counter() - t0
+    assert first.returncode == 0, f"dvc repro failed\n{_tail(first)}"
+    t0 = time.perf_counter()
+    second = _run([str(DVC), "repro"], root, env)
+    second_s = time.perf_counter() - t0
+    print(f"\ndvc repro: {first_s:.1f} s; second (up to date): {second_s:.1f} s")
+    return {"root": root, "dvc": dvc_yaml, "first": first, "second": second, "second_s": second_s}
+
+
+def _per_image_iou(path: Path) -> float:
+    assert path.is_file(), f"missing {path}"
+    metrics = json.loads(path.read_text())
+    value = metrics["per_image"]["iou"]["mean"]
+    assert isinstance(value, (int, float)) and not isinstance(value, bool), f"{path}: iou mean {value!r}"
+    assert math.isfinite(value) and 0.0 <= value <= 1.0, f"{path}: iou mean {value!r}"
+    return float(value)
+
+
+@pytest.mark.slow
+def test_report_outputs_exist(pipeline: dict[str, Any]) -> None:
+    root = pipeline["root"]
+    outs = pipeline["dvc"]["stages"]["report"]["outs"]
+    names = [next(iter(out)) if isinstance(out, dict) else out for out in outs]
+    assert len(names) >= 10
+    for name in names:
+        path = root / name
+        assert path.is_file() and path.stat().st_size > 0, f"report output {name} missing or empty"
+
+
+@pytest.mark.slow
+def test_planner_route_reaches_its_goal(pipeline: dict[str, Any]) -> None:
+    planner = pipeline["root"] / "reports" / "planner"
+    for name in ("route.gif", "route.csv", "route.json"):
+        assert (planner / name).is_file() and (planner / name).stat().st_size > 0, f"missing reports/planner/{name}"
+    summary = json.loads((planner / "route.json").read_text())
+    assert summary["status"] == "reached" and summary["collisions"] == 0, summary
+
+
+@pytest.mark.slow
+def test_every_evaluation_has_metrics(pipeline: dict[str, Any]) -> None:
+    evals = pipeline["root"] / "evals"
+    paths = [evals / d / m / f"labels_{n}" / "metrics.json" for d in DATASETS for m in METHODS for n in LABELS]
+    paths += [evals / "kitti_to_orfd" / m / f"labels_{n}" / "metrics.json" for m in METHODS for n in LABELS]
+    paths += [evals / d / "psv_net1" / "labels_0" / "metrics.json" for d in DATASETS]
+    assert len(paths) == 2 * 3 * 4 + 3 * 4 + 2
+    for path in paths:
+        _per_image_iou(path)
+    assert (evals / "indoor" / "psv" / "labels_0" / "metrics.json").is_file()
+    assert (evals / "speed.json").is_file()
+
+
+@pytest.mark.slow
+def test_readme_and_summary(pipeline: dict[str, Any]) -> None:
+    reports = pipeline["root"] / "reports"
+    readme = (reports / "README.md").read_text()
+    assert "synthetic" in readme
+    summary = json.loads((reports / "summary.json").read_text())
+    assert summary["data_source"] == "synthetic"
+    assert summary["missing"] == [], f"missing runs: {summary['missing']}"
+    assert summary["n_evaluations"] >= 2 * 3 * 4 + 3 * 4 + 2
+
+
+@pytest.mark.slow
+def test_second_repro_is_up_to_date(pipeline: dict[str, Any]) -> None:
+    second = pipeline["second"]
+    assert second.returncode == 0, _tail(second)
+    output = (second.stdout + second.stderr).lower()
+    assert "up to date" in output or "nothing to reproduce" in output, _tail(second)
+    assert "running stage" not in output, _tail(second)
+    assert pipeline["second_s"] < 60, f"second dvc repro took {pipeline['second_s']:.1f} s"
