@@ -122,8 +122,9 @@ def pipeline(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     init = _run([str(DVC), "init", "--no-scm", "-q"], root, env)
     assert init.returncode == 0, _tail(init)
     shutil.copy2(PROJECT_ROOT / ".dvc" / "config", root / ".dvc" / "config")
-    config = _run([str(DVC), "config", "core.analytics", "false"], root, env)
-    assert config.returncode == 0, _tail(config)
+    for key, value in (("core.analytics", "false"), ("core.no_scm", "true")):  # the copy is no git repository
+        config = _run([str(DVC), "config", key, value], root, env)
+        assert config.returncode == 0, _tail(config)
 
     t0 = time.perf_counter()
     first = _run([str(DVC), "repro"], root, env)
