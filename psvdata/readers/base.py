@@ -42,6 +42,39 @@ class RawFrame:
         return [self.image_path] + [p for p in self.partners().values() if p is not None and p.exists()]
 
 
+def read_calib_lines(path: str | Path, what: str, sizes: dict[str, int]) -> dict[str, np.ndarray]:
+    """Parse a ``KEY: float float ...`` calibration text file (blank lines ignored).
+
+    Args:
+        what: the file's kind for messages, e.g. ``"a KITTI calib file"``.
+        sizes: number of values of each known key; unknown keys are parsed and dropped.
+    Returns:
+        Flat float64 arrays of the known keys present (checking for missing keys is the caller's).
+    Raises:
+        DataError: a missing file, a line that does not parse, or a wrong count for a known key.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise DataError(path, what, "no such file")
+    values: dict[str, np.ndarray] = {}
+    for lineno, line in enumerate(path.read_text(errors="replace").splitlines(), 1):
+        if not line.strip():
+            continue
+        key, sep, rest = line.partition(":")
+        key = key.strip()
+        try:
+            numbers = np.array(rest.split(), dtype=np.float64)
+        except ValueError:
+            numbers = None
+        if not sep or numbers is None:
+            raise DataError(path, "lines 'KEY: float float ...'", f"line {lineno}: {line[:60]!r}")
+        if key in sizes:
+            if numbers.size != sizes[key]:
+                raise DataError(path, f"{sizes[key]} values for {key}", f"{numbers.size} on line {lineno}")
+            values[key] = numbers
+    return values
+
+
 def require_dir(path: Path, expected: str, hint: str = "") -> Path:
     """``path`` if it is a directory, else a DataError naming the expected layout."""
     if not path.is_dir():

@@ -23,7 +23,7 @@ import numpy as np
 from psvdata.errors import DataError
 from psvdata.io import read_png, read_png_u16
 from psvdata.labels import KITTI_CATEGORIES, decode_kitti_road_gt
-from psvdata.readers.base import RawFrame, check_same_size, list_stems, require_dir
+from psvdata.readers.base import RawFrame, check_same_size, list_stems, read_calib_lines, require_dir
 
 SPLITS = ("training", "testing")
 IMAGE_DIR = "image_2"
@@ -87,26 +87,8 @@ def read_kitti_calib(path: str | Path, *, require_road: bool = False) -> KittiCa
     Raises:
         DataError: a missing key (naming file and key), a line that does not parse, or a wrong count.
     """
-    path = Path(path)
-    if not path.is_file():
-        raise DataError(path, "a KITTI calib file", "no such file")
-    values: dict[str, np.ndarray] = {}
-    for lineno, line in enumerate(path.read_text(errors="replace").splitlines(), 1):
-        if not line.strip():
-            continue
-        key, sep, rest = line.partition(":")
-        key = key.strip()
-        try:
-            numbers = np.array(rest.split(), dtype=np.float64)
-        except ValueError:
-            numbers = None
-        if not sep or numbers is None:
-            raise DataError(path, "lines 'KEY: float float ...'", f"line {lineno}: {line[:60]!r}")
-        if key in CALIB_SHAPES:
-            shape = CALIB_SHAPES[key]
-            if numbers.size != shape[0] * shape[1]:
-                raise DataError(path, f"{shape[0] * shape[1]} values for {key}", f"{numbers.size} on line {lineno}")
-            values[key] = numbers.reshape(shape)
+    flat = read_calib_lines(path, "a KITTI calib file", {k: r * c for k, (r, c) in CALIB_SHAPES.items()})
+    values = {k: v.reshape(CALIB_SHAPES[k]) for k, v in flat.items()}
     required = [k for k in CALIB_SHAPES if require_road or k not in ROAD_ONLY_KEYS]
     missing = [k for k in required if k not in values]
     if missing:

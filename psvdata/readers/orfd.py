@@ -25,7 +25,7 @@ import numpy as np
 from psvdata.errors import DataError
 from psvdata.io import read_png
 from psvdata.labels import decode_orfd_gt
-from psvdata.readers.base import RawFrame, check_same_size, list_stems, read_depth_png, require_dir
+from psvdata.readers.base import RawFrame, check_same_size, list_stems, read_calib_lines, read_depth_png, require_dir
 
 SPLITS = ("training", "validation", "testing")
 FLAT_SPLIT = "flat"
@@ -60,25 +60,7 @@ class OrfdCalib:
 
 def read_orfd_calib(path: str | Path) -> OrfdCalib:
     """Parse an ORFD calib file: lines ``key: v1 v2 ...`` (trailing spaces, no final newline allowed)."""
-    path = Path(path)
-    if not path.is_file():
-        raise DataError(path, "an ORFD calib file", "no such file")
-    values: dict[str, np.ndarray] = {}
-    for lineno, line in enumerate(path.read_text(errors="replace").splitlines(), 1):
-        if not line.strip():
-            continue
-        key, sep, rest = line.partition(":")
-        key = key.strip()
-        try:
-            numbers = np.array(rest.split(), dtype=np.float64)
-        except ValueError:
-            numbers = None
-        if not sep or numbers is None:
-            raise DataError(path, "lines 'key: float float ...'", f"line {lineno}: {line[:60]!r}")
-        if key in CALIB_SIZES:
-            if numbers.size != CALIB_SIZES[key]:
-                raise DataError(path, f"{CALIB_SIZES[key]} values for {key}", f"{numbers.size} on line {lineno}")
-            values[key] = numbers
+    values = read_calib_lines(path, "an ORFD calib file", CALIB_SIZES)
     missing = [k for k in CALIB_SIZES if k not in values]
     if missing:
         raise DataError(path, f"calib keys {list(CALIB_SIZES)}", f"missing key {missing[0]}",
