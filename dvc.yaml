@@ -202,6 +202,19 @@ stages:
       - reports/planner:
           cache: false
 
+  plan-predicted:             # the same route, each step predict (PSV-Net, KITTI, 0% labels) -> plan -> pick
+    cmd: >-
+      psvnet plan --route --checkpoint runs/kitti/psv/labels_0/model.pt
+      --out reports/planner_predicted --no-progress
+    deps:
+      - psvnet/planner
+      - runs/kitti/psv/labels_0
+    params:
+      - planner
+    outs:
+      - reports/planner_predicted:
+          cache: false
+
   report:
     cmd: >-
       psvnet report --runs evals --out reports --speed evals/speed.json

@@ -74,6 +74,7 @@ planner:                      # psvnet plan (SEDF + motion primitives); no publi
   camera_height_m: 1.65
   camera_pitch_rad: 0.0
   route: {image_size: [188, 621], resolution_m: 0.05, road_width_m: 8.0, straight_m: 25.0, bend_deg: 30.0,
-          bend_length_m: 30.0, n_obstacles: 4, obstacle_radius_m: [0.5, 0.8], obstacle_offset_m: [1.2, 2.2],
+          bend_length_m: 30.0, n_obstacles: 4, obstacle_radius_m: [0.5, 0.8], obstacle_height_m: [1.0, 1.5],
+          obstacle_offset_m: [1.2, 2.2],
           step_m: 2.0, lookahead_m: 15.0, goal_radius_m: 3.0, max_steps: 60, vehicle_width_m: 1.8,
           vehicle_length_m: 4.0, front_overhang_m: 2.0, check_every_m: 0.25, seed: 0}

@@ -1,4 +1,5 @@
-"""``psvnet plan``: mask, real KITTI frame, checkpoint on a prepared folder, synthetic route, errors."""
+"""``psvnet plan``: mask, real KITTI frame, checkpoint on a prepared folder, synthetic route (on the truth or
+a checkpoint's predictions), errors."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
+import pytest
 import torch
 from click.testing import CliRunner
 
@@ -157,6 +159,30 @@ def test_plan_from_a_checkpoint_on_a_prepared_frame(tmp_path, monkeypatch) -> No
     expected = GroundCamera.from_height_pitch(K_SMALL, 1.65, 0.0, SIZE).resized((63, 207))
     np.testing.assert_allclose(np.array(record["camera_P"]), expected.P)
     assert 0 < sum(record["primitives"]["feasible"]) < 21
+
+
+def test_plan_route_on_a_checkpoints_predictions(tmp_path, monkeypatch) -> None:
+    monkeypatch.setitem(METHODS, "upward", f"{__name__}:UpwardNormals")
+    save_checkpoint(tmp_path / "upward.pt", {"method": "upward", "method_params": {}, "input_size": [47, 155],
+                                             "prior": None, "state_dict": {}})
+    params = tmp_path / "params.yaml"
+    params.write_text("planner:\n  route:\n    image_size: [94, 310]\n    straight_m: 12.0\n    bend_length_m: 16.0\n"
+                      "    bend_deg: 20.0\n    n_obstacles: 2\n    seed: 3\n    max_steps: 4\n")
+    out = tmp_path / "route"
+    result = run(["--route", "--checkpoint", str(tmp_path / "upward.pt"), "--params", str(params), "--out", str(out),
+                  "--no-progress"])
+    assert result.exit_code == 0, result.output
+    assert "predicted masks" in result.output
+    table = pd.read_csv(out / "route.csv")
+    assert {"mask_source", "mask_iou", "collision"} <= set(table.columns) and len(table) == 4
+    assert (table["mask_source"] == "predicted").all()
+    # upward normals: all the ground, the off-road strip and the obstacles' tops included
+    assert table["mask_iou"].between(0.05, 0.99).all()
+    summary = json.loads((out / "route.json").read_text())
+    assert summary["mask_source"] == "predicted" and summary["collisions"] == int(table["collision"].sum())
+    assert summary["mean_mask_iou"] == pytest.approx(table["mask_iou"].mean(), abs=1e-4)
+    assert summary["predictor"]["method"] == "upward" and summary["predictor"]["input_size"] == [47, 155]
+    assert (out / "route.gif").stat().st_size > 0
 
 
 def test_checkpoint_needs_input(tmp_path) -> None:

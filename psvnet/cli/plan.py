@@ -1,5 +1,5 @@
 """``psvnet plan``: choose a motion primitive over a navigable mask (or a checkpoint's prediction), or drive
-the synthetic receding-horizon route."""
+the synthetic receding-horizon route (on the rendered truth masks, or a checkpoint's predictions)."""
 
 from __future__ import annotations
 
@@ -19,7 +19,7 @@ from psvdata.config import build_config, read_params
               help="Prepared calib JSON or KITTI calib .txt (with --mask; default: the planner config's camera).")
 @click.option("--calib-size", help="H,W the calibration refers to (default: the mask's size).")
 @click.option("--checkpoint", type=click.Path(dir_okay=False, path_type=Path),
-              help="Trained checkpoint: plan on its prediction for --input.")
+              help="Trained checkpoint: plan on its prediction for --input (with --route: predict every frame).")
 @click.option("--input", "prepared", type=click.Path(file_okay=False, path_type=Path),
               help="Prepared folder holding the frame (with --checkpoint).")
 @click.option("--split", default="test", show_default=True, help="Split of --input.")
@@ -34,7 +34,8 @@ from psvdata.config import build_config, read_params
 def plan(mask_path: Path | None, image_path: Path | None, calib_path: Path | None, calib_size: str | None,
          checkpoint: Path | None, prepared: Path | None, split: str, frame: str | None, route: bool, goal: str,
          params_path: Path, out: Path, no_progress: bool) -> None:
-    """Choose a motion primitive (JSON + picture), or run the synthetic route (--route)."""
+    """Choose a motion primitive (JSON + picture), or run the synthetic route (--route, optionally on a
+    checkpoint's predictions with --checkpoint)."""
     from psvdata.errors import DataError
     from psvdata.io import read_png
     from psvnet.planner.config import PlannerConfig
@@ -44,13 +45,15 @@ def plan(mask_path: Path | None, image_path: Path | None, calib_path: Path | Non
         plan_input,
         read_calib,
         read_mask,
+        route_predictor,
         write_plan,
         write_route,
     )
     from psvnet.planner.plan import Goal, make_planner
     from psvnet.planner.route import RouteConfig, run_route
 
-    modes = [m for m, on in (("--mask", mask_path), ("--checkpoint", checkpoint), ("--route", route)) if on]
+    modes = [m for m, on in (("--mask", mask_path), ("--checkpoint", checkpoint and not route), ("--route", route))
+             if on]
     if len(modes) != 1:
         raise click.UsageError(f"give exactly one of --mask, --checkpoint or --route (got {modes or 'none'})")
     section = dict(read_params(params_path, "planner"))
@@ -60,10 +63,12 @@ def plan(mask_path: Path | None, image_path: Path | None, calib_path: Path | Non
     if route:
         route_config = build_config(RouteConfig, route_section, where="planner.route")
         planner = make_planner(config, route_config.image_size)
-        result = run_route(planner, route_config, keep_frames=True, progress=not no_progress)
-        summary = write_route(out, config, route_config, result)
-        click.echo(f"route {summary['status']}: {summary['frames']} frames, {summary['collisions']} collisions, "
-                   f"min clearance {summary['min_clearance_m']} m -> {out}")
+        predictor, source = (None, None) if checkpoint is None else route_predictor(checkpoint)
+        result = run_route(planner, route_config, predictor=predictor, keep_frames=True, progress=not no_progress)
+        summary = write_route(out, config, route_config, result, source=source)
+        click.echo(f"route {summary['status']} on {summary['mask_source']} masks (mean IoU "
+                   f"{summary['mean_mask_iou']:.3f}): {summary['frames']} frames, {summary['collisions']} "
+                   f"collisions, min clearance {summary['min_clearance_m']} m -> {out}")
         return
 
     try:

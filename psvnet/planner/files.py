@@ -1,5 +1,6 @@
 """Inputs and outputs of ``psvnet plan``: reading masks and calibrations, planning on a checkpoint's
-prediction, and writing the chosen primitive (JSON), its picture (PNG) and a route's GIF + CSV."""
+prediction (one prepared frame, or the route's predict step), and writing the chosen primitive (JSON), its
+picture (PNG) and a route's GIF + CSV."""
 
 from __future__ import annotations
 
@@ -20,7 +21,7 @@ from psvdata.readers.kitti import read_kitti_calib
 from psvnet.planner.config import PlannerConfig
 from psvnet.planner.figure import plan_figure
 from psvnet.planner.plan import Goal, Planner, PlanResult, make_planner
-from psvnet.planner.route import CSV_COLUMNS, RouteConfig, RouteResult
+from psvnet.planner.route import CSV_COLUMNS, Predictor, RouteConfig, RouteResult
 
 PLAN_JSON = "plan.json"
 PLAN_PNG = "plan.png"
@@ -103,6 +104,45 @@ def input_from_checkpoint(checkpoint: str | Path, prepared: str | Path, split: s
                       "split": split, "frame": frame, "threshold": threshold})
 
 
+def route_predictor(checkpoint: str | Path, threshold: float = 0.5) -> tuple[Predictor, dict[str, Any]]:
+    """The route's predict step with a trained method (on the CPU).
+
+    Each frame's RGB (H, W, 3) uint8 and normals (3, H, W) are resized bilinearly to the method's input size
+    (RGB to float [0, 1], normals clipped to [-1, 1]), batched as ``psvnet.data`` does (unlabelled: label all
+    255, ``has_label`` False, index 0), predicted, and the probability (h, w) resized bilinearly back to (H, W).
+
+    Args:
+        checkpoint: ``psvnet train`` checkpoint.
+        threshold: navigable where the upsampled probability is >= it.
+
+    Returns:
+        (predictor, source record for ``route.json``).
+    """
+    import cv2
+    import torch
+
+    from psvdata.labels import IGNORE
+    from psvnet.checkpoint import load_method
+
+    method, ckpt = load_method(checkpoint)
+    h, w = method.input_size
+
+    def predict(rgb: np.ndarray, normals: np.ndarray) -> np.ndarray:
+        size = rgb.shape[:2]
+        image = cv2.resize(rgb, (w, h), interpolation=cv2.INTER_LINEAR).astype(np.float32) / 255.0
+        nrm = cv2.resize(np.ascontiguousarray(normals.transpose(1, 2, 0)), (w, h), interpolation=cv2.INTER_LINEAR)
+        batch = {"rgb": torch.from_numpy(image.transpose(2, 0, 1).copy())[None],
+                 "normals": torch.from_numpy(np.clip(nrm, -1.0, 1.0).transpose(2, 0, 1).copy())[None],
+                 "label": torch.full((1, h, w), IGNORE, dtype=torch.int64),
+                 "has_label": torch.tensor([False]), "index": torch.tensor([0], dtype=torch.int64)}
+        with torch.no_grad():
+            prob = method.predict(batch)["prob"][0].float().cpu().numpy()
+        return cv2.resize(prob, (size[1], size[0]), interpolation=cv2.INTER_LINEAR) >= threshold
+
+    return predict, {"checkpoint": str(checkpoint), "method": ckpt["method"], "input_size": [h, w],
+                     "threshold": threshold}
+
+
 def plan_input(config: PlannerConfig, item: PlanInput, goal: Goal) -> tuple[Planner, PlanResult]:
     """Build the planner for the input's camera and plan once; returns (planner, result)."""
     planner = make_planner(config, item.mask.shape, item.calib, item.calib_size,
@@ -124,9 +164,9 @@ def write_plan(out: str | Path, config: PlannerConfig, item: PlanInput, goal: Go
 
 
 def write_route(out: str | Path, planner_config: PlannerConfig, route_config: RouteConfig, result: RouteResult,
-                frame_ms: int = 200) -> dict[str, Any]:
-    """Write ``route.gif`` (one picture per frame), ``route.csv`` (one row per frame), ``route.json`` (summary)
-    and ``config.json`` into ``out``; returns the summary."""
+                frame_ms: int = 200, source: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Write ``route.gif`` (one picture per frame), ``route.csv`` (one row per frame), ``route.json`` (summary,
+    with ``source`` under ``"predictor"`` when given) and ``config.json`` into ``out``; returns the summary."""
     out = Path(out)
     table = pd.DataFrame(result.rows, columns=list(CSV_COLUMNS))
     write_text(out / ROUTE_CSV, table.to_csv(index=False, float_format="%.4f"))
@@ -137,6 +177,8 @@ def write_route(out: str | Path, planner_config: PlannerConfig, route_config: Ro
         with atomic_path(out / ROUTE_GIF) as tmp:
             tmp.write_bytes(buffer.getvalue())
     summary = result.summary()
+    if source is not None:
+        summary["predictor"] = source
     write_json(out / ROUTE_JSON, summary)
     write_json(out / CONFIG_JSON, {"planner": {**to_dict(planner_config), "route": to_dict(route_config)}})
     return summary

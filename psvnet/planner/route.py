@@ -2,11 +2,12 @@
 
 Decision (how the sequence is produced): a small top-down world, rasterised at ``resolution_m`` per
 cell: a road corridor (``road_width_m`` wide) along a centreline that runs straight, bends by
-``bend_deg`` over ``bend_length_m`` and runs straight again, with round obstacles of seeded radius placed
-alternately left and right of the centreline. Each frame, the navigable mask is rendered by
-back-projecting every pixel of the planner's camera onto the ground plane and looking up the world
-(road and not obstacle; sky and off-road ground are non-navigable); the RGB picture colours
-the same lookup. Obstacles are flat footprints on the ground (no occlusion). The planner chooses an
+``bend_deg`` over ``bend_length_m`` and runs straight again, with round obstacles of seeded radius and
+height (vertical cylinders) placed alternately left and right of the centreline. Each frame
+(:mod:`psvnet.planner.scene`), the planner's camera is ray cast into the world: exact Z-depth, a shaded
+RGB picture and the truth mask (navigable where the nearest hit is obstacle-free road). The mask planned
+on is that truth, or (predict step) a predictor's output from the RGB and the SNE normals of the depth;
+its IoU against the truth is recorded. The planner chooses an
 arc for a goal point ``lookahead_m`` ahead along the centreline (the mission's carrot), the vehicle
 drives the first ``step_m`` of it, the planner's ground memory is moved by that motion (so the blind
 zone below the image is checked against what earlier frames saw), and the loop repeats until the
@@ -15,12 +16,17 @@ vehicle is within ``goal_radius_m`` of the route's end, no arc is feasible (stat
 
 Collision: any of the vehicle footprint's sample points (a ``vehicle_width_m`` x ``vehicle_length_m``
 rectangle whose front edge is ``front_overhang_m`` ahead of the camera), checked every
-``check_every_m`` along each executed step, on a non-navigable world cell.
+``check_every_m`` along each executed step, on a non-navigable world cell. Collisions are counted, never
+raised (a predicted mask may be wrong).
+
+:func:`render` is the flat-ground view (every pixel back-projected onto the ground plane and looked up,
+obstacles as footprints, no occlusion) used to time the planner (:mod:`psvnet.planner.bench`).
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -29,11 +35,17 @@ import numpy as np
 from tqdm import tqdm
 
 from psvdata.errors import ConfigError
+from psvdata.geometry import sne_normals
 from psvnet.planner.plan import Goal, Planner, PlanResult
 from psvnet.planner.primitives import advance, to_vehicle, to_world
+from psvnet.planner.scene import Rays, render_view
+
+Predictor = Callable[[np.ndarray, np.ndarray], np.ndarray]
+"""``predictor(rgb (H, W, 3) uint8, normals (3, H, W) float32 unit camera-frame) -> (H, W) bool navigable``."""
 
 CSV_COLUMNS = ("frame", "x_m", "z_m", "heading_deg", "goal_x_m", "goal_z_m", "feasible", "index", "curvature",
-               "cost", "collision_cost", "target_cost", "n_feasible", "clearance_m", "collision", "plan_ms")
+               "cost", "collision_cost", "target_cost", "n_feasible", "clearance_m", "collision",
+               "mask_source", "mask_iou", "plan_ms")
 
 
 @dataclass(frozen=True)
@@ -49,6 +61,7 @@ class RouteConfig:
         bend_length_m: arc length of the bend, metres.
         n_obstacles: obstacles along the route (alternately left and right).
         obstacle_radius_m: (min, max) obstacle radius, metres.
+        obstacle_height_m: (min, max) obstacle height, metres (below the camera keeps the tops in view).
         obstacle_offset_m: (min, max) lateral offset of an obstacle centre from the centreline, metres.
         step_m: distance driven per frame along the chosen arc, metres.
         lookahead_m: distance of the goal point ahead along the centreline, metres.
@@ -67,6 +80,7 @@ class RouteConfig:
     bend_length_m: float = 30.0
     n_obstacles: int = 4
     obstacle_radius_m: tuple[float, float] = (0.5, 0.8)
+    obstacle_height_m: tuple[float, float] = (1.0, 1.5)
     obstacle_offset_m: tuple[float, float] = (1.2, 2.2)
     step_m: float = 2.0
     lookahead_m: float = 15.0
@@ -86,7 +100,7 @@ class RouteConfig:
             raise ConfigError(f"planner.route: {bad} must be > 0")
         if self.max_steps < 1 or self.n_obstacles < 0 or min(self.image_size) < 1:
             raise ConfigError("planner.route: max_steps must be >= 1, n_obstacles >= 0, image_size (H, W) > 0")
-        for name in ("obstacle_radius_m", "obstacle_offset_m"):
+        for name in ("obstacle_radius_m", "obstacle_height_m", "obstacle_offset_m"):
             lo, hi = getattr(self, name)
             if not 0 <= lo <= hi:
                 raise ConfigError(f"planner.route: {name} must be (min, max) with 0 <= min <= max, got {(lo, hi)}")
@@ -104,6 +118,7 @@ class World:
         centreline: (M, 2) world (x, z) of the route's centreline from start to goal, spaced ``res``.
         origin: (x0, z0) metres; res: cell size in metres.
         obstacles: (K, 3) world (x, z, radius) of the obstacles.
+        heights: (K,) obstacle heights, metres.
     """
 
     navigable: np.ndarray
@@ -113,6 +128,7 @@ class World:
     origin: tuple[float, float]
     res: float
     obstacles: np.ndarray
+    heights: np.ndarray
 
     def lookup(self, xz: np.ndarray) -> np.ndarray:
         """(...) int8 at world points (..., 2): 1 navigable road, 0 obstacle, -1 off the road or outside the world."""
@@ -183,15 +199,16 @@ def make_world(config: RouteConfig, margin_m: float = 20.0) -> World:
         obstacles.append((centre[0], centre[1], radius))
         cv2.circle(navigable, tuple(int(v) for v in np.rint((centre - lo) / res * 8)), int(round(radius / res * 8)),
                    0, -1, cv2.LINE_8, shift=3)
+    heights = rng.uniform(*config.obstacle_height_m, size=config.n_obstacles)  # after placement: same positions
     clearance = cv2.distanceTransform(navigable, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) * np.float32(res)
     route = (s_line >= -res / 2) & (s_line <= goal_s + res / 2)
     return World(navigable, clearance, road.astype(bool), line[route], (float(lo[0]), float(lo[1])), res,
-                 np.array(obstacles, np.float64).reshape(-1, 3))
+                 np.array(obstacles, np.float64).reshape(-1, 3), heights)
 
 
 def render(world: World, pose: np.ndarray, ground_xz: np.ndarray, on_ground: np.ndarray,
            ) -> tuple[np.ndarray, np.ndarray]:
-    """Render one frame.
+    """Render the flat-ground view of one frame (module docstring).
 
     Args:
         pose: (3,) world (x, z, heading).
@@ -256,30 +273,41 @@ class RouteResult:
     trajectory: np.ndarray
 
     def summary(self) -> dict[str, Any]:
-        """JSON-ready summary of the run (clearance None when no step was driven)."""
+        """JSON-ready summary of the run (clearance None when no step was driven); ``mask_source`` is
+        ``truth`` or ``predicted``, ``mean_mask_iou`` the mean over frames of the used mask's IoU."""
         times = [r["plan_ms"] for r in self.rows]
         clear = self.min_clearance_m if np.isfinite(self.min_clearance_m) else None
         return {"status": self.status, "frames": len(self.rows), "collisions": self.collisions,
-                "min_clearance_m": clear, "distance_m": float(np.sum(
+                "min_clearance_m": clear, "mask_source": self.rows[0]["mask_source"] if self.rows else None,
+                "mean_mask_iou": float(np.mean([r["mask_iou"] for r in self.rows])) if self.rows else None,
+                "distance_m": float(np.sum(
                     np.linalg.norm(np.diff(self.trajectory[:, :2], axis=0), axis=1))),
                 "median_plan_ms": float(np.median(times)) if times else None}
 
 
-def run_route(planner: Planner, config: RouteConfig, *, keep_frames: bool = False,
-              progress: bool = True) -> RouteResult:
+def mask_iou(mask: np.ndarray, truth: np.ndarray) -> float:
+    """Intersection over union of two (H, W) navigable masks (1.0 when both are empty)."""
+    mask, truth = mask.astype(bool), truth.astype(bool)
+    union = int((mask | truth).sum())
+    return float((mask & truth).sum() / union) if union else 1.0
+
+
+def run_route(planner: Planner, config: RouteConfig, *, predictor: Predictor | None = None,
+              keep_frames: bool = False, progress: bool = True) -> RouteResult:
     """Drive the synthetic route with the planner (module docstring).
 
     Args:
         planner: a planner whose camera resolution equals ``config.image_size``.
-        keep_frames: also draw a picture per frame (camera view with primitives, SEDF, top-down map).
+        predictor: predict step (see ``Predictor``): the mask planned on each frame; None plans on the
+            rendered truth mask.
+        keep_frames: also draw a picture per frame (camera view with primitives, SEDF of the used mask,
+            top-down map).
     """
     size = (planner.camera.height, planner.camera.width)
     if size != tuple(config.image_size):
         raise ValueError(f"run_route: planner camera {size} differs from route image_size {config.image_size}")
     world = make_world(config)
-    h, w = size
-    pixels = np.stack(np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64)), -1)
-    ground_xz, on_ground = planner.camera.backproject(pixels)
+    rays = Rays.from_camera(planner.camera)
     body = footprint(config)
     end = world.centreline[-1]
     arc_of_line = np.arange(len(world.centreline)) * world.res
@@ -289,7 +317,13 @@ def run_route(planner: Planner, config: RouteConfig, *, keep_frames: bool = Fals
     memory = None
     bar = tqdm(range(config.max_steps), desc="route", unit="frame", disable=not progress)
     for t in bar:
-        mask, rgb = render(world, pose, ground_xz, on_ground)
+        view = render_view(world, pose, rays)
+        mask, rgb = view.mask, view.rgb
+        if predictor is not None:
+            predicted = np.asarray(predictor(rgb, sne_normals(view.depth, rays.K)))
+            if predicted.shape != size:
+                raise ValueError(f"run_route: predictor returned a mask of shape {predicted.shape}, expected {size}")
+            mask = predicted.astype(np.uint8)
         nearest = int(np.argmin(np.linalg.norm(world.centreline - pose[:2], axis=1)))
         carrot_s = arc_of_line[nearest] + config.lookahead_m
         carrot = world.centreline[min(int(round(carrot_s / world.res)), len(world.centreline) - 1)]
@@ -304,7 +338,8 @@ def run_route(planner: Planner, config: RouteConfig, *, keep_frames: bool = Fals
                                "index": result.index, "curvature": result.chosen_curvature,
                                "cost": None, "collision_cost": None, "target_cost": None,
                                "n_feasible": int(result.feasible_mask.sum()), "clearance_m": None,
-                               "collision": False, "plan_ms": plan_ms}
+                               "collision": False, "mask_source": "truth" if predictor is None else "predicted",
+                               "mask_iou": mask_iou(mask, view.mask), "plan_ms": plan_ms}
         if keep_frames:
             frames.append(_route_frame(planner, world, poses, rgb, mask, result, config, memory))
         if not result.feasible:
@@ -332,10 +367,12 @@ def run_route(planner: Planner, config: RouteConfig, *, keep_frames: bool = Fals
 
 def _route_frame(planner: Planner, world: World, poses: list[np.ndarray], rgb: np.ndarray, mask: np.ndarray,
                  result: PlanResult, config: RouteConfig, memory: np.ndarray | None) -> np.ndarray:
-    """Camera view with primitives above the SEDF, beside a top-down map of the world and the trajectory."""
+    """Camera view (the planned-on ``mask`` tinted green) with primitives above the SEDF, beside a top-down map
+    of the world and the trajectory."""
     from psvnet.planner.figure import RED, plan_figure
 
-    panels = plan_figure(rgb, mask, planner, result, None, planner.sedf(mask, memory))
+    tinted = np.where(mask[..., None] == 1, 0.6 * rgb + (0.0, 0.4 * 255, 0.0), rgb).astype(np.uint8)
+    panels = plan_figure(tinted, mask, planner, result, None, planner.sedf(mask, memory))
     height = panels.shape[0]
     rows, cols = np.nonzero(world.road)
     top, left = rows.min(), cols.min()
