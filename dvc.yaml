@@ -264,6 +264,9 @@ stages:
       - reports/speed.csv:
           cache: false
 
-plots:
-  - reports/label_efficiency_kitti.csv
-  - reports/label_efficiency_cityscapes.csv
+plots:                        # `dvc plots show`: label-efficiency curves (mIoU against % labels)
+  - label_efficiency:
+      x: label_percent
+      y:
+        reports/label_efficiency_kitti.csv: miou_mean
+        reports/label_efficiency_cityscapes.csv: miou_mean
