@@ -12,9 +12,11 @@ import json
 import math
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -24,7 +26,7 @@ import yaml
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
 DVC = BIN / "dvc"
-TIMEOUT_S = 600
+TIMEOUT_S = 900  # ~4-5 min on 2 idle cores; ~9 min measured on a loaded machine
 
 DATASETS = ("kitti", "cityscapes")
 METHODS = ("psv", "sne", "off")
@@ -89,7 +91,16 @@ def _dvc_deps(stages: dict[str, Any]) -> set[str]:
 
 
 def _run(args: list[str], cwd: Path, env: dict[str, str]) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(args, cwd=cwd, env=env, capture_output=True, text=True, timeout=TIMEOUT_S, check=False)
+    """Run a command in its own process group; on timeout the whole group (dvc and its stage) is killed."""
+    proc = subprocess.Popen(args, cwd=cwd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    try:
+        stdout, stderr = proc.communicate(timeout=TIMEOUT_S)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        stdout, stderr = proc.communicate()
+        stderr += f"\n[killed after {TIMEOUT_S} s]"
+    return subprocess.CompletedProcess(args, proc.returncode, stdout, stderr)
 
 
 def _tail(proc: subprocess.CompletedProcess[str], n: int = 6000) -> str:
@@ -97,44 +108,51 @@ def _tail(proc: subprocess.CompletedProcess[str], n: int = 6000) -> str:
 
 
 @pytest.fixture(scope="module")
-def pipeline(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    """Run ``dvc repro`` twice in a shrunken copy of the project; returns the copy and both runs."""
+def pipeline(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Any]]:
+    """Run ``dvc repro`` twice in a shrunken copy of the project; yields the copy and both runs.
+
+    The copy is removed afterwards: its runs (SNE-RoadSeg checkpoints of ~230 MB each) and DVC cache take GBs.
+    """
     if not DVC.is_file():
         pytest.skip(f"dvc not found next to {sys.executable} (expected {DVC}); install the project's dependencies")
     root = tmp_path_factory.mktemp("pipeline")
-    shutil.copy2(PROJECT_ROOT / "dvc.yaml", root / "dvc.yaml")
-    dvc_yaml = yaml.safe_load((PROJECT_ROOT / "dvc.yaml").read_text())
-    for top in sorted(_dvc_deps(dvc_yaml["stages"])):
-        source = PROJECT_ROOT / top
-        if source.is_dir():
-            shutil.copytree(source, root / top, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
-        else:
-            shutil.copy2(source, root / top)
+    try:
+        shutil.copy2(PROJECT_ROOT / "dvc.yaml", root / "dvc.yaml")
+        dvc_yaml = yaml.safe_load((PROJECT_ROOT / "dvc.yaml").read_text())
+        for top in sorted(_dvc_deps(dvc_yaml["stages"])):
+            source = PROJECT_ROOT / top
+            if source.is_dir():
+                shutil.copytree(source, root / top, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+            else:
+                shutil.copy2(source, root / top)
 
-    params = _merge(yaml.safe_load((PROJECT_ROOT / "params.yaml").read_text()), OVERRIDES)
-    text = yaml.safe_dump(params, sort_keys=False)
-    reloaded = yaml.safe_load(text)
-    assert "off" in reloaded["train"] and False not in reloaded["train"], "the key 'off' must stay a string"
-    assert reloaded == params
-    (root / "params.yaml").write_text(text)
+        params = _merge(yaml.safe_load((PROJECT_ROOT / "params.yaml").read_text()), OVERRIDES)
+        text = yaml.safe_dump(params, sort_keys=False)
+        reloaded = yaml.safe_load(text)
+        assert "off" in reloaded["train"] and False not in reloaded["train"], "the key 'off' must stay a string"
+        assert reloaded == params
+        (root / "params.yaml").write_text(text)
 
-    env = {**os.environ, "PATH": f"{BIN}{os.pathsep}{os.environ.get('PATH', '')}", "DVC_NO_ANALYTICS": "1"}
-    init = _run([str(DVC), "init", "--no-scm", "-q"], root, env)
-    assert init.returncode == 0, _tail(init)
-    shutil.copy2(PROJECT_ROOT / ".dvc" / "config", root / ".dvc" / "config")
-    for key, value in (("core.analytics", "false"), ("core.no_scm", "true")):  # the copy is no git repository
-        config = _run([str(DVC), "config", key, value], root, env)
-        assert config.returncode == 0, _tail(config)
+        env = {**os.environ, "PATH": f"{BIN}{os.pathsep}{os.environ.get('PATH', '')}", "DVC_NO_ANALYTICS": "1"}
+        init = _run([str(DVC), "init", "--no-scm", "-q"], root, env)
+        assert init.returncode == 0, _tail(init)
+        shutil.copy2(PROJECT_ROOT / ".dvc" / "config", root / ".dvc" / "config")
+        # the copy is no git repository (no_scm); hardlinked cache: the checkpoints are not copied into .dvc/cache
+        for key, value in (("core.analytics", "false"), ("core.no_scm", "true"), ("cache.type", "hardlink,copy")):
+            config = _run([str(DVC), "config", key, value], root, env)
+            assert config.returncode == 0, _tail(config)
 
-    t0 = time.perf_counter()
-    first = _run([str(DVC), "repro"], root, env)
-    first_s = time.perf_counter() - t0
-    assert first.returncode == 0, f"dvc repro failed\n{_tail(first)}"
-    t0 = time.perf_counter()
-    second = _run([str(DVC), "repro"], root, env)
-    second_s = time.perf_counter() - t0
-    print(f"\ndvc repro: {first_s:.1f} s; second (up to date): {second_s:.1f} s")
-    return {"root": root, "dvc": dvc_yaml, "first": first, "second": second, "second_s": second_s}
+        t0 = time.perf_counter()
+        first = _run([str(DVC), "repro"], root, env)
+        first_s = time.perf_counter() - t0
+        assert first.returncode == 0, f"dvc repro failed\n{_tail(first)}"
+        t0 = time.perf_counter()
+        second = _run([str(DVC), "repro"], root, env)
+        second_s = time.perf_counter() - t0
+        print(f"\ndvc repro: {first_s:.1f} s; second (up to date): {second_s:.1f} s")
+        yield {"root": root, "dvc": dvc_yaml, "first": first, "second": second, "second_s": second_s}
+    finally:
+        shutil.rmtree(root, ignore_errors=True)
 
 
 def _per_image_iou(path: Path) -> float:
