@@ -8,7 +8,7 @@ raw:                          # raw dataset roots read by `convert` (paper profi
   indoor: data/raw/indoor
 
 synth:                        # psvdata synth <dataset>: procedural scenes in the raw formats
-  kitti: {frames: 12, test_frames: 1, categories: [um, umm, uu], width: 1242, height: 375, seed: 0, jobs: 2}
+  kitti: {frames: 20, test_frames: 1, categories: [um, umm, uu], width: 1242, height: 375, seed: 0, jobs: 2}
   cityscapes: {frames: 16, val_frames: 6, width: 768, height: 384, seed: 1, jobs: 2}
   orfd: {frames: 4, val_frames: 2, test_frames: 8, frames_per_sequence: 4, width: 640, height: 360, seed: 2, jobs: 2}
   indoor: {frames: 6, frames_per_sequence: 3, width: 640, height: 480, seed: 3, jobs: 2}
@@ -34,9 +34,12 @@ datasets:                     # per-dataset training inputs: `psvnet train --dat
            psv: {vertices: 30}}
 
 train:                        # psvnet train (paper: epochs 15, batch 1; Net-I frozen after epoch 3)
+  # A method section may set its own epochs / batch_size: Net-I needs ~100 steps before it freezes,
+  # which the 6 demo epochs of 15 batches do not give it (measured: README, "Results on the synthetic demo").
   common: {epochs: 6, batch_size: 2, seed: 0, label_seed: 0, device: cpu, num_workers: 0, monitor_frames: 8}
-  psv: {n_aux: 3, net1_base: 8, net1_levels: 3, decoder_kernel: 1, net2_base: 8, gcn_hidden: 64, gcn_blocks: 2,
-        net2_input: normals, lr1: 0.003, decoder_lr: 0.03, lr2: 0.0005, edge_weight: 0.02, freeze_net1_after: 3,
+  psv: {epochs: 24, n_aux: 3, net1_base: 8, net1_levels: 3, decoder_kernel: 1, net2_base: 8, gcn_hidden: 64,
+        gcn_blocks: 2, net2_input: normals, lr1: 0.003, decoder_lr: 0.03, lr2: 0.0005, edge_weight: 0.02,
+        freeze_net1_after: 12,
         gumbel_start: 1.0, gumbel_end: 0.5, sigma: 0.3, mc_samples: 2, kl_weight: 1.0, ce_weight: 1.0,
         lambda_ssim: 0.8, lambda_mse: 0.2, render_mode: polygon, render_tau: 1.0, render_band: 8.0,
         render_margin: 3.0}

@@ -118,6 +118,9 @@ def run_dir(runs: str | Path, dataset: str, method: str, labels: float) -> Path:
     return Path(runs) / dataset / method / f"labels_{round(100 * labels, 6):g}"
 
 
+METHOD_SCHEDULE_KEYS = ("epochs", "batch_size")
+
+
 def load_train_config(params_path: str | Path | None, overrides: dict[str, Any],
                       method_overrides: dict[str, Any] | None = None) -> TrainConfig:
     """Resolve a TrainConfig from ``params.yaml`` and the CLI, later sources winning:
@@ -127,8 +130,11 @@ def load_train_config(params_path: str | Path | None, overrides: dict[str, Any],
        optional per-method sections such as ``psv: {vertices: 50}``),
     3. the CLI ``overrides`` (None values ignored).
     Method params: ``train.<method>``, then ``datasets.<dataset>.<method>``, then ``method_overrides``
-    (``--set key=value``). Without ``--out`` the run goes to :func:`run_dir` under ``runs`` (default
-    ``runs``), so ``psvnet train --dataset kitti --method psv --labels 0.01`` needs no other flag.
+    (``--set key=value``). A method section may also set the schedule keys ``METHOD_SCHEDULE_KEYS``
+    (e.g. ``train.psv.epochs``: PSV-Net's Net-I needs more steps than a baseline); they override
+    ``train.common`` and the dataset, and the CLI overrides them. Without ``--out`` the run goes to
+    :func:`run_dir` under ``runs`` (default ``runs``), so ``psvnet train --dataset kitti --method psv
+    --labels 0.01`` needs no other flag.
     """
     section = read_params(params_path, "train") if params_path is not None else {}
     unknown = sorted(set(section) - {"common", *METHODS})
@@ -140,12 +146,14 @@ def load_train_config(params_path: str | Path | None, overrides: dict[str, Any],
     per_dataset = dict(read_params(params_path, "datasets", dataset)) if params_path is not None else {}
     dataset_methods = {m: per_dataset.pop(m) for m in list(per_dataset) if m in METHODS}
     runs = per_dataset.pop("runs", "runs")
-    values = merge(merge(values, per_dataset), overrides)
+    method = overrides.get("method") or values.get("method", "psv")
+    params = {**(section.get(method) or {}), **(dataset_methods.get(method) or {}), **(method_overrides or {})}
+    schedule = {k: params.pop(k) for k in METHOD_SCHEDULE_KEYS if k in params}
+    values = merge(merge(merge(values, per_dataset), schedule), overrides)
     values["dataset"] = dataset
-    method = values.get("method", "psv")
+    values["method"] = method
     if not values.get("out"):
         values["out"] = str(run_dir(runs, dataset, method, float(values.get("labels", 0.0))))
-    params = {**(section.get(method) or {}), **(dataset_methods.get(method) or {}), **(method_overrides or {})}
     values["params"] = params
     return build_config(TrainConfig, values, where="train")
 
@@ -265,14 +273,18 @@ def _train(config: TrainConfig, device: torch.device, rank: int, world: int) -> 
         "initial (untrained) weights, epoch 0",
     }
 
-    def payload(epoch: int, history: list[dict[str, float]]) -> dict[str, Any]:
-        return {
+    def payload(epoch: int, history: list[dict[str, float]], resumable: bool = False) -> dict[str, Any]:
+        """Checkpoint dict; only ``last.pt`` (resumable) carries the optimiser, scheduler and RNG state,
+        which ``model.pt`` does not need (Adam's moments would triple its size)."""
+        ckpt = {
             "method": config.method, "method_params": to_dict(method.config), "input_size": list(size),
             "prior": prior, "train_config": resolved, "dataset": config.dataset, "label_fraction": config.labels,
-            "epoch": epoch, "state_dict": method.state_dict(),
-            "optimizers": [o.state_dict() for o in optimizers], "schedulers": [s.state_dict() for s in schedulers],
-            "rng": torch.get_rng_state(), "history": history,
+            "epoch": epoch, "state_dict": method.state_dict(), "history": history,
         }
+        if resumable:
+            ckpt.update({"optimizers": [o.state_dict() for o in optimizers],
+                         "schedulers": [s.state_dict() for s in schedulers], "rng": torch.get_rng_state()})
+        return ckpt
 
     if writer:
         out.mkdir(parents=True, exist_ok=True)
@@ -356,7 +368,7 @@ def _train(config: TrainConfig, device: torch.device, rank: int, world: int) -> 
             row["train_iou"] = float(np.nanmean(ious)) if ious and not all(math.isnan(x) for x in ious) else ""
         history.append(row)
         if writer:
-            save_checkpoint(out / "last.pt", payload(epoch + 1, history))
+            save_checkpoint(out / "last.pt", payload(epoch + 1, history, resumable=True))
             write_text(out / "history.csv", _history_csv(history))
             print(f"{config.method} epoch {epoch + 1}/{config.epochs}: loss {row.get('loss', float('nan')):.4f}, "
                   f"train IoU {row.get('train_iou', '')}, {row['seconds']:.1f} s")
@@ -391,6 +403,8 @@ def _resume(path: Path, config: TrainConfig, method: Method, optimizers: list[An
         if ckpt.get(key) != mine:
             raise DataError(path, f"a resume state of the same run ({key} = {mine!r})", f"{key} = {ckpt.get(key)!r}",
                             "use another --out or drop --resume")
+    if "optimizers" not in ckpt:
+        raise DataError(path, "a resume state (last.pt, with optimiser state)", "a final model without one")
     method.load_state_dict(ckpt["state_dict"])
     for o, state in zip(optimizers, ckpt["optimizers"], strict=True):
         o.load_state_dict(state)

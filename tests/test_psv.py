@@ -149,6 +149,10 @@ def test_net1_starts_at_the_prior_and_freezes_on_schedule() -> None:
     q = method.predict(_batch(), head="net1")["prob"]
     # the U-Net's output is added to the prior's log-odds: q departs from the prior, but on its side
     assert ((q > 0.5) == torch.from_numpy(_prior() > 0.5)).float().mean() > 0.7
+    prior = method.predict(_batch(), head="prior")["prob"]
+    assert prior.shape == q.shape and torch.equal(prior[0], torch.from_numpy(_prior()))
+    with pytest.raises(ValueError, match="unknown head"):
+        method.predict(_batch(), head="net3")
     method.on_epoch_start(0)
     assert method.gumbel_temperature == pytest.approx(1.0) and not method.net1_frozen
     method.on_epoch_start(1)

@@ -165,8 +165,8 @@ def test_kitti_calib_consistent_with_geometry(kitti_tree) -> None:
         assert np.median(angle_deg(normals[:, road], up_cam[:, None])) < 0.05
         flat = angle_deg(normals, up_cam[:, None, None]) < 1
         ground_nonroad = (label == 0) & (depth > 0) & (depth < 30) & flat & (height < 0.5)
-        if cat == "uu":  # sidewalk / verge coplanar with the road
-            assert np.median(np.abs(height[ground_nonroad])) < 0.005
+        if cat == "uu":  # sidewalk / verge coplanar with the road (grass bumps: a few cm RMS)
+            assert np.median(np.abs(height[ground_nonroad])) < 0.05
         else:
             assert np.median(height[ground_nonroad]) > 0.09
 
@@ -213,3 +213,46 @@ def test_kitti_deterministic_for_seed_regardless_of_jobs(tmp_path, kitti_tree) -
     a = (raw / "training/image_2/um_000000.png").read_bytes()
     b = (tmp_path / "other/training/image_2/um_000000.png").read_bytes()
     assert a != b
+
+
+@pytest.mark.parametrize("style", ["um", "umm", "uu", "cityscapes"])
+def test_no_car_stands_in_the_ego_lane(style) -> None:
+    """Parked and moving cars leave the ego vehicle's corridor (|y| < 0.9 m + margin, x < 10 m) free."""
+    from psvdata.synth.shading import mat
+    from psvdata.synth.urban import street_scene
+    for seed in range(40):
+        scene, street = street_scene(np.random.default_rng(seed), style)
+        for obj in scene.objects:
+            if obj.kind != "box" or obj.material != mat("car"):
+                continue
+            lo, hi = obj.params["lo"], obj.params["hi"]
+            in_corridor = hi[1] > street.ego_y - 1.0 and lo[1] < street.ego_y + 1.0
+            assert not (in_corridor and lo[0] < 10.0), (style, seed, lo, hi)
+
+
+def test_rough_band_hits_lie_on_the_bumpy_surface() -> None:
+    """Band 1 of three is bumpy: its hits are on h + a * waves(x, y) with the analytic normal; the flat
+    bands beside it keep exact hits on their planes."""
+    from psvdata.synth.raycast import Waves
+    waves = Waves.random(np.random.default_rng(0))
+    scene = Scene()
+    scene.bands([-2.0, 2.0], [0.1, 0.0, 0.1], [1, 2, 3], 4, roughness=[0.0, 0.03, 0.0], waves=waves)
+    rng = np.random.default_rng(1)
+    dirs = np.stack([rng.uniform(2.0, 30.0, 4000), rng.uniform(-8.0, 8.0, 4000), np.full(4000, -1.65)], 1)
+    origin = np.array([0.0, 0.0, 1.65])
+    hits = scene.cast(origin, dirs)
+    p = origin + hits.t[:, None] * dirs
+    rough = hits.material == 2
+    assert 0.2 < rough.mean() < 0.9
+    z = 0.03 * np.clip(waves(p[rough, :2]), -3, 3)
+    assert np.abs(p[rough, 2] - z).max() < 2e-3
+    g = waves.gradient(p[rough, :2]) * 0.03
+    expected = np.stack([-g[:, 0], -g[:, 1], np.ones(rough.sum())], 1)
+    expected /= np.linalg.norm(expected, axis=1, keepdims=True)
+    assert np.median(angle_deg(hits.normal[rough].T, expected.T, signed=False)) < 0.5
+    up = np.broadcast_to([0.0, 0.0, 1.0], expected.shape)
+    assert np.median(angle_deg(hits.normal[rough].T, up.T, signed=False)) > 2.0
+    flat = np.isin(hits.material, [1, 3])
+    assert np.abs(p[flat, 2] - 0.1).max() < 1e-9
+    with pytest.raises(ValueError, match="roughness"):
+        scene.bands([0.0], [0.0, 0.0], [1, 2], 4, roughness=[0.0, 0.1])

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -137,6 +138,11 @@ def test_same_seed_same_weights_and_resume(data: tuple[Path, Path], tmp_path: Pa
     assert _same_weights(tmp_path / "full" / "model.pt", tmp_path / "resumed" / "model.pt")
     with pytest.raises(DataError, match="same run"):
         train(_config(data, tmp_path / "resumed", epochs=3, resume=True, labels=0.5))
+    final = torch.load(tmp_path / "full" / "model.pt", weights_only=False)
+    assert "state_dict" in final and not {"optimizers", "schedulers", "rng"} & set(final)
+    shutil.copy(tmp_path / "full" / "model.pt", tmp_path / "full" / "last.pt")
+    with pytest.raises(DataError, match="without one"):
+        train(_config(data, tmp_path / "full", epochs=3, resume=True))
 
 
 def test_folder_without_labels_is_rejected_when_labels_are_requested(tmp_path: Path) -> None:
@@ -199,6 +205,13 @@ def test_dataset_defaults_percent_labels_and_default_run_dir(tmp_path: Path) -> 
     assert parse_labels("1%") == pytest.approx(0.01) and parse_labels("0.3") == pytest.approx(0.3)
     with pytest.raises(click.BadParameter):
         parse_labels("some")
+    params.write_text("train:\n  common: {epochs: 2, batch_size: 4}\n  psv: {vertices: 30, epochs: 9}\n"
+                      "datasets:\n  kitti: {prepared: P, prior: Q.npy, input_size: [48, 96], sne: {batch_size: 1}}\n")
+    psv = load_train_config(params, {"dataset": "kitti", "method": "psv"})
+    assert (psv.epochs, psv.batch_size) == (9, 4) and "epochs" not in psv.params
+    sne = load_train_config(params, {"dataset": "kitti", "method": "sne"})
+    assert (sne.epochs, sne.batch_size) == (2, 1) and "batch_size" not in sne.params
+    assert load_train_config(params, {"dataset": "kitti", "method": "psv", "epochs": 1}).epochs == 1
     params.write_text("train:\n  epochs: 3\n")
     with pytest.raises(ConfigError, match="unknown keys \\['epochs'\\]"):
         load_train_config(params, {"dataset": "kitti"})

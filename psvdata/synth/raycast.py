@@ -53,6 +53,40 @@ class Obj:
     params: dict = field(default_factory=dict)
 
 
+@dataclass(frozen=True)
+class Waves:
+    """Smooth bump field ``w(x, y) = sqrt(2 / n) sum_i sin(k_i . (x, y) + phase_i)`` (unit RMS).
+
+    Attributes:
+        k: (n, 2) wave vectors, radians per metre; phase: (n,) radians.
+    """
+
+    k: np.ndarray
+    phase: np.ndarray
+
+    @classmethod
+    def random(cls, rng: np.random.Generator, n: int = 8, wavelength_m: tuple[float, float] = (0.25, 0.9)) -> Waves:
+        """``n`` waves of random direction and wavelength in ``wavelength_m``."""
+        angle = rng.uniform(0.0, np.pi, n)
+        k = 2 * np.pi / rng.uniform(*wavelength_m, n)
+        return cls(np.stack([k * np.cos(angle), k * np.sin(angle)], 1), rng.uniform(0.0, 2 * np.pi, n))
+
+    def _arg(self, xy: np.ndarray) -> np.ndarray:
+        return xy @ self.k.T + self.phase
+
+    @property
+    def _scale(self) -> float:
+        return float(np.sqrt(2.0 / len(self.phase)))
+
+    def __call__(self, xy: np.ndarray) -> np.ndarray:
+        """(N, 2) points -> (N,) heights of unit RMS."""
+        return np.sin(self._arg(xy)).sum(1) * self._scale
+
+    def gradient(self, xy: np.ndarray) -> np.ndarray:
+        """(N, 2) points -> (N, 2) gradient (d/dx, d/dy)."""
+        return np.cos(self._arg(xy)) @ self.k * self._scale
+
+
 @dataclass
 class Scene:
     """A list of primitives plus free-form metadata used by shading (lane layout, sun, ...)."""
@@ -84,17 +118,23 @@ class Scene:
         """Axis-aligned ellipsoid."""
         return self.add("ellipsoid", material, tint, c=np.asarray(centre, float), s=np.asarray(radii, float))
 
-    def bands(self, edges, heights, materials, curb_material: int, tint=(1.0, 1.0, 1.0)) -> int:
+    def bands(self, edges, heights, materials, curb_material: int, tint=(1.0, 1.0, 1.0), roughness=None,
+              waves: Waves | None = None) -> int:
         """Ground of lateral bands: band k spans ``edges[k-1] <= y < edges[k]`` at height ``heights[k]``.
 
         ``len(heights) == len(edges) + 1``; a height step between bands is a vertical curb face.
+        ``roughness[k]`` (metres, default 0 = flat) makes band k the bumpy surface
+        ``heights[k] + roughness[k] * waves(x, y)`` (grass, rough verges); ``waves`` is required then.
         """
         edges = np.asarray(edges, float)
         heights = np.asarray(heights, float)
         if heights.shape != (edges.size + 1,) or np.any(np.diff(edges) <= 0):
             raise ValueError(f"bands: need increasing edges (K-1,) and heights (K,), got {edges}, {heights}")
+        rough = np.zeros_like(heights) if roughness is None else np.asarray(roughness, float)
+        if rough.shape != heights.shape or np.any(rough < 0) or (np.any(rough > 0) and waves is None):
+            raise ValueError(f"bands: need roughness (K,) >= 0 and waves for rough bands, got {roughness}")
         return self.add("bands", curb_material, tint, edges=edges, heights=heights,
-                        materials=np.asarray(materials, int))
+                        materials=np.asarray(materials, int), roughness=rough, waves=waves)
 
     def heightfield(self, x0: float, y0: float, spacing: float, z: np.ndarray, material: int,
                     t_max: float = 150.0, track: tuple | None = None, track_material: int = 0) -> int:
@@ -331,7 +371,7 @@ def _ellipsoid(o: np.ndarray, d: np.ndarray, obj: Obj):
 
 def _bands(o: np.ndarray, d: np.ndarray, obj: Obj):
     p = obj.params
-    edges, heights, materials = p["edges"], p["heights"], p["materials"]
+    edges, heights, materials, rough = p["edges"], p["heights"], p["materials"], p["roughness"]
     n = d.shape[0]
     best = np.full(n, np.inf)
     normal = np.zeros((n, 3))
@@ -341,10 +381,16 @@ def _bands(o: np.ndarray, d: np.ndarray, obj: Obj):
         for h in np.unique(heights):
             t = (h - o[2]) / dz
             band = np.searchsorted(edges, o[1] + t * d[:, 1], side="right")
-            ok = (t > EPS) & (heights[band] == h) & (t < best)
+            ok = (t > EPS) & (heights[band] == h) & (rough[band] == 0) & (t < best)
             best = np.where(ok, t, best)
             material = np.where(ok, materials[band], material)
             normal[ok] = (0.0, 0.0, 1.0)
+    for k in np.flatnonzero(rough > 0):
+        lo = edges[k - 1] if k > 0 else -np.inf
+        hi = edges[k] if k < edges.size else np.inf
+        idx, t, nrm = _rough_band(o, d, (lo, hi), heights[k], rough[k], p["waves"], best)
+        best[idx], normal[idx], material[idx] = t, nrm, materials[k]
+    with np.errstate(divide="ignore", invalid="ignore"):
         for k, e in enumerate(edges):
             h0, h1 = heights[k], heights[k + 1]
             if h0 == h1:
@@ -357,6 +403,63 @@ def _bands(o: np.ndarray, d: np.ndarray, obj: Obj):
             normal[ok] = 0.0
             normal[ok, 1] = -np.sign(d[ok, 1])
     return best, normal, material
+
+
+ROUGH_BOUND = 3.0  # bump heights are clipped to +-3 RMS, so the surface lies between two planes
+ROUGH_STEPS = 32  # march samples between those planes, then bisection
+
+
+def _rough_band(o: np.ndarray, d: np.ndarray, y_range: tuple[float, float], h: float, amplitude: float,
+                waves: Waves, best: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Hits of descending rays on the bumpy band ``h + amplitude * clip(waves)`` for ``y`` in ``y_range``.
+
+    The surface lies between the planes ``h +- ROUGH_BOUND amplitude``; each ray is sampled at
+    ``ROUGH_STEPS`` points between its two crossings (points outside the band count as above the
+    surface), the first sample below the surface is refined by bisection.
+
+    Returns:
+        ray indices, their ``t`` (each < ``best``) and (N, 3) unit normals.
+    """
+    top, bottom = h + ROUGH_BOUND * amplitude, h - ROUGH_BOUND * amplitude
+    cand = np.flatnonzero((d[:, 2] < 0) & (o[2] > top))
+    dd = d[cand]
+    t0 = (top - o[2]) / dd[:, 2]
+    t1 = np.minimum((bottom - o[2]) / dd[:, 2], best[cand])
+    y0, y1 = o[1] + t0 * dd[:, 1], o[1] + t1 * dd[:, 1]
+    keep = (t1 > t0) & (np.maximum(y0, y1) >= y_range[0]) & (np.minimum(y0, y1) < y_range[1])
+    cand, dd, t0, t1 = cand[keep], dd[keep], t0[keep], t1[keep]
+
+    def below(t: np.ndarray, rays: np.ndarray) -> np.ndarray:
+        p = o + t[:, None] * dd[rays]
+        inside = (p[:, 1] >= y_range[0]) & (p[:, 1] < y_range[1])
+        surface = h + amplitude * np.clip(waves(p[:, :2]), -ROUGH_BOUND, ROUGH_BOUND)
+        return inside & (p[:, 2] <= surface)
+
+    found = np.zeros(cand.size, bool)
+    lo, hi = t0.copy(), t0.copy()
+    all_rays = np.arange(cand.size)
+    for i in range(1, ROUGH_STEPS + 1):
+        rays = all_rays[~found]
+        if rays.size == 0:
+            break
+        t = t0[rays] + (t1[rays] - t0[rays]) * (i / ROUGH_STEPS)
+        hit = below(t, rays)
+        lo[rays[hit]] = t0[rays[hit]] + (t1[rays[hit]] - t0[rays[hit]]) * ((i - 1) / ROUGH_STEPS)
+        hi[rays[hit]] = t[hit]
+        found[rays[hit]] = True
+    rays = all_rays[found]
+    lo, hi = lo[rays], hi[rays]
+    for _ in range(12):
+        mid = (lo + hi) / 2
+        b = below(mid, rays)
+        hi = np.where(b, mid, hi)
+        lo = np.where(b, lo, mid)
+    t = hi
+    p = o + t[:, None] * dd[rays]
+    w = waves(p[:, :2])
+    g = waves.gradient(p[:, :2]) * (amplitude * (np.abs(w) < ROUGH_BOUND))[:, None]
+    nrm = np.stack([-g[:, 0], -g[:, 1], np.ones(rays.size)], 1)
+    return cand[rays], t, nrm / np.linalg.norm(nrm, axis=1, keepdims=True)
 
 
 def _heightfield(hits: Hits, o: np.ndarray, d: np.ndarray, length: np.ndarray, obj: Obj, index: int) -> None:

@@ -1,8 +1,9 @@
 """Procedural urban street scenes for the KITTI road and Cityscapes generators.
 
 A straight road along world x (y left, z up, road surface at z = 0) with lanes and lane marks, a
-sidewalk on each side raised by a curb (10-20 cm) or at road level, then grass verges, trees, street
-lights, fences and rows of buildings; parked and moving cars (and, for Cityscapes, pedestrians).
+sidewalk on each side raised by a curb (10-20 cm) or at road level, then grass verges (bumpy, see
+``GRASS_ROUGHNESS_M``), trees, street lights, fences and rows of buildings; parked cars (never in the
+ego lane) and moving cars (and, for Cityscapes, pedestrians).
 Styles: ``um`` (urban marked, two lanes), ``umm`` (urban multiple marked, three or four lanes),
 ``uu`` (urban unmarked, narrow, sidewalk/verge coplanar with the road, no curb) and ``cityscapes``
 (busier: more cars, pedestrians, sidewalks at road level in some frames).
@@ -14,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from psvdata.synth.raycast import Scene
+from psvdata.synth.raycast import Scene, Waves
 from psvdata.synth.shading import mat
 
 FACADES = ((0.78, 0.70, 0.58), (0.70, 0.45, 0.36), (0.62, 0.62, 0.64), (0.86, 0.82, 0.72), (0.55, 0.50, 0.46),
@@ -22,6 +23,14 @@ FACADES = ((0.78, 0.70, 0.58), (0.70, 0.45, 0.36), (0.62, 0.62, 0.64), (0.86, 0.
 CAR_COLOURS = ((0.75, 0.75, 0.78), (0.12, 0.12, 0.14), (0.60, 0.08, 0.07), (0.10, 0.18, 0.42), (0.88, 0.88, 0.86),
                (0.35, 0.36, 0.38), (0.20, 0.32, 0.22), (0.72, 0.62, 0.30))
 STYLES = ("um", "umm", "uu", "cityscapes")
+EGO_Y = 0.0  # lateral position of the ego vehicle (metres)
+PARKED_OFFSET_M = 1.05  # parked cars stand this far inside the road edge (centre line of the row)
+# No row of parked cars within this lateral distance of the ego vehicle: half the ego width (0.9 m)
+# + half a car (<= 0.95 m) + 0.35 m; a row closer than that would stand in the ego's own lane.
+EGO_CLEARANCE_M = 2.2
+# RMS bump height of grass (un-mown verges and lawns; wavelengths 0.25-0.9 m, see raycast.Waves): in
+# LiDAR normals grass is rough, unlike the paved road and sidewalks.
+GRASS_ROUGHNESS_M = (0.02, 0.04)
 
 
 @dataclass(frozen=True)
@@ -70,8 +79,10 @@ def street_scene(rng: np.random.Generator, style: str) -> tuple[Scene, Street]:
     edges = [right - sw[0], right, left, left + sw[1]]
     heights = [curbs[0], curbs[0], 0.0, curbs[1], curbs[1]]
     far = ["grass" if rng.random() < 0.5 else "sidewalk" for _ in range(2)]
-    materials = [mat(far[0]), mat(verge[0]), mat("road"), mat(verge[1]), mat(far[1])]
-    scene.bands(edges, heights, materials, mat("curb"))
+    surfaces = [far[0], verge[0], "road", verge[1], far[1]]
+    roughness = [rng.uniform(*GRASS_ROUGHNESS_M) if m == "grass" else 0.0 for m in surfaces]
+    scene.bands(edges, heights, [mat(m) for m in surfaces], mat("curb"), roughness=roughness,
+                waves=Waves.random(rng))
 
     for side, sign in ((0, -1.0), (1, 1.0)):
         edge = right if side == 0 else left
@@ -90,8 +101,9 @@ def street_scene(rng: np.random.Generator, style: str) -> tuple[Scene, Street]:
         if busy and rng.random() < 0.3:
             scene.box((0.0, min(outer, outer + sign * 0.08), h), (80.0, max(outer, outer + sign * 0.08), h + 1.0),
                       mat("fence"))
-        if rng.random() < (0.7 if busy else 0.45):
-            _parked_cars(scene, rng, edge - sign * 1.05, rng.uniform(3.0, 15.0), rng.uniform(40.0, 90.0))
+        parked_y = edge - sign * PARKED_OFFSET_M
+        if rng.random() < (0.7 if busy else 0.45) and abs(parked_y - EGO_Y) >= EGO_CLEARANCE_M:
+            _parked_cars(scene, rng, parked_y, rng.uniform(3.0, 15.0), rng.uniform(40.0, 90.0))
         if busy:
             for _ in range(int(rng.integers(2, 7))):
                 px, py = rng.uniform(4.0, 45.0), edge + sign * rng.uniform(0.5, sw[side] - 0.3)
@@ -106,7 +118,7 @@ def street_scene(rng: np.random.Generator, style: str) -> tuple[Scene, Street]:
     sun_el, sun_az = rng.uniform(np.deg2rad(25), np.deg2rad(65)), rng.uniform(0, 2 * np.pi)
     scene.meta["sun"] = np.array([np.cos(sun_el) * np.cos(sun_az), np.cos(sun_el) * np.sin(sun_az), np.sin(sun_el)])
     scene.meta["clouds"] = float(rng.uniform(0.2, 0.7))
-    return scene, Street((right, left), (float(curbs[0]), float(curbs[1])), 0.0)
+    return scene, Street((right, left), (float(curbs[0]), float(curbs[1])), EGO_Y)
 
 
 def _buildings(scene: Scene, rng: np.random.Generator, front: float, sign: float, z0: float) -> None:

@@ -13,7 +13,8 @@ import click
 @click.option("--dataset", required=True, help="Name of the test dataset (kitti, cityscapes, orfd, indoor).")
 @click.option("--out", required=True, type=click.Path(path_type=Path), help="metrics.json to write.")
 @click.option("--split", default=None, help="Split to score [evaluate.split: test].")
-@click.option("--head", default=None, help="Sub-network (PSV-Net: net2 default, net1 for the ablation).")
+@click.option("--head", default=None,
+              help="Sub-network (PSV-Net: net2 default, net1 for the ablation, prior for the prior alone).")
 @click.option("--fit", type=click.Choice(["resize", "bottom_crop"]), default=None,
               help="How frames meet the input size [evaluate.fit: resize]; bottom_crop for ORFD on KITTI models.")
 @click.option("--threshold", type=float, default=None, help="Navigable when probability >= this [0.5].")

@@ -27,9 +27,11 @@ Decisions (model-spec [decide] items; the numbers were chosen on the synthetic s
 * Net-II's vertices keep their x within +-0.45 of the initial spacing and y is hard-clamped to the
   image (see :class:`psvnet.models.netii.NetII`); each IFE level's samples pass a LayerNorm.
 
-Demo profile (defaults, with ``psvnet.train`` defaults 6 epochs, batch 2, 96x320): on 40 frames of
-the test fixture's synthetic road scenes about 20-25 s on one CPU thread; test mIoU prior 0.777,
-Net-I 0.947, Net-II 0.936 (measured during development, see the report).
+Demo profile (``params.yaml``: 24 epochs, Net-I frozen after 12, batch 2, 96x320; a 2-second epoch
+on the 30 synthetic KITTI training frames): Net-I needs about 100 steps before it freezes; with the
+paper's 3 epochs of the demo's 15 batches q stays at the prior. On synthetic KITTI at 0% labels the
+result is bounded by what normals can tell apart: paved sidewalks are as flat as the road, so Net-I's
+pseudo label is the prior minus the non-flat pixels (README, "Results on the synthetic demo").
 """
 
 from __future__ import annotations
@@ -151,7 +153,7 @@ class PSVMethod(Method):
 
     def required_inputs(self, head: str | None = None) -> tuple[str, ...]:
         """Batch keys :meth:`predict` reads for ``head`` (image folders must provide them)."""
-        if head == "net1":
+        if head in ("net1", "prior"):
             return ("normals",)
         return {"normals": ("normals",), "rgb": ("rgb",), "both": ("rgb", "normals")}[self.config.net2_input]
 
@@ -228,10 +230,13 @@ class PSVMethod(Method):
     @torch.no_grad()
     def predict(self, batch: dict[str, torch.Tensor], head: str | None = None) -> dict[str, Any]:
         """``head="net2"`` (default): only E2 runs; ``prob`` is the hard rendered mask (B, H, W) and
-        ``polyline`` (B, T, 2) the vertices in input pixels. ``head="net1"``: ``prob`` = q(navigable)."""
+        ``polyline`` (B, T, 2) the vertices in input pixels. ``head="net1"``: ``prob`` = q(navigable).
+        ``head="prior"``: ``prob`` = the Net-I prior itself (the floor every pseudo label starts from)."""
         if head in (None, "net2"):
             polyline = self.net2(self.net2_image(batch))[-1]
             return {"prob": self.render(polyline, hard=True).float(), "polyline": polyline}
         if head == "net1":
             return {"prob": self.net1.encode(batch["normals"].float()).softmax(1)[:, 1]}
-        raise ValueError(f"psv: unknown head {head!r}; choose 'net2' or 'net1'")
+        if head == "prior":
+            return {"prob": self.prior.expand(batch["normals"].shape[0], *self.prior.shape).clone()}
+        raise ValueError(f"psv: unknown head {head!r}; choose 'net2', 'net1' or 'prior'")
