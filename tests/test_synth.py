@@ -187,7 +187,8 @@ def test_kitti_sne_and_scan_match_truth(tmp_path) -> None:
     err = angle_deg(sne[:, valid], exact[:, valid], signed=False)
     assert np.median(err) < 1.0
     # Scan vs exact depth: tolerance = 4 sigma of the range noise + the depth change over the half pixel
-    # by which a point misses its pixel centre (from the exact depth's local gradient).
+    # by which a point misses its pixel centre (from the exact depth's local gradient; bumpy grass
+    # curves within a pixel, which the linear model misses: 96.9% here, 98.8% with flat grass).
     sparse = projection.lidar_to_depth(frame.scan, frame.calib.P[2], frame.calib.R0_rect,
                                        frame.calib.Tr_velo_to_cam, 375, 1242)
     hit = (sparse > 0) & (depth > 0)
@@ -195,7 +196,7 @@ def test_kitti_sne_and_scan_match_truth(tmp_path) -> None:
     tol = 4 * cfg.lidar_sigma_m + 0.5 * (np.abs(gu) + np.abs(gv))
     diff = sparse - depth
     assert hit.sum() > 15000
-    assert np.mean(np.abs(diff[hit]) <= tol[hit]) > 0.97
+    assert np.mean(np.abs(diff[hit]) <= tol[hit]) > 0.96
     assert abs(np.median(diff[hit])) < cfg.lidar_sigma_m
     near = hit & (depth < 15) & (np.abs(gu) + np.abs(gv) < 0.01)
     resid = diff[near]
@@ -244,7 +245,7 @@ def test_rough_band_hits_lie_on_the_bumpy_surface() -> None:
     p = origin + hits.t[:, None] * dirs
     rough = hits.material == 2
     assert 0.2 < rough.mean() < 0.9
-    z = 0.03 * np.clip(waves(p[rough, :2]), -3, 3)
+    z = 0.03 * waves(p[rough, :2])
     assert np.abs(p[rough, 2] - z).max() < 2e-3
     g = waves.gradient(p[rough, :2]) * 0.03
     expected = np.stack([-g[:, 0], -g[:, 1], np.ones(rough.sum())], 1)

@@ -78,6 +78,11 @@ class Waves:
     def _scale(self) -> float:
         return float(np.sqrt(2.0 / len(self.phase)))
 
+    @property
+    def bound(self) -> float:
+        """Largest possible ``|w|`` (all waves at a crest): ``sqrt(2 n)``."""
+        return float(np.sqrt(2.0 * len(self.phase)))
+
     def __call__(self, xy: np.ndarray) -> np.ndarray:
         """(N, 2) points -> (N,) heights of unit RMS."""
         return np.sin(self._arg(xy)).sum(1) * self._scale
@@ -193,6 +198,8 @@ class Scene:
         for i, obj in enumerate(self.objects):
             if obj.kind == "heightfield":
                 _heightfield(hits, origin, dirs, length, obj, i)
+            elif obj.kind == "bands":
+                _rough_bands(hits, origin, dirs, obj, i)
         hits.t[~hits.hit] = np.inf
         return hits
 
@@ -385,11 +392,6 @@ def _bands(o: np.ndarray, d: np.ndarray, obj: Obj):
             best = np.where(ok, t, best)
             material = np.where(ok, materials[band], material)
             normal[ok] = (0.0, 0.0, 1.0)
-    for k in np.flatnonzero(rough > 0):
-        lo = edges[k - 1] if k > 0 else -np.inf
-        hi = edges[k] if k < edges.size else np.inf
-        idx, t, nrm = _rough_band(o, d, (lo, hi), heights[k], rough[k], p["waves"], best)
-        best[idx], normal[idx], material[idx] = t, nrm, materials[k]
     with np.errstate(divide="ignore", invalid="ignore"):
         for k, e in enumerate(edges):
             h0, h1 = heights[k], heights[k + 1]
@@ -405,22 +407,34 @@ def _bands(o: np.ndarray, d: np.ndarray, obj: Obj):
     return best, normal, material
 
 
-ROUGH_BOUND = 3.0  # bump heights are clipped to +-3 RMS, so the surface lies between two planes
-ROUGH_STEPS = 32  # march samples between those planes, then bisection
+ROUGH_STEP_M = 0.08  # horizontal march step between those planes (bump wavelengths >= 0.25 m), then bisection
+ROUGH_MAX_STEPS = 24  # cap for grazing rays (far ground, coarser there)
+
+
+def _rough_bands(hits: Hits, o: np.ndarray, d: np.ndarray, obj: Obj, index: int) -> None:
+    """The bumpy bands of a ``bands`` object (its flat bands and curbs are in ``_bands``); run after
+    every other primitive so that rays already stopped nearer are not marched."""
+    p = obj.params
+    edges = p["edges"]
+    for k in np.flatnonzero(p["roughness"] > 0):
+        y_range = (edges[k - 1] if k > 0 else -np.inf, edges[k] if k < edges.size else np.inf)
+        idx, t, normal = _rough_band(o, d, y_range, p["heights"][k], p["roughness"][k], p["waves"], hits.t)
+        _update(hits, idx, t, normal, p["materials"][k], index, obj)
 
 
 def _rough_band(o: np.ndarray, d: np.ndarray, y_range: tuple[float, float], h: float, amplitude: float,
                 waves: Waves, best: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Hits of descending rays on the bumpy band ``h + amplitude * clip(waves)`` for ``y`` in ``y_range``.
+    """Hits of descending rays on the bumpy band ``h + amplitude * waves(x, y)`` for ``y`` in ``y_range``.
 
-    The surface lies between the planes ``h +- ROUGH_BOUND amplitude``; each ray is sampled at
-    ``ROUGH_STEPS`` points between its two crossings (points outside the band count as above the
-    surface), the first sample below the surface is refined by bisection.
+    The surface lies between the planes ``h +- waves.bound * amplitude``; each ray is sampled every
+    ``ROUGH_STEP_M`` of horizontal travel between its two crossings (points outside the band count as
+    above the surface), and the first sample below the surface is refined by bisection.
 
     Returns:
-        ray indices, their ``t`` (each < ``best``) and (N, 3) unit normals.
+        ray indices, their ``t`` (each <= ``best``, the (all rays,) current nearest hits) and (N, 3)
+        unit normals.
     """
-    top, bottom = h + ROUGH_BOUND * amplitude, h - ROUGH_BOUND * amplitude
+    top, bottom = h + waves.bound * amplitude, h - waves.bound * amplitude
     cand = np.flatnonzero((d[:, 2] < 0) & (o[2] > top))
     dd = d[cand]
     t0 = (top - o[2]) / dd[:, 2]
@@ -428,27 +442,28 @@ def _rough_band(o: np.ndarray, d: np.ndarray, y_range: tuple[float, float], h: f
     y0, y1 = o[1] + t0 * dd[:, 1], o[1] + t1 * dd[:, 1]
     keep = (t1 > t0) & (np.maximum(y0, y1) >= y_range[0]) & (np.minimum(y0, y1) < y_range[1])
     cand, dd, t0, t1 = cand[keep], dd[keep], t0[keep], t1[keep]
+    steps = np.clip(np.ceil((t1 - t0) * np.hypot(dd[:, 0], dd[:, 1]) / ROUGH_STEP_M), 1, ROUGH_MAX_STEPS).astype(int)
+    dt = (t1 - t0) / steps
 
     def below(t: np.ndarray, rays: np.ndarray) -> np.ndarray:
         p = o + t[:, None] * dd[rays]
         inside = (p[:, 1] >= y_range[0]) & (p[:, 1] < y_range[1])
-        surface = h + amplitude * np.clip(waves(p[:, :2]), -ROUGH_BOUND, ROUGH_BOUND)
+        surface = h + amplitude * waves(p[:, :2])
         return inside & (p[:, 2] <= surface)
 
-    found = np.zeros(cand.size, bool)
-    lo, hi = t0.copy(), t0.copy()
-    all_rays = np.arange(cand.size)
-    for i in range(1, ROUGH_STEPS + 1):
-        rays = all_rays[~found]
+    hi = np.full(cand.size, np.nan)
+    rays = np.arange(cand.size)
+    for i in range(1, int(steps.max(initial=0)) + 1):
+        rays = rays[steps[rays] >= i]
         if rays.size == 0:
             break
-        t = t0[rays] + (t1[rays] - t0[rays]) * (i / ROUGH_STEPS)
+        t = t0[rays] + dt[rays] * i
         hit = below(t, rays)
-        lo[rays[hit]] = t0[rays[hit]] + (t1[rays[hit]] - t0[rays[hit]]) * ((i - 1) / ROUGH_STEPS)
         hi[rays[hit]] = t[hit]
-        found[rays[hit]] = True
-    rays = all_rays[found]
-    lo, hi = lo[rays], hi[rays]
+        rays = rays[~hit]
+    rays = np.flatnonzero(~np.isnan(hi))
+    hi = hi[rays]
+    lo = hi - dt[rays]
     for _ in range(12):
         mid = (lo + hi) / 2
         b = below(mid, rays)
@@ -456,8 +471,7 @@ def _rough_band(o: np.ndarray, d: np.ndarray, y_range: tuple[float, float], h: f
         lo = np.where(b, lo, mid)
     t = hi
     p = o + t[:, None] * dd[rays]
-    w = waves(p[:, :2])
-    g = waves.gradient(p[:, :2]) * (amplitude * (np.abs(w) < ROUGH_BOUND))[:, None]
+    g = waves.gradient(p[:, :2]) * amplitude
     nrm = np.stack([-g[:, 0], -g[:, 1], np.ones(rays.size)], 1)
     return cand[rays], t, nrm / np.linalg.norm(nrm, axis=1, keepdims=True)
 
