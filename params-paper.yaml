@@ -38,7 +38,7 @@ train:                        # the paper: 15 epochs, batch 1, Adam 1e-3 / 1e-4,
   common: {epochs: 15, batch_size: 1, seed: 0, label_seed: 0, device: cuda, num_workers: 4, monitor_frames: 8}
   psv: {epochs: 15, n_aux: 3, net1_base: 16, net1_levels: 4, decoder_kernel: 1, net2_base: 16, gcn_hidden: 192, gcn_blocks: 6,
         net2_input: normals, lr1: 0.001, decoder_lr: null, lr2: 0.0001, edge_weight: 0.02, freeze_net1_after: 3,
-        gumbel_start: 1.0, gumbel_end: 0.5, sigma: 0.3, mc_samples: 2, kl_weight: 1.0, ce_weight: 1.0,
+        gumbel_start: 1.0, gumbel_end: 0.5, sigma: 0.5, mc_samples: 2, kl_weight: 1.0, ce_weight: 1.0,
         lambda_ssim: 0.8, lambda_mse: 0.2, render_mode: polygon, render_tau: 1.0, render_band: 8.0,
         render_margin: 3.0}
   sne: {depth: 152, pretrained: null, rgb_norm: imagenet, lr: 0.001, momentum: 0.9, weight_decay: 0.0005,

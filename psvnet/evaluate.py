@@ -1,7 +1,9 @@
 """Evaluate a trained checkpoint on one split of a prepared folder (model-spec section 5).
 
 Per frame: the method's navigable probability at its input size is brought back to the label's
-original resolution (:func:`to_label_size`: bilinear upsampling of the fed box; with ``fit =
+original resolution (a method that outputs a polyline, PSV-Net's default head, has it rendered as the
+hard mask at that resolution, :func:`psvnet.predict.render_original`, exactly as ``psvnet predict``
+writes it; other heads: :func:`to_label_size`, bilinear upsampling of the fed box; with ``fit =
 bottom_crop`` the pixels above the fed bottom band are predicted non-navigable, probability 0; this is
 the decided ORFD handling for KITTI-trained networks: score at ORFD's full label resolution, never
 shrinking the evaluated area), thresholded (``prob >= threshold``, 0.5), and counted over the valid
@@ -50,6 +52,7 @@ from psvnet.metrics import (
     reduce_counts,
     threshold_counts,
 )
+from psvnet.predict import render_original, to_original
 
 SCHEMA = "psvnet.metrics/1"
 DEFAULT_HEADS = {"psv": "net2"}  # PSV-Net's predict() default (psvnet.methods.base.Method.predict)
@@ -112,17 +115,6 @@ def to_label_size(prob: np.ndarray, label_shape: tuple[int, int], input_size: tu
     out = np.zeros((height, width), np.float32)
     out[top:bottom, left:right] = cv2.resize(prob, (right - left, bottom - top), interpolation=cv2.INTER_LINEAR)
     return out
-
-
-def polyline_to_label_size(polyline: np.ndarray, label_shape: tuple[int, int], input_size: tuple[int, int],
-                           fit: str) -> np.ndarray:
-    """(T, 2) vertex (x, y) pixel coordinates at the input size -> at the original size (pixel centres
-    at integer coordinates, as everywhere in the project)."""
-    top, bottom, left, right = crop_box(int(label_shape[0]), int(label_shape[1]), input_size, fit)  # type: ignore[arg-type]
-    sx = (right - left) / input_size[1]
-    sy = (bottom - top) / input_size[0]
-    poly = np.asarray(polyline, dtype=np.float64)
-    return np.stack([left + (poly[:, 0] + 0.5) * sx - 0.5, top + (poly[:, 1] + 0.5) * sy - 0.5], axis=1)
 
 
 def normals_image(normals: np.ndarray) -> np.ndarray:
@@ -206,7 +198,12 @@ def evaluate(checkpoint: str | Path, prepared: str | Path, dataset: str, out: st
             for j, i in enumerate(batch["index"].tolist()):
                 frame: PreparedFrame = data.frames[i]
                 shape = (int(frame.row["height"]), int(frame.row["width"]))
-                prob = to_label_size(probs[j], shape, input_size, config.fit)
+                if polylines is not None and hasattr(method, "render"):
+                    mask, _ = render_original(method, polylines[j].detach().cpu().numpy(), shape, input_size,
+                                              config.fit)
+                    prob = mask.astype(np.float32)
+                else:
+                    prob = to_label_size(probs[j], shape, input_size, config.fit)
                 label = frame.label() if frame.has_label else None
                 if label is not None:
                     if label.shape != shape:
@@ -281,12 +278,13 @@ def _save_example(folder: Path, frame: PreparedFrame, prob: np.ndarray, label: n
     write_png(folder / f"{name}_prob.png", quantise(prob))
     if label is not None:
         write_png(folder / f"{name}_label.png", label)
-    poly = None if polyline is None else polyline_to_label_size(polyline, shape, input_size, config.fit)
+    box = crop_box(shape[0], shape[1], input_size, config.fit)
+    poly = None if polyline is None else to_original(polyline, input_size, box)
     write_json(folder / f"{name}.json", {
         "frame": name, "method": ckpt["method"], "train_dataset": ckpt.get("dataset"), "test_dataset": dataset,
         "label_fraction": _fraction(ckpt), "head": head, "fit": config.fit,
         "height": shape[0], "width": shape[1], "input_size": list(input_size),
-        "crop_box": list(crop_box(shape[0], shape[1], input_size, config.fit)),
+        "crop_box": list(box),
         "has_label": label is not None,
         "polyline": None if poly is None else poly.round(3).tolist(),
     })

@@ -158,6 +158,32 @@ def to_original(polyline: np.ndarray, input_size: tuple[int, int], box: tuple[in
     return np.stack([(polyline[:, 0] + 0.5) * sx - 0.5 + left, (polyline[:, 1] + 0.5) * sy - 0.5 + top], axis=1)
 
 
+def render_original(method, polyline: np.ndarray, shape: tuple[int, int], input_size: tuple[int, int],
+                    fit: str) -> tuple[np.ndarray, np.ndarray]:
+    """Render a polyline predicted at the input size as the hard mask of the original image.
+
+    The vertices are mapped into the fed crop box and rendered there at full resolution (the polyline
+    is resolution-free; upsampling a 96x320 mask would make its boundary blocky); outside the box is
+    non-navigable.
+
+    Args:
+        method: a method with ``render(polyline (1, T, 2), hard, size)`` (PSV-Net).
+        polyline: (T, 2) vertices in input pixels.
+        shape: (H, W) of the original image; fit: ``resize`` or ``bottom_crop``.
+
+    Returns:
+        (H, W) bool mask and the (T, 2) vertices in original-image pixels.
+    """
+    box = crop_box(int(shape[0]), int(shape[1]), input_size, fit)  # type: ignore[arg-type]
+    top, bottom, left, right = box
+    poly = to_original(np.asarray(polyline, np.float64), input_size, box)
+    region = method.render(torch.from_numpy(poly - [left, top])[None].double(), hard=True,
+                           size=(bottom - top, right - left))[0]
+    mask = np.zeros((int(shape[0]), int(shape[1])), bool)
+    mask[top:bottom, left:right] = region.cpu().numpy() > 0.5
+    return mask, poly
+
+
 def overlay_image(rgb: np.ndarray, mask: np.ndarray, polyline: np.ndarray | None = None) -> np.ndarray:
     """(H, W, 3) uint8 RGB with the mask tinted magenta (alpha 0.45) and the polyline drawn in yellow."""
     out = rgb.astype(np.float32)
@@ -201,10 +227,7 @@ def predict(config: PredictConfig) -> list[Path]:
             mask = np.zeros((h0, w0), bool)
             poly = None
             if polylines is not None and hasattr(method, "render"):
-                poly = to_original(polylines[j].cpu().double().numpy(), size, box)
-                region = method.render(torch.from_numpy(poly - [left, top])[None].double(), hard=True,
-                                       size=(bottom - top, right - left))[0]
-                mask[top:bottom, left:right] = region.numpy() > 0.5
+                mask, poly = render_original(method, polylines[j].cpu().numpy(), (h0, w0), size, config.fit)
                 write_json(out / f"{name}_polyline.json", {
                     "frame": name, "height": h0, "width": w0, "vertices": poly.round(3).tolist(),
                     "coordinates": "pixels of the original image; pixel centres at integer (x, y); x right, y down",

@@ -20,15 +20,16 @@ from test_evaluate_fixture import (
 from psvdata.errors import DataError
 from psvdata.io import read_png, write_png
 from psvnet.cli import main
+from psvnet.data import crop_box
 from psvnet.evaluate import (
     BevScorer,
     EvaluateConfig,
     evaluate,
-    polyline_to_label_size,
     side_paths,
     to_label_size,
 )
 from psvnet.metrics import kitti_scores, threshold_counts
+from psvnet.predict import to_original
 
 
 @pytest.fixture
@@ -50,10 +51,11 @@ def test_to_label_size_resize_and_bottom_crop():
         to_label_size(np.ones((3, 3)), (4, 4), (2, 2), "resize")
 
 
-def test_polyline_to_label_size():
+def test_polyline_to_the_original_size():
     poly = np.array([[0.0, 0.0], [7.0, 1.0]])
-    assert polyline_to_label_size(poly, (9, 16), (2, 8), "bottom_crop").tolist() == [[0.5, 5.5], [14.5, 7.5]]
-    assert polyline_to_label_size(poly, (4, 16), (2, 8), "resize").tolist() == [[0.5, 0.5], [14.5, 2.5]]
+    bottom = crop_box(9, 16, (2, 8), "bottom_crop")
+    assert to_original(poly, (2, 8), bottom).tolist() == [[0.5, 5.5], [14.5, 7.5]]
+    assert to_original(poly, (2, 8), crop_box(4, 16, (2, 8), "resize")).tolist() == [[0.5, 0.5], [14.5, 2.5]]
 
 
 def test_evaluate_writes_exact_metrics(tmp_path, fake):

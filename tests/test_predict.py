@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 import torch
 from click.testing import CliRunner
@@ -14,6 +15,8 @@ from prepared_fixture import write_tiny_prepared, write_tiny_prior
 from psvdata.errors import ConfigError, DataError
 from psvdata.io import read_png, write_png
 from psvnet.cli import main
+from psvnet.evaluate import EvaluateConfig, evaluate
+from psvnet.metrics import confusion_counts
 from psvnet.predict import PredictConfig, predict, to_original
 from psvnet.train import TrainConfig, train
 
@@ -44,6 +47,14 @@ def test_predict_prepared_split_writes_masks_polylines_overlays(run: tuple[Path,
     # the mask is the region below the polyline: pixels well below every vertex are inside
     assert (mask[int(np.ceil(vertices[:, 1].max())) + 1:] == 255).all()
     assert read_png(tmp_path / "um_000000_overlay.png").shape == (48, 160, 3)
+    # evaluate scores exactly the masks predict writes (the polyline rendered at the label size)
+    evaluate(model, prepared, "kitti", tmp_path / "eval" / "metrics.json", EvaluateConfig(examples=0, kitti_bev=False))
+    scored = pd.read_csv(tmp_path / "eval" / "metrics_per_image.csv").set_index("frame")
+    for path in written:
+        frame = path.name.removesuffix("_mask.png")
+        label = read_png(prepared / "test" / "label" / f"{frame}.png", mode="gray")
+        expected = confusion_counts(read_png(path, mode="gray") > 0, label)
+        assert scored.loc[frame, ["tp", "fp", "fn", "tn"]].tolist() == expected.tolist()
 
 
 def test_to_original_maps_pixel_centres() -> None:

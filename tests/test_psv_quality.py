@@ -27,8 +27,10 @@ def test_zero_label_training_beats_the_prior(tmp_path: Path) -> None:
     size = (48, 160)
     prepared = write_tiny_prepared(tmp_path / "p", n_train=16, n_test=8, size=size, seed=3)
     prior_path = write_tiny_prior(prepared, tmp_path / "prior.npy")
+    # sigma 0.3: the tiny scenes have no flat non-road ground, so their evidence is clean and a smaller
+    # sigma lets it override the prior further (the profiles' 0.5 is chosen for sidewalks, see psv.py)
     train(TrainConfig(prepared=str(prepared), out=str(tmp_path / "run"), prior=str(prior_path), epochs=10,
-                      batch_size=2, input_size=size, labels=0.0, monitor_frames=0))
+                      batch_size=2, input_size=size, labels=0.0, monitor_frames=0, params={"sigma": 0.3}))
     method, _ = load_method(tmp_path / "run" / "model.pt")
     test = PreparedDataset(prepared, "test", size)
     batch = {k: torch.stack([test[i][k] for i in range(len(test))]) for k in ("normals", "rgb", "label")}

@@ -8,9 +8,12 @@ Decisions (model-spec [decide] items; the numbers were chosen on the synthetic s
 
 * Gumbel-Softmax temperature: straight-through hard samples, annealed geometrically from
   ``gumbel_start`` (1.0) to ``gumbel_end`` (0.5) over the epochs Net-I trains.
-* Likelihood: sigma = 0.3 (normal units; a wrong class costs ~ |n_road - n_other|^2 / (2 sigma^2) ~ 10
-  nats per pixel, clearly above the prior's KL of at most ~3 nats, so the data decide where they
-  are clear and the prior breaks ties), K = 2 Monte-Carlo samples, KL weight 1 without warm-up (the
+* Likelihood: sigma = 0.5 (normal units; a clearly non-flat pixel costs ~ |n_road - n_other|^2 /
+  (2 sigma^2) ~ 4 nats as road, above the prior's KL of at most ~2.4 nats, so the data decide where
+  they are clear and the prior breaks ties; measured on synthetic KITTI, 0% labels, 2 seeds: sigma
+  0.3 lets the weak evidence of flat sidewalks and grass beside the road outvote a prior of 0.3-0.5,
+  Net-I 0.66-0.67 mIoU, below the prior alone, 0.68; sigma 0.5: Net-I 0.70),
+  K = 2 Monte-Carlo samples, KL weight 1 without warm-up (the
   prior is what makes channel 1 mean "navigable"; a warm-up would let the label flip).
 * Labelled frames: the GT replaces the pseudo label as Net-II's target wherever the GT is not
   ignore, and Net-I gets an extra cross-entropy term (weight ``ce_weight``) on those pixels.
@@ -97,7 +100,7 @@ class PSVConfig:
     freeze_net1_after: int = 3
     gumbel_start: float = 1.0
     gumbel_end: float = 0.5
-    sigma: float = 0.3
+    sigma: float = 0.5
     mc_samples: int = 2
     kl_weight: float = 1.0
     ce_weight: float = 1.0
