@@ -13,6 +13,7 @@ nearest first, so a frame costs little more than its ground.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -392,7 +393,6 @@ def _bands(o: np.ndarray, d: np.ndarray, obj: Obj):
             best = np.where(ok, t, best)
             material = np.where(ok, materials[band], material)
             normal[ok] = (0.0, 0.0, 1.0)
-    with np.errstate(divide="ignore", invalid="ignore"):
         for k, e in enumerate(edges):
             h0, h1 = heights[k], heights[k + 1]
             if h0 == h1:
@@ -409,6 +409,18 @@ def _bands(o: np.ndarray, d: np.ndarray, obj: Obj):
 
 ROUGH_STEP_M = 0.08  # horizontal march step between those planes (bump wavelengths >= 0.25 m), then bisection
 ROUGH_MAX_STEPS = 24  # cap for grazing rays (far ground, coarser there)
+
+
+def _bisect(lo: np.ndarray, hi: np.ndarray, above: Callable[[np.ndarray], np.ndarray], iterations: int
+            ) -> tuple[np.ndarray, np.ndarray]:
+    """Narrow per-ray brackets ``[lo, hi]`` of a surface crossing (``above(lo)`` true, ``above(hi)``
+    false) by halving ``iterations`` times; returns the final ``(lo, hi)``."""
+    for _ in range(iterations):
+        mid = (lo + hi) / 2
+        up = above(mid)
+        lo = np.where(up, mid, lo)
+        hi = np.where(up, hi, mid)
+    return lo, hi
 
 
 def _rough_bands(hits: Hits, o: np.ndarray, d: np.ndarray, obj: Obj, index: int) -> None:
@@ -462,14 +474,7 @@ def _rough_band(o: np.ndarray, d: np.ndarray, y_range: tuple[float, float], h: f
         hi[rays[hit]] = t[hit]
         rays = rays[~hit]
     rays = np.flatnonzero(~np.isnan(hi))
-    hi = hi[rays]
-    lo = hi - dt[rays]
-    for _ in range(12):
-        mid = (lo + hi) / 2
-        b = below(mid, rays)
-        hi = np.where(b, mid, hi)
-        lo = np.where(b, lo, mid)
-    t = hi
+    _, t = _bisect(hi[rays] - dt[rays], hi[rays], lambda mid: ~below(mid, rays), 12)
     p = o + t[:, None] * dd[rays]
     g = waves.gradient(p[:, :2]) * amplitude
     nrm = np.stack([-g[:, 0], -g[:, 1], np.ones(rays.size)], 1)
@@ -516,12 +521,8 @@ def _heightfield(hits: Hits, o: np.ndarray, d: np.ndarray, length: np.ndarray, o
     lo = np.concatenate(found_lo)
     hi = np.concatenate(found_hi)
     dd = d[idx]
-    for _ in range(14):
-        mid = (lo + hi) / 2
-        f = o[2] + mid * dd[:, 2] - height(obj, o[:2] + mid[:, None] * dd[:, :2])
-        above = f > 0
-        lo = np.where(above, mid, lo)
-        hi = np.where(above, hi, mid)
+    lo, hi = _bisect(lo, hi, lambda mid: o[2] + mid * dd[:, 2] - height(obj, o[:2] + mid[:, None] * dd[:, :2]) > 0,
+                     14)
     t = (lo + hi) / 2
     gx, gy = height_gradient(obj, o[:2] + t[:, None] * dd[:, :2])
     normal = np.stack([-gx, -gy, np.ones_like(gx)], axis=1)
