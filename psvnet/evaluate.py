@@ -1,9 +1,9 @@
 """Evaluate a trained checkpoint on one split of a prepared folder (model-spec section 5).
 
 Per frame: the method's navigable probability at its input size is brought back to the label's
-original resolution (a method that outputs a polyline, PSV-Net's default head, has it rendered as the
-hard mask at that resolution, :func:`psvnet.predict.render_original`, exactly as ``psvnet predict``
-writes it; other heads: :func:`to_label_size`, bilinear upsampling of the fed box; with ``fit =
+original resolution by :func:`psvnet.predict.at_original_size`, exactly as ``psvnet predict`` writes
+its masks (a polyline, PSV-Net's default head, is rendered as the hard mask at that resolution; other
+heads: :func:`~psvnet.predict.to_label_size`, bilinear upsampling of the fed box; with ``fit =
 bottom_crop`` the pixels above the fed bottom band are predicted non-navigable, probability 0; this is
 the decided ORFD handling for KITTI-trained networks: score at ORFD's full label resolution, never
 shrinking the evaluated area), thresholded (``prob >= threshold``, 0.5), and counted over the valid
@@ -27,7 +27,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
-import cv2
 import numpy as np
 import pandas as pd
 from torch.utils.data import DataLoader
@@ -52,7 +51,7 @@ from psvnet.metrics import (
     reduce_counts,
     threshold_counts,
 )
-from psvnet.predict import render_original, to_original
+from psvnet.predict import at_original_size, to_original
 
 SCHEMA = "psvnet.metrics/1"
 DEFAULT_HEADS = {"psv": "net2"}  # PSV-Net's predict() default (psvnet.methods.base.Method.predict)
@@ -91,30 +90,6 @@ def side_paths(out: str | Path) -> dict[str, Path]:
     out = Path(out)
     return {"per_image": out.with_name(out.stem + "_per_image.csv"), "pr": out.with_name(out.stem + "_pr.csv"),
             "examples": out.with_name(out.stem + "_examples")}
-
-
-def to_label_size(prob: np.ndarray, label_shape: tuple[int, int], input_size: tuple[int, int],
-                  fit: str) -> np.ndarray:
-    """Bring a probability map at the network input size back to the label's original size.
-
-    Args:
-        prob: (h, w) float probability at the input size ``input_size`` = (h, w).
-        label_shape: (H, W) of the original label (= original image).
-        fit: ``resize`` (whole image was fed) or ``bottom_crop`` (the bottom band of aspect h/w was fed).
-
-    Returns:
-        (H, W) float32: bilinear upsampling (half-pixel centres) of ``prob`` over the fed box; 0
-        (non-navigable) outside it.
-    """
-    prob = np.asarray(prob, dtype=np.float32)
-    if prob.shape != tuple(input_size):
-        raise ValueError(f"to_label_size: prediction of shape {prob.shape} is not at the input size "
-                         f"{tuple(input_size)}")
-    height, width = int(label_shape[0]), int(label_shape[1])
-    top, bottom, left, right = crop_box(height, width, input_size, fit)  # type: ignore[arg-type]
-    out = np.zeros((height, width), np.float32)
-    out[top:bottom, left:right] = cv2.resize(prob, (right - left, bottom - top), interpolation=cv2.INTER_LINEAR)
-    return out
 
 
 def normals_image(normals: np.ndarray) -> np.ndarray:
@@ -198,12 +173,8 @@ def evaluate(checkpoint: str | Path, prepared: str | Path, dataset: str, out: st
             for j, i in enumerate(batch["index"].tolist()):
                 frame: PreparedFrame = data.frames[i]
                 shape = (int(frame.row["height"]), int(frame.row["width"]))
-                if polylines is not None and hasattr(method, "render"):
-                    mask, _ = render_original(method, polylines[j].detach().cpu().numpy(), shape, input_size,
-                                              config.fit)
-                    prob = mask.astype(np.float32)
-                else:
-                    prob = to_label_size(probs[j], shape, input_size, config.fit)
+                polyline = None if polylines is None else polylines[j].detach().cpu().numpy()
+                prob, _ = at_original_size(method, probs[j], polyline, shape, input_size, config.fit)
                 label = frame.label() if frame.has_label else None
                 if label is not None:
                     if label.shape != shape:

@@ -158,6 +158,30 @@ def to_original(polyline: np.ndarray, input_size: tuple[int, int], box: tuple[in
     return np.stack([(polyline[:, 0] + 0.5) * sx - 0.5 + left, (polyline[:, 1] + 0.5) * sy - 0.5 + top], axis=1)
 
 
+def to_label_size(prob: np.ndarray, label_shape: tuple[int, int], input_size: tuple[int, int],
+                  fit: str) -> np.ndarray:
+    """Bring a probability map at the network input size back to the label's original size.
+
+    Args:
+        prob: (h, w) float probability at the input size ``input_size`` = (h, w).
+        label_shape: (H, W) of the original label (= original image).
+        fit: ``resize`` (whole image was fed) or ``bottom_crop`` (the bottom band of aspect h/w was fed).
+
+    Returns:
+        (H, W) float32: bilinear upsampling (half-pixel centres) of ``prob`` over the fed box; 0
+        (non-navigable) outside it.
+    """
+    prob = np.asarray(prob, dtype=np.float32)
+    if prob.shape != tuple(input_size):
+        raise ValueError(f"to_label_size: prediction of shape {prob.shape} is not at the input size "
+                         f"{tuple(input_size)}")
+    height, width = int(label_shape[0]), int(label_shape[1])
+    top, bottom, left, right = crop_box(height, width, input_size, fit)  # type: ignore[arg-type]
+    out = np.zeros((height, width), np.float32)
+    out[top:bottom, left:right] = cv2.resize(prob, (right - left, bottom - top), interpolation=cv2.INTER_LINEAR)
+    return out
+
+
 def render_original(method, polyline: np.ndarray, shape: tuple[int, int], input_size: tuple[int, int],
                     fit: str) -> tuple[np.ndarray, np.ndarray]:
     """Render a polyline predicted at the input size as the hard mask of the original image.
@@ -182,6 +206,22 @@ def render_original(method, polyline: np.ndarray, shape: tuple[int, int], input_
     mask = np.zeros((int(shape[0]), int(shape[1])), bool)
     mask[top:bottom, left:right] = region.cpu().numpy() > 0.5
     return mask, poly
+
+
+def at_original_size(method, prob: np.ndarray, polyline: np.ndarray | None, shape: tuple[int, int],
+                     input_size: tuple[int, int], fit: str) -> tuple[np.ndarray, np.ndarray | None]:
+    """A prediction at the input size as the (H, W) = ``shape`` float32 probability of the original image.
+
+    A polyline (from a method that renders one) is rendered there as the hard mask
+    (:func:`render_original`, 0 / 1); otherwise ``prob`` is upsampled (:func:`to_label_size`).
+
+    Returns:
+        the probability map and the (T, 2) vertices in original-image pixels (None without a polyline).
+    """
+    if polyline is not None and hasattr(method, "render"):
+        mask, poly = render_original(method, polyline, shape, input_size, fit)
+        return mask.astype(np.float32), poly
+    return to_label_size(prob, shape, input_size, fit), None
 
 
 def overlay_image(rgb: np.ndarray, mask: np.ndarray, polyline: np.ndarray | None = None) -> np.ndarray:
@@ -221,20 +261,15 @@ def predict(config: PredictConfig) -> list[Path]:
         for j in range(prob.shape[0]):
             k = int(indices[j])
             h0, w0 = int(heights[j]), int(widths[j])
-            box = crop_box(h0, w0, size, config.fit)
-            top, bottom, left, right = box
             name = data.name(k)
-            mask = np.zeros((h0, w0), bool)
-            poly = None
-            if polylines is not None and hasattr(method, "render"):
-                mask, poly = render_original(method, polylines[j].cpu().numpy(), (h0, w0), size, config.fit)
+            polyline = None if polylines is None else polylines[j].cpu().numpy()
+            full, poly = at_original_size(method, prob[j].numpy(), polyline, (h0, w0), size, config.fit)
+            mask = full > 0.5
+            if poly is not None:
                 write_json(out / f"{name}_polyline.json", {
                     "frame": name, "height": h0, "width": w0, "vertices": poly.round(3).tolist(),
                     "coordinates": "pixels of the original image; pixel centres at integer (x, y); x right, y down",
                 })
-            else:
-                full = cv2.resize(prob[j].numpy(), (right - left, bottom - top), interpolation=cv2.INTER_LINEAR)
-                mask[top:bottom, left:right] = full > 0.5
             path = out / f"{name}_mask.png"
             write_png(path, mask.astype(np.uint8) * 255)
             if config.overlay:

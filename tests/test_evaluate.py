@@ -26,10 +26,9 @@ from psvnet.evaluate import (
     EvaluateConfig,
     evaluate,
     side_paths,
-    to_label_size,
 )
 from psvnet.metrics import kitti_scores, threshold_counts
-from psvnet.predict import to_original
+from psvnet.predict import to_label_size, to_original
 
 
 @pytest.fixture
