@@ -188,7 +188,7 @@ def test_kitti_sne_and_scan_match_truth(tmp_path) -> None:
     assert np.median(err) < 1.0
     # Scan vs exact depth: tolerance = 4 sigma of the range noise + the depth change over the half pixel
     # by which a point misses its pixel centre (from the exact depth's local gradient; bumpy grass
-    # curves within a pixel, which the linear model misses: 96.9% here, 98.8% with flat grass).
+    # curves within a pixel, which the linear model misses: 96.9% of the hits here).
     sparse = projection.lidar_to_depth(frame.scan, frame.calib.P[2], frame.calib.R0_rect,
                                        frame.calib.Tr_velo_to_cam, 375, 1242)
     hit = (sparse > 0) & (depth > 0)
