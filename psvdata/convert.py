@@ -15,21 +15,27 @@ Splits (prepared <- raw):
     ORFD: ``train`` <- training, ``val`` <- validation, ``test`` <- testing (a flat folder -> ``test``).
     INDOOR: ``train`` <- all sequences, unlabelled.
 
-Re-runs (decision): a frame is *up to date*, and neither read nor written, when the previous
-``manifest.json`` has the same dataset, raw root, software version and ``parameters`` (the resolved
-config without the run options ``jobs`` / ``on_error``, which do not change outputs), the previous
-``index.csv`` lists the frame in the same split, and every output file of the frame exists and is at
-least as new as every raw file of the frame. After a successful run, files under
-``<split>/<modality>/`` (the prepared splits and modalities this converter writes) that the new index
-does not list (frames of other parameters, skipped frames, leftovers of an interrupted run) are removed.
+Re-runs (decision): each converted frame gets a record ``records/<split>/<frame>.json`` (written after
+its files) holding the run's *fingerprint* (a hash of dataset, raw root, software version and
+``parameters``: the resolved config without the run options ``jobs`` / ``on_error``, which do not change
+outputs), the SHA-256 of every raw file the frame is made of, and its ``index.csv`` row. A frame is *up
+to date*, and neither read nor written, when its record has this run's fingerprint, the same source
+contents (modification times are not trusted: ``cp -p`` or unzip restore old ones) and every output file
+exists. A run first writes ``manifest.json`` with ``status: "running"`` and removes ``index.csv``; the
+index is written at the end from the records of this run's fingerprint only, so it never describes files
+written under other parameters. After a complete run, files under ``<split>/<modality>/`` and
+``records/<split>/`` that the new index does not list (frames of other parameters, skipped frames,
+leftovers of an interrupted run) are removed.
 
 Failures: every frame is computed fully in memory before its first file is written, and each file is
-written atomically, so no frame is ever half-written. With ``on_error="fail"`` the first bad frame
-stops the run: the frames already finished are listed in ``index.partial.csv`` (so that a rerun
-reuses them) while ``index.csv`` is removed, so nothing downstream can load the folder as complete
+written atomically. With ``on_error="fail"`` the first bad frame stops the run (frames already started
+finish): the frames finished are listed in ``index.partial.csv`` (a rerun reuses them through their
+records) while ``index.csv`` stays absent, so nothing downstream can load the folder as complete
 (manifest ``status: "failed"`` with the error), and the error is raised; with ``on_error="skip"``
-the frame is left out and recorded under ``skipped`` with its error text.
-``index.csv`` and ``manifest.json`` are written last.
+the frame is left out and recorded under ``skipped`` with its error text. SIGINT / SIGTERM stop the
+workers at once (status ``"interrupted"``, same partial index) and raise :class:`ConvertInterrupted`;
+workers also exit by themselves when the parent dies (kill -9), so no process outlives a run. A run
+that does not complete removes the outputs of the frames it was to redo and did not finish.
 
 Paths in ``index.csv``: prepared files relative to the prepared folder, ``src_*`` relative to the raw
 root (recorded in the manifest), ``""`` where a frame has no such file.
@@ -37,11 +43,19 @@ root (recorded in the manifest), ``""`` where a frame has no such file.
 
 from __future__ import annotations
 
+import hashlib
+import json
 import os
+import signal
+import threading
 import zlib
-from concurrent.futures import ProcessPoolExecutor
+from collections import deque
+from collections.abc import Callable, Iterator
+from contextlib import closing, contextmanager
 from dataclasses import dataclass, field
+from functools import partial
 from multiprocessing import get_context
+from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import Any, Literal
 
@@ -52,7 +66,8 @@ from tqdm import tqdm
 from psvdata import __version__
 from psvdata.config import build_config, to_dict
 from psvdata.errors import ConfigError, DataError
-from psvdata.io import write_bytes, write_json, write_npy, write_png, write_text
+from psvdata.io import ensure_dir, write_bytes, write_json, write_npy, write_png, write_text
+from psvdata.labels import UnknownLabels
 from psvdata.layout import (
     DEPTH_SCALE,
     INDEX_COLUMNS,
@@ -68,6 +83,7 @@ from psvdata.readers.base import RawFrame, check_same_size
 OnError = Literal["fail", "skip"]
 RUN_KEYS = ("jobs", "on_error")  # run options: recorded in the manifest, do not affect outputs
 PREPARED_SPLITS = ("train", "val", "test", "benchmark")
+RECORDS_DIR = "records"  # <prepared>/records/<split>/<frame>.json: fingerprint, source hashes, index row
 
 
 def _check_run(config: Any) -> None:
@@ -87,6 +103,7 @@ class KittiConvertConfig:
         densify: densification of the projected scan (``linear`` | ``nearest`` | ``none``); velodyne only.
         horizon_mask: SNE's KITTI horizon mask (Y <= 0 -> invalid).
         include_testing: also convert ``testing`` (no GT) as split ``benchmark``.
+        unknown_labels: a GT colour outside the KITTI table is an ``error``, or ``ignore`` (255).
         jobs: worker processes. on_error: ``fail`` or ``skip`` a bad frame.
     """
 
@@ -97,6 +114,7 @@ class KittiConvertConfig:
     densify: Literal["linear", "nearest", "none"] = "linear"
     horizon_mask: bool = True
     include_testing: bool = False
+    unknown_labels: UnknownLabels = "error"
     jobs: int = 1
     on_error: OnError = "fail"
 
@@ -117,12 +135,14 @@ class CityscapesConvertConfig:
         max_depth: depths beyond this (metres; tiny disparities) are dropped to 0 = invalid.
         ignore_void: label ids 0-3 (unlabeled, ego vehicle, rectification border, out of roi) -> 255.
         horizon_mask: SNE horizon mask (off: it is KITTI-specific).
+        unknown_labels: a label id outside the Cityscapes table is an ``error``, or ``ignore`` (255).
     """
 
     cities: tuple[str, ...] = ()
     max_depth: float = 80.0
     ignore_void: bool = False
     horizon_mask: bool = False
+    unknown_labels: UnknownLabels = "error"
     jobs: int = 1
     on_error: OnError = "fail"
 
@@ -138,12 +158,15 @@ class OrfdConvertConfig:
 
     Attributes:
         ignore_sky: GT 128 (sky, "unreachable") -> 255 instead of non-navigable.
-        require_gt: a frame without ``gt_image`` is an error; when False it is converted unlabelled.
+        require_gt: a frame without ``gt_image`` is an error; when False it is converted unlabelled
+            (CLI ``--no-gt``).
+        unknown_labels: a GT value other than 255 / 0 / 128 is an ``error``, or ``ignore`` (255).
     """
 
     ignore_sky: bool = False
     require_gt: bool = True
     horizon_mask: bool = False
+    unknown_labels: UnknownLabels = "error"
     jobs: int = 1
     on_error: OnError = "fail"
 
@@ -270,7 +293,7 @@ def _compute_kitti(job: FrameJob, cfg: KittiConvertConfig, with_normals: bool) -
     f = job.frame
     rgb = f.image()
     h, w = rgb.shape[:2]
-    calib = f.calib()
+    calib = f.calib(rgb.shape)
     if cfg.depth_source == "velodyne":
         from psvdata.geometry.densify import densify_depth
         from psvdata.geometry.projection import lidar_to_depth
@@ -285,7 +308,7 @@ def _compute_kitti(job: FrameJob, cfg: KittiConvertConfig, with_normals: bool) -
         depth, src_depth = f.depth_u16(), f.depth_u16_path
         check_same_size(src_depth, depth.shape, rgb.shape, "depth_u16 map")
     check_depth(depth, src_depth)
-    label = f.label(rgb.shape) if job.labelled else None
+    label = f.label(rgb.shape, unknown=cfg.unknown_labels) if job.labelled else None
     K = calib.K
     out = {"K": _matrix(K), "P2": _matrix(calib.P2), "R0_rect": _matrix(calib.R0_rect),
            "Tr_velo_to_cam": _matrix(calib.Tr_velo_to_cam)}
@@ -302,11 +325,11 @@ def _compute_cityscapes(job: FrameJob, cfg: CityscapesConvertConfig, with_normal
 
     f = job.frame
     rgb = f.image()
-    cam = f.camera()
+    cam = f.camera(rgb.shape)
     disparity = f.disparity()
     check_same_size(f.disparity_path, disparity.shape, rgb.shape, "disparity map")
     depth = check_depth(disparity_to_depth(disparity, cam.baseline, cam.fx, max_depth=cfg.max_depth), f.disparity_path)
-    label = f.label(rgb.shape, ignore_void=cfg.ignore_void) if job.labelled else None
+    label = f.label(rgb.shape, ignore_void=cfg.ignore_void, unknown=cfg.unknown_labels) if job.labelled else None
     calib = {"K": _matrix(cam.K), "camera_height_m": cam.z, "camera_pitch_rad": cam.pitch}
     return PreparedArrays(rgb, depth, _normals(depth, cam.K, cfg.horizon_mask, with_normals), label, calib,
                           {"depth": f.disparity_path, "label": f.gt_path, "calib": f.camera_path})
@@ -315,12 +338,12 @@ def _compute_cityscapes(job: FrameJob, cfg: CityscapesConvertConfig, with_normal
 def _compute_orfd(job: FrameJob, cfg: OrfdConvertConfig, with_normals: bool) -> PreparedArrays:
     f = job.frame
     rgb = f.image()
-    calib = f.calib()
+    calib = f.calib(rgb.shape)
     depth = f.depth()
     check_same_size(f.dense_depth_path, depth.shape, rgb.shape, "dense depth map")
     check_depth(depth, f.dense_depth_path)
     has_gt = job.labelled and (cfg.require_gt or f.gt_path.is_file())
-    label = f.label(rgb.shape, ignore_sky=cfg.ignore_sky) if has_gt else None
+    label = f.label(rgb.shape, ignore_sky=cfg.ignore_sky, unknown=cfg.unknown_labels) if has_gt else None
     normals = _normals(depth, calib.K, cfg.horizon_mask, with_normals)
     return PreparedArrays(rgb, depth, normals, label, {"K": _matrix(calib.K)},
                           {"depth": f.dense_depth_path, "label": f.gt_path if has_gt else None, "calib": f.calib_path})
@@ -329,7 +352,7 @@ def _compute_orfd(job: FrameJob, cfg: OrfdConvertConfig, with_normals: bool) -> 
 def _compute_indoor(job: FrameJob, cfg: IndoorConvertConfig, with_normals: bool) -> PreparedArrays:
     f = job.frame
     rgb = f.image()
-    cam = f.camera()
+    cam = f.camera(rgb.shape)
     depth = f.depth(cam.depth_scale)
     check_same_size(f.depth_path, depth.shape, rgb.shape, "depth map")
     check_depth(depth, f.depth_path)
@@ -408,12 +431,62 @@ def write_frame(out: Path, root: Path, job: FrameJob, arrays: PreparedArrays) ->
     }
 
 
-def _process(dataset: str, job: FrameJob, config: Any, root: Path, out: Path) -> tuple[str, Any]:
-    """Worker: ("ok", row) or ("error", DataError fields) (DataError does not survive pickling)."""
+def fingerprint(dataset: str, root: Path, params: dict[str, Any]) -> str:
+    """Hex digest of everything that decides a frame's outputs besides its raw files: dataset, raw root,
+    software version and the parameters (the resolved config without the run options)."""
+    text = json.dumps({"dataset": dataset, "root": str(root), "psvdata_version": __version__, "parameters": params},
+                      sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def source_hashes(frame: RawFrame, root: Path) -> dict[str, str]:
+    """SHA-256 of every raw file the frame is made of, by path relative to ``root``."""
+    out = {}
+    for path in frame.sources():
+        try:
+            with open(path, "rb") as f:
+                out[_rel(path, root)] = hashlib.file_digest(f, "sha256").hexdigest()
+        except OSError as exc:
+            raise DataError(path, "a raw file this user can read", exc.strerror or str(exc),
+                            "check the file's permissions") from exc
+    return out
+
+
+def _record_path(out: Path, job: FrameJob) -> Path:
+    return out / RECORDS_DIR / job.split / f"{job.frame.frame}.json"
+
+
+def _record_row(out: Path, job: FrameJob, fp: str, sources: dict[str, str]) -> dict[str, Any] | None:
+    """The index row of the frame's record when it is up to date (same fingerprint, same source contents,
+    every output present), else None."""
+    path = _record_path(out, job)
     try:
-        return "ok", write_frame(out, root, job, compute_frame(dataset, job, config))
+        record = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(record, dict) or record.get("fingerprint") != fp or record.get("sources") != sources:
+        return None
+    row = record.get("row")
+    if not isinstance(row, dict) or set(row) != set(INDEX_COLUMNS):
+        return None
+    if not all((out / row[m]).is_file() for m in MODALITIES if row[m]):
+        return None
+    return row
+
+
+def _process(dataset: str, job: FrameJob, config: Any, root: Path, out: Path, fp: str) -> tuple[str, Any]:
+    """Worker: convert one frame, then write its record; ("ok", row) or ("error", DataError fields)
+    (DataError does not survive pickling)."""
+    try:
+        sources = source_hashes(job.frame, root)
+        row = write_frame(out, root, job, compute_frame(dataset, job, config))
+        write_json(_record_path(out, job), {"fingerprint": fp, "sources": sources, "row": row})
+        return "ok", row
     except DataError as exc:
         return "error", (str(exc.path), exc.expected, exc.found, exc.hint)
+    except OSError as exc:
+        return "error", (str(exc.filename or job.frame.image_path), "a readable input and a writable output",
+                         exc.strerror or str(exc), "")
 
 
 def _pool_context() -> Any:
@@ -424,10 +497,81 @@ def _pool_context() -> Any:
     return ctx
 
 
-def _init_worker() -> None:
+def _init_worker(parent_alive: Connection) -> None:
+    """One torch thread; SIGINT left to the parent (it stops the pool); exit as soon as the parent is gone
+    (``parent_alive`` reads EOF when the parent dies, even by kill -9), so no worker outlives it."""
     import torch
 
     torch.set_num_threads(1)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+    def watch() -> None:
+        try:
+            parent_alive.recv()
+        except (EOFError, OSError):
+            pass
+        os._exit(1)
+
+    threading.Thread(target=watch, daemon=True).start()
+
+
+class ConvertInterrupted(KeyboardInterrupt):
+    """SIGINT or SIGTERM stopped a conversion; the frames finished are in ``index.partial.csv``."""
+
+    def __init__(self, signum: int) -> None:
+        self.signum = signum
+        super().__init__(f"interrupted by {signal.Signals(signum).name}")
+
+
+@contextmanager
+def _interruptible() -> Iterator[None]:
+    """Within the block SIGINT and SIGTERM raise :class:`ConvertInterrupted` (main thread only)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum: int, _frame: Any) -> None:
+        raise ConvertInterrupted(signum)
+
+    previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
+
+
+def _run(work: Callable[[FrameJob], tuple[str, Any]], todo: list[FrameJob], jobs: int,
+         stop: Callable[[], bool]) -> Iterator[tuple[FrameJob, str, Any]]:
+    """``(job, *work(job))`` for the jobs of ``todo`` in order, in this process (``jobs`` 1) or in a pool of
+    ``jobs`` workers with at most ``2 * jobs`` frames queued. Once ``stop()`` is true no new frame starts
+    and the frames already started are still yielded. Closing the generator early (an exception in the
+    caller, an interrupt) terminates the workers."""
+    if jobs == 1 or len(todo) <= 1:
+        for job in todo:
+            if stop():
+                return
+            yield (job, *work(job))
+        return
+    ctx = _pool_context()
+    alive_r, alive_w = ctx.Pipe(duplex=False)
+    pool = ctx.Pool(min(jobs, len(todo)), initializer=_init_worker, initargs=(alive_r,))
+    alive_r.close()
+    try:
+        queue: deque[tuple[FrameJob, Any]] = deque()
+        pending = iter(todo)
+        while True:
+            while not stop() and len(queue) < 2 * jobs and (job := next(pending, None)) is not None:
+                queue.append((job, pool.apply_async(work, (job,))))
+            if not queue:
+                break
+            job, result = queue.popleft()
+            yield (job, *result.get())
+        pool.close()
+        pool.join()
+    finally:
+        pool.terminate()
+        alive_w.close()
 
 
 @dataclass
@@ -448,46 +592,6 @@ class ConvertResult:
                 f"{len(self.skipped)} skipped -> {self.out} ({counts or 'no frames'})")
 
 
-def _previous_rows(out: Path, dataset: str, root: Path, params: dict[str, Any]) -> dict[tuple[str, str], dict]:
-    """Rows of the previous run that may be reused: same dataset, root, version and parameters."""
-    import json
-
-    try:
-        manifest = json.loads((out / MANIFEST_FILE).read_text())
-        index_path = out / (PARTIAL_INDEX_FILE if manifest.get("status") == "failed" else INDEX_FILE)
-        index = pd.read_csv(index_path, dtype=str, keep_default_na=False)
-    except (OSError, ValueError):
-        return {}
-    same = (manifest.get("dataset") == dataset and manifest.get("root") == str(root)
-            and manifest.get("psvdata_version") == __version__ and manifest.get("parameters") == params)
-    if not same or not set(INDEX_COLUMNS) <= set(index.columns):
-        return {}
-    return {(r["split"], r["frame"]): r for r in index.to_dict("records")}
-
-
-def _up_to_date(out: Path, job: FrameJob, row: dict[str, Any] | None) -> bool:
-    if row is None:
-        return False
-    outputs = [out / row[m] for m in ("rgb", "depth", "normals", "calib", "label") if row[m]]
-    try:
-        oldest = min(p.stat().st_mtime_ns for p in outputs)
-        newest = max(p.stat().st_mtime_ns for p in job.frame.sources())
-    except OSError:
-        return False
-    return oldest >= newest
-
-
-def _typed_row(row: dict[str, Any]) -> dict[str, Any]:
-    """A reused (all-string) index row with its numeric and boolean columns restored."""
-    out = dict(row)
-    out["has_label"] = str(row["has_label"]) == "True"
-    for key in ("height", "width"):
-        out[key] = int(row[key])
-    for key in ("fx", "fy", "cx", "cy"):
-        out[key] = float(row[key])
-    return out
-
-
 def convert(dataset: str, root: str | Path, out: str | Path, config: Any = None, *,
             progress: bool = True) -> ConvertResult:
     """Convert the raw tree ``root`` of ``dataset`` into the prepared folder ``out``.
@@ -501,7 +605,9 @@ def convert(dataset: str, root: str | Path, out: str | Path, config: Any = None,
     Returns:
         A :class:`ConvertResult`.
     Raises:
-        DataError: bad raw input (``on_error="fail"``) or a root in the wrong layout.
+        DataError: bad raw input (``on_error="fail"``), a root in the wrong layout, or an output folder
+            that cannot be written.
+        ConvertInterrupted: SIGINT / SIGTERM (the finished frames are kept, see the module docstring).
     """
     if dataset not in CONFIGS:
         raise ValueError(f"unknown dataset {dataset!r}; expected one of {list(DATASETS)}")
@@ -514,87 +620,88 @@ def convert(dataset: str, root: str | Path, out: str | Path, config: Any = None,
     if not jobs:
         raise DataError(root, f"at least one {dataset} frame to convert", "no frames",
                         "check the layout and the category / city filters")
-    out.mkdir(parents=True, exist_ok=True)
+    ensure_dir(out)
     full = to_dict(config)
     params = {k: v for k, v in full.items() if k not in RUN_KEYS}
-    previous = _previous_rows(out, dataset, root, params)
+    fp = fingerprint(dataset, root, params)
+    manifest: dict[str, Any] = {
+        "dataset": dataset, "root": str(root), "psvdata_version": __version__, "parameters": params,
+        "fingerprint": fp, "run": {k: full[k] for k in RUN_KEYS},
+    }
+    write_json(out / MANIFEST_FILE, manifest | {"status": "running"})  # first: nothing reads the folder as complete
+    (out / INDEX_FILE).unlink(missing_ok=True)
 
     rows: dict[tuple[str, str], dict[str, Any]] = {}
     todo: list[FrameJob] = []
-    for job in jobs:
-        key = (job.split, job.frame.frame)
-        if _up_to_date(out, job, previous.get(key)):
-            rows[key] = _typed_row(previous[key])
-        else:
-            todo.append(job)
-    up_to_date = len(rows)
     skipped: list[dict[str, str]] = []
-    failure: DataError | None = None
-    bar = tqdm(total=len(jobs), initial=up_to_date, desc=f"convert {dataset}", unit="frame", disable=not progress)
-
-    def take(job: FrameJob, status: str, value: Any) -> None:
-        nonlocal failure
-        if status == "ok":
-            rows[(job.split, job.frame.frame)] = value
-        elif config.on_error == "skip":
-            skipped.append({"frame": job.frame.frame, "split": job.split, "error": str(DataError(*value))})
-        elif failure is None:
-            failure = DataError(*value)
-        bar.update(1)
-
-    try:
-        if config.jobs == 1 or len(todo) <= 1:
-            for job in todo:
-                take(job, *_process(dataset, job, config, root, out))
-                if failure is not None:
-                    break
-        else:
-            with ProcessPoolExecutor(max_workers=min(config.jobs, len(todo)), mp_context=_pool_context(),
-                                     initializer=_init_worker) as pool:
-                futures = [pool.submit(_process, dataset, job, config, root, out) for job in todo]
-                for job, future in zip(todo, futures, strict=True):
-                    if failure is not None:
-                        future.cancel()
-                        continue
-                    take(job, *future.result())
-            # leaving the pool waited for the frames still running when a failure stopped the run
-            for job, future in zip(todo, futures, strict=True):
-                if not future.cancelled() and (job.split, job.frame.frame) not in rows:
-                    status, value = future.result()
-                    if status == "ok":
-                        rows[(job.split, job.frame.frame)] = value
-    finally:
-        bar.close()
-
-    index = pd.DataFrame(sorted(rows.values(), key=lambda r: (r["split"], r["frame"])), columns=list(INDEX_COLUMNS))
-    counts = {str(k): int(v) for k, v in index["split"].value_counts().sort_index().items()}
-    labelled_splits = index.loc[index["has_label"].astype(bool), "split"]
-    labelled = {str(k): int(v) for k, v in labelled_splits.value_counts().sort_index().items()}
-    manifest = {
-        "dataset": dataset, "root": str(root), "psvdata_version": __version__, "parameters": params,
-        "run": {k: full[k] for k in RUN_KEYS}, "counts": counts, "labelled": labelled, "frames": len(index),
-        "skipped": skipped, "status": "failed" if failure is not None else "complete",
-    }
-    if failure is not None:
-        manifest["error"] = str(failure)
-        (out / INDEX_FILE).unlink(missing_ok=True)
-        write_text(out / PARTIAL_INDEX_FILE, index.to_csv(index=False))
-        write_json(out / MANIFEST_FILE, manifest)
-        raise failure
-    write_text(out / INDEX_FILE, index.to_csv(index=False))
-    write_json(out / MANIFEST_FILE, manifest)
-    (out / PARTIAL_INDEX_FILE).unlink(missing_ok=True)
+    failures: list[DataError] = []
+    with _interruptible():
+        try:
+            for job in jobs:
+                try:
+                    row = _record_row(out, job, fp, source_hashes(job.frame, root))
+                except DataError:
+                    row = None  # an unreadable source: the conversion reports it
+                if row is not None:
+                    rows[(job.split, job.frame.frame)] = row
+                else:
+                    todo.append(job)
+            up_to_date = len(rows)
+            with tqdm(total=len(jobs), initial=up_to_date, desc=f"convert {dataset}", unit="frame",
+                      disable=not progress) as bar:
+                work = partial(_process, dataset, config=config, root=root, out=out, fp=fp)
+                with closing(_run(work, todo, config.jobs, stop=lambda: bool(failures))) as results:
+                    for job, status, value in results:
+                        if status == "ok":
+                            rows[(job.split, job.frame.frame)] = value
+                        elif config.on_error == "skip":
+                            skipped.append({"frame": job.frame.frame, "split": job.split,
+                                            "error": str(DataError(*value))})
+                        else:
+                            failures.append(DataError(*value))
+                        bar.update(1)
+        except ConvertInterrupted as exc:
+            _finish(out, manifest | {"status": "interrupted", "error": str(exc)}, rows, skipped, todo)
+            raise
+    if failures:
+        _finish(out, manifest | {"status": "failed", "error": str(failures[0])}, rows, skipped, todo)
+        raise failures[0]
+    counts = _finish(out, manifest | {"status": "complete"}, rows, skipped, todo)
     _remove_stale(out, rows)
     return ConvertResult(dataset, out, len(rows) - up_to_date, up_to_date, skipped, counts)
 
 
+def _finish(out: Path, manifest: dict[str, Any], rows: dict[tuple[str, str], dict[str, Any]],
+            skipped: list[dict[str, str]], todo: list[FrameJob]) -> dict[str, int]:
+    """Write the index (``index.csv`` when complete, else ``index.partial.csv``) from the frames of this
+    run's parameters, then the manifest; returns the counts per split. A run that did not complete first
+    removes the outputs of the frames it was to redo and did not finish (none is half-written or stale)."""
+    complete = manifest["status"] == "complete"
+    if not complete:
+        for job in todo:
+            if (job.split, job.frame.frame) not in rows:
+                for rel in _output_paths(job).values():
+                    (out / rel).unlink(missing_ok=True)
+                _record_path(out, job).unlink(missing_ok=True)
+    index = pd.DataFrame(sorted(rows.values(), key=lambda r: (r["split"], r["frame"])), columns=list(INDEX_COLUMNS))
+    counts = {str(k): int(v) for k, v in index["split"].value_counts().sort_index().items()}
+    labelled_splits = index.loc[index["has_label"].astype(bool), "split"]
+    labelled = {str(k): int(v) for k, v in labelled_splits.value_counts().sort_index().items()}
+    write_text(out / (INDEX_FILE if complete else PARTIAL_INDEX_FILE), index.to_csv(index=False))
+    write_json(out / MANIFEST_FILE, manifest | {"counts": counts, "labelled": labelled, "frames": len(index),
+                                                "skipped": skipped})
+    if complete:
+        (out / PARTIAL_INDEX_FILE).unlink(missing_ok=True)
+    return counts
+
+
 def _remove_stale(out: Path, rows: dict[tuple[str, str], dict]) -> None:
-    """Delete the files under ``<split>/<modality>/`` that no row of the new index lists."""
+    """Delete the files under ``<split>/<modality>/`` and ``records/<split>/`` that no row of the new index lists."""
     keep = {row[m] for row in rows.values() for m in MODALITIES if row[m]}
+    keep |= {f"{RECORDS_DIR}/{split}/{frame}.json" for split, frame in rows}
     for split in PREPARED_SPLITS:
-        for modality in MODALITIES:
-            folder = out / split / modality
+        for folder in [out / split / m for m in MODALITIES] + [out / RECORDS_DIR / split]:
             if folder.is_dir():
                 for path in folder.iterdir():
-                    if path.is_file() and f"{split}/{modality}/{path.name}" not in keep:
+                    if path.is_file() and path.relative_to(out).as_posix() not in keep:
                         os.remove(path)

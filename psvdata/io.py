@@ -24,11 +24,15 @@ from psvdata.errors import DataError
 def atomic_path(path: str | Path, suffix: str | None = None) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it onto ``path`` if the block succeeds."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(
-        prefix=f".{path.name}.", suffix=suffix if suffix is not None else path.suffix + ".tmp",
-        dir=path.parent,
-    )
+    ensure_dir(path.parent)
+    try:
+        fd, tmp = tempfile.mkstemp(
+            prefix=f".{path.name}.", suffix=suffix if suffix is not None else path.suffix + ".tmp",
+            dir=path.parent,
+        )
+    except OSError as exc:
+        raise DataError(path.parent, "a folder this user can write to", exc.strerror or str(exc),
+                        "check the folder's permissions or choose another output") from exc
     os.close(fd)
     tmp_path = Path(tmp)
     os.chmod(tmp_path, 0o666 & ~_umask())  # mkstemp creates 0600; outputs get the usual permissions
@@ -38,6 +42,49 @@ def atomic_path(path: str | Path, suffix: str | None = None) -> Iterator[Path]:
     finally:
         if tmp_path.exists():
             tmp_path.unlink()
+
+
+def ensure_dir(path: str | Path) -> Path:
+    """Create the folder ``path`` (and parents); DataError when it is a file, under a file or not creatable."""
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        blocker = next((p for p in (path, *path.parents) if p.exists() and not p.is_dir()), None)
+        found = f"{blocker} is a file" if blocker is not None else exc.strerror or str(exc)
+        raise DataError(path, "a folder (or a path where one can be created)", found,
+                        "choose an output folder that is not a file or inside one, and that you may write") from exc
+    return path
+
+
+def missing_reason(path: str | Path) -> str:
+    """Why ``path`` is not a readable regular file: ``no such file``, ``a directory``, ``a symlink loop``..."""
+    path = Path(path)
+    if path.is_symlink():
+        try:
+            path.resolve(strict=True)
+        except RuntimeError:
+            return "a symlink loop"
+        except OSError:
+            return f"a broken symbolic link (to {os.readlink(path)})"
+    if path.is_dir():
+        return "a directory"
+    if path.exists():
+        return "not a regular file"
+    return "no such file"
+
+
+def read_bytes(path: str | Path, expected: str) -> bytes:
+    """The bytes of the regular file ``path``; DataError (naming ``expected``) when it is missing, a directory,
+    a symlink loop, or unreadable (permission denied, I/O error)."""
+    path = Path(path)
+    if not path.is_file():
+        raise DataError(path, expected, missing_reason(path))
+    try:
+        return path.read_bytes()
+    except OSError as exc:
+        raise DataError(path, f"{expected} this user can read", exc.strerror or str(exc),
+                        "check the file's permissions") from exc
 
 
 def _umask() -> int:
@@ -93,9 +140,7 @@ def read_png(path: str | Path, *, mode: str = "rgb") -> np.ndarray:
             ``"unchanged"`` -> as stored (16-bit kept: never use the default cv2 flag for depth).
     """
     path = Path(path)
-    if not path.is_file():
-        raise DataError(path, "an existing PNG file", "no such file")
-    data = np.fromfile(path, dtype=np.uint8)
+    data = np.frombuffer(read_bytes(path, "an existing PNG file"), dtype=np.uint8)
     flags = {"rgb": cv2.IMREAD_COLOR, "gray": cv2.IMREAD_GRAYSCALE, "unchanged": cv2.IMREAD_UNCHANGED}
     if mode not in flags:
         raise ValueError(f"read_png: mode must be one of {sorted(flags)}, got {mode!r}")
@@ -124,9 +169,8 @@ def read_png_u16(path: str | Path) -> np.ndarray:
 def read_json(path: str | Path) -> Any:
     """Read JSON with a clear error naming the file."""
     path = Path(path)
-    if not path.is_file():
-        raise DataError(path, "an existing JSON file", "no such file")
+    data = read_bytes(path, "an existing JSON file")
     try:
-        return json.loads(path.read_text())
+        return json.loads(data)
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise DataError(path, "valid JSON", f"a parse error ({exc})") from exc

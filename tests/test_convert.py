@@ -93,13 +93,22 @@ def test_rerun_skips_up_to_date_and_redoes_changed(kitti_tree, tmp_path):
                     progress=False)
     assert (again.written, again.up_to_date) == (0, 4)  # run options do not invalidate outputs
     assert {p: p.stat().st_mtime_ns for p in out.rglob("*.png")} == before
+    calib = kitti_tree / f"training/calib/{stem}.txt"
     future = rgb.stat().st_mtime + 100
-    os.utime(kitti_tree / f"training/calib/{stem}.txt", (future, future))
+    os.utime(calib, (future, future))
     try:
         touched = convert("kitti", kitti_tree, out, make_config("kitti", FAST), progress=False)
     finally:
-        os.utime(kitti_tree / f"training/calib/{stem}.txt", None)
-    assert (touched.written, touched.up_to_date) == (1, 3)
+        os.utime(calib, None)
+    assert (touched.written, touched.up_to_date) == (0, 4)  # a newer mtime, the same content: up to date
+    text, stat = calib.read_text(), calib.stat()
+    calib.write_text(text.replace("P0: 1.", "P0: 2.", 1))  # changed content, old mtime restored (cp -p, unzip)
+    os.utime(calib, ns=(stat.st_atime_ns, stat.st_mtime_ns))
+    try:
+        changed = convert("kitti", kitti_tree, out, make_config("kitti", FAST), progress=False)
+    finally:
+        calib.write_text(text)
+    assert (changed.written, changed.up_to_date) == (1, 3)
     other = convert("kitti", kitti_tree, out, make_config("kitti", {"densify": "none", "test_fraction": 1.0}),
                     progress=False)
     assert (other.written, other.up_to_date) == (4, 0)

@@ -43,7 +43,7 @@ def test_cityscapes_bad_camera_and_layout(tmp_path):
     data = json.loads(f.camera_path.read_text())
     del data["extrinsic"]["baseline"]
     f.camera_path.write_text(json.dumps(data))
-    with pytest.raises(DataError, match="camera.json: expected a number extrinsic.baseline, found 'no such key'"):
+    with pytest.raises(DataError, match="camera.json: expected a finite number extrinsic.baseline, found 'no such "):
         f.camera()
     f.camera_path.write_text("{oops")
     with pytest.raises(DataError, match="valid JSON"):
@@ -107,7 +107,7 @@ def test_indoor_tiny_and_bad_camera(tmp_path):
     data = json.loads(frames[0].camera_path.read_text())
     data["fx"] = 0
     frames[0].camera_path.write_text(json.dumps(data))
-    with pytest.raises(DataError, match="a positive number 'fx', found 0"):
+    with pytest.raises(DataError, match="a positive finite number 'fx', found 0"):
         frames[0].camera()
     with pytest.raises(DataError, match="INDOOR tree"):
         Indoor(tmp_path / "i" / "a")

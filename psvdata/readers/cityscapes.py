@@ -20,8 +20,8 @@ import numpy as np
 
 from psvdata.errors import DataError
 from psvdata.io import read_json, read_png, read_png_u16
-from psvdata.labels import decode_cityscapes_label_ids
-from psvdata.readers.base import RawFrame, check_same_size, list_stems, require_dir
+from psvdata.labels import UnknownLabels, decode_cityscapes_label_ids
+from psvdata.readers.base import RawFrame, check_intrinsics, check_same_size, decode_gt, list_stems, require_dir
 
 SPLITS = ("train", "val", "test")
 IMAGE_DIR = "leftImg8bit"
@@ -63,8 +63,15 @@ class CityscapesCamera:
         return np.array([[self.fx, 0.0, self.u0], [0.0, self.fy, self.v0], [0.0, 0.0, 1.0]])
 
 
-def read_cityscapes_camera(path: str | Path) -> CityscapesCamera:
-    """Parse ``*_camera.json`` ``{"extrinsic": {...}, "intrinsic": {...}}``; DataError on a missing key."""
+def read_cityscapes_camera(path: str | Path, image_shape: tuple[int, ...] | None = None) -> CityscapesCamera:
+    """Parse and validate ``*_camera.json`` ``{"extrinsic": {...}, "intrinsic": {...}}``.
+
+    Every value must be a finite number; ``fx``, ``fy`` and ``baseline`` > 0; with ``image_shape``
+    (H, W, ...) the principal point (u0, v0) must lie near the image's centre.
+
+    Raises:
+        DataError: a missing or non-numeric key, or a failed check (naming the key).
+    """
     path = Path(path)
     data = read_json(path)
     values = {}
@@ -74,13 +81,15 @@ def read_cityscapes_camera(path: str | Path) -> CityscapesCamera:
             raise DataError(path, f"a JSON object with an {section!r} mapping", f"keys {sorted(data)[:10]}"
                             if isinstance(data, dict) else type(data).__name__)
         for key in keys:
-            if not isinstance(part.get(key), (int, float)):
-                raise DataError(path, f"a number {section}.{key}", f"{part.get(key, 'no such key')!r}")
-            values[key] = float(part[key])
-    if values["fx"] <= 0 or values["baseline"] <= 0:
-        raise DataError(path, "positive intrinsic.fx and extrinsic.baseline",
-                        f"fx={values['fx']}, baseline={values['baseline']}")
-    return CityscapesCamera(**values)
+            value = part.get(key)
+            if not isinstance(value, (int, float)) or isinstance(value, bool) or not np.isfinite(value):
+                raise DataError(path, f"a finite number {section}.{key}", f"{part.get(key, 'no such key')!r}")
+            values[key] = float(value)
+    if values["baseline"] <= 0:
+        raise DataError(path, "a positive extrinsic.baseline (metres)", f"baseline={values['baseline']}")
+    camera = CityscapesCamera(**values)
+    check_intrinsics(path, camera.K, image_shape, key="intrinsic")
+    return camera
 
 
 @dataclass(frozen=True)
@@ -94,15 +103,18 @@ class CityscapesFrame(RawFrame):
     def partners(self) -> dict[str, Path | None]:
         return {"disparity": self.disparity_path, "camera": self.camera_path, "gt": self.gt_path}
 
-    def camera(self) -> CityscapesCamera:
-        return read_cityscapes_camera(self.camera_path)
+    def camera(self, image_shape: tuple[int, ...] | None = None) -> CityscapesCamera:
+        """The validated calibration (principal point checked against ``image_shape`` when given)."""
+        return read_cityscapes_camera(self.camera_path, image_shape)
 
     def disparity(self) -> np.ndarray:
         """(H, W) uint16 raw disparity PNG values (0 invalid; d = (p - 1) / 256 pixels)."""
         return read_png_u16(self.disparity_path)
 
-    def label(self, image_shape: tuple[int, ...] | None = None, *, ignore_void: bool = False) -> np.ndarray:
-        """(H, W) uint8 label: road 1, rest 0 (ids 0-3 -> 255 with ``ignore_void``)."""
+    def label(self, image_shape: tuple[int, ...] | None = None, *, ignore_void: bool = False,
+              unknown: UnknownLabels = "error") -> np.ndarray:
+        """(H, W) uint8 label: road 1, rest 0 (ids 0-3 -> 255 with ``ignore_void``); an id outside the
+        Cityscapes table is an error, or (``unknown="ignore"``) 255."""
         if self.gt_path is None:
             raise DataError(self.image_path, "a frame with gtFine labels", f"split {self.split} has no GT")
         ids = read_png(self.gt_path, mode="unchanged")
@@ -110,7 +122,7 @@ class CityscapesFrame(RawFrame):
             raise DataError(self.gt_path, "a single-channel 8-bit label-id PNG", f"{ids.dtype} {ids.shape}")
         if image_shape is not None:
             check_same_size(self.gt_path, ids.shape, image_shape, "label map")
-        return decode_cityscapes_label_ids(ids, ignore_void=ignore_void)
+        return decode_gt(self.gt_path, decode_cityscapes_label_ids, ids, ignore_void=ignore_void, unknown=unknown)
 
 
 class Cityscapes:

@@ -20,7 +20,7 @@ import numpy as np
 
 from psvdata.errors import DataError
 from psvdata.io import read_json
-from psvdata.readers.base import RawFrame, list_stems, read_depth_png, require_dir
+from psvdata.readers.base import RawFrame, check_intrinsics, list_stems, read_depth_png, require_dir
 
 SPLITS = ("all",)
 RGB_DIR = "rgb"
@@ -49,8 +49,9 @@ class IndoorCamera:
         return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
 
 
-def read_indoor_camera(path: str | Path) -> IndoorCamera:
-    """Parse ``camera.json``; DataError on a missing or non-positive key."""
+def read_indoor_camera(path: str | Path, image_shape: tuple[int, ...] | None = None) -> IndoorCamera:
+    """Parse and validate ``camera.json``: finite numbers, fx, fy, cx, cy, depth_scale > 0, and with
+    ``image_shape`` (H, W, ...) the principal point near the image's centre; DataError naming the key."""
     path = Path(path)
     data = read_json(path)
     if not isinstance(data, dict):
@@ -60,11 +61,14 @@ def read_indoor_camera(path: str | Path) -> IndoorCamera:
         value = data.get(key)
         if key in OPTIONAL_KEYS and value is None:
             continue
-        if not isinstance(value, (int, float)) or isinstance(value, bool) or (key in CAMERA_KEYS and value <= 0):
-            raise DataError(path, f"a positive number {key!r}" if key in CAMERA_KEYS else f"a number {key!r}",
-                            f"{value!r}" if key in data else "no such key")
+        if (not isinstance(value, (int, float)) or isinstance(value, bool) or not np.isfinite(value)
+                or (key in CAMERA_KEYS and value <= 0)):
+            raise DataError(path, f"a positive finite number {key!r}" if key in CAMERA_KEYS
+                            else f"a finite number {key!r}", f"{value!r}" if key in data else "no such key")
         values[key] = float(value)
-    return IndoorCamera(**values)
+    camera = IndoorCamera(**values)
+    check_intrinsics(path, camera.K, image_shape)
+    return camera
 
 
 @dataclass(frozen=True)
@@ -77,8 +81,9 @@ class IndoorFrame(RawFrame):
     def partners(self) -> dict[str, Path | None]:
         return {"depth": self.depth_path, "camera": self.camera_path}
 
-    def camera(self) -> IndoorCamera:
-        return read_indoor_camera(self.camera_path)
+    def camera(self, image_shape: tuple[int, ...] | None = None) -> IndoorCamera:
+        """The validated camera (principal point checked against ``image_shape`` when given)."""
+        return read_indoor_camera(self.camera_path, image_shape)
 
     def depth(self, depth_scale: float) -> np.ndarray:
         """(H, W) float32 metres (value / depth_scale); error if all pixels are 0."""

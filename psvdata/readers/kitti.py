@@ -21,9 +21,18 @@ from pathlib import Path
 import numpy as np
 
 from psvdata.errors import DataError
-from psvdata.io import read_png, read_png_u16
-from psvdata.labels import KITTI_CATEGORIES, decode_kitti_road_gt
-from psvdata.readers.base import RawFrame, check_same_size, list_stems, read_calib_lines, require_dir
+from psvdata.io import read_bytes, read_png, read_png_u16
+from psvdata.labels import KITTI_CATEGORIES, UnknownLabels, decode_kitti_road_gt
+from psvdata.readers.base import (
+    RawFrame,
+    check_intrinsics,
+    check_rotation,
+    check_same_size,
+    decode_gt,
+    list_stems,
+    read_calib_lines,
+    require_dir,
+)
 
 SPLITS = ("training", "testing")
 IMAGE_DIR = "image_2"
@@ -42,6 +51,7 @@ CALIB_SHAPES = {
     "Tr_velo_to_cam": (3, 4), "Tr_imu_to_velo": (3, 4), "Tr_cam_to_road": (3, 4),
 }
 ROAD_ONLY_KEYS = ("Tr_cam_to_road",)  # absent from object-benchmark calib files (7 lines)
+ROTATION_KEYS = ("R0_rect", "Tr_velo_to_cam", "Tr_imu_to_velo", "Tr_cam_to_road")  # [R | t] or R
 
 LAYOUT = "a KITTI road tree <root>/{training,testing}/{image_2,calib,velodyne,gt_image_2}"
 
@@ -78,14 +88,22 @@ class KittiCalib:
         return float(-t[1]), float(np.arcsin(np.clip(R[1, 2], -1.0, 1.0)))
 
 
-def read_kitti_calib(path: str | Path, *, require_road: bool = False) -> KittiCalib:
-    """Parse a KITTI calib file (``KEY: floats`` per line; blank lines ignored).
+def read_kitti_calib(path: str | Path, *, require_road: bool = False,
+                     image_shape: tuple[int, ...] | None = None) -> KittiCalib:
+    """Parse and validate a KITTI calib file (``KEY: floats`` per line; blank lines ignored).
+
+    Every number must be finite; ``P0..P3`` must have positive focal lengths and last row (0, 0, 1, t);
+    ``R0_rect`` and the rotation parts of the ``Tr_*`` must be rotations (orthonormal, det +1); with
+    ``image_shape`` the principal point of ``P2`` must lie near the image's centre
+    (:func:`~psvdata.readers.base.check_intrinsics`).
 
     Args:
         require_road: also require ``Tr_cam_to_road`` (road-benchmark files have 8 keys; object-benchmark
             files have the first 7 and are accepted when False).
+        image_shape: (H, W, ...) of image_2, when known.
     Raises:
-        DataError: a missing key (naming file and key), a line that does not parse, or a wrong count.
+        DataError: a missing key (naming file and key), a line that does not parse, a wrong count, or a
+            value that fails the checks above.
     """
     flat = read_calib_lines(path, "a KITTI calib file", {k: r * c for k, (r, c) in CALIB_SHAPES.items()})
     values = {k: v.reshape(CALIB_SHAPES[k]) for k, v in flat.items()}
@@ -94,6 +112,12 @@ def read_kitti_calib(path: str | Path, *, require_road: bool = False) -> KittiCa
     if missing:
         raise DataError(path, f"calib keys {required}", f"missing key {missing[0]}" + (
             f" (and {missing[1:]})" if len(missing) > 1 else ""), "the calib file is truncated or of another format")
+    path = Path(path)
+    for key in ("P0", "P1", "P2", "P3"):
+        check_intrinsics(path, values[key][:, :3], image_shape if key == "P2" else None, key=key)
+    for key in ROTATION_KEYS:
+        if key in values:
+            check_rotation(path, key, values[key][:, :3])
     return KittiCalib(**{k: values.get(k) for k in CALIB_SHAPES})
 
 
@@ -105,16 +129,15 @@ def read_velodyne(path: str | Path) -> np.ndarray:
             non-finite coordinates.
     """
     path = Path(path)
-    if not path.is_file():
-        raise DataError(path, "a velodyne scan (.bin)", "no such file")
-    size = path.stat().st_size
+    data = read_bytes(path, "a velodyne scan (.bin)")
+    size = len(data)
     record = 4 * VELODYNE_FIELDS
     if size % record:
         raise DataError(path, f"a size that is a multiple of {record} bytes (float32 x, y, z, reflectance)",
                         f"{size} bytes", "the scan is truncated or not a KITTI velodyne file")
     if size == 0:
         raise DataError(path, "a scan with at least one point", "an empty file (0 bytes)")
-    points = np.fromfile(path, dtype="<f4").reshape(-1, VELODYNE_FIELDS)
+    points = np.frombuffer(data, dtype="<f4").reshape(-1, VELODYNE_FIELDS).copy()
     if not np.isfinite(points[:, :3]).all():
         raise DataError(path, "finite point coordinates", f"{int((~np.isfinite(points[:, :3])).any(1).sum())} "
                         "points with NaN or infinite coordinates")
@@ -134,9 +157,9 @@ class KittiFrame(RawFrame):
         return {"calib": self.calib_path, "velodyne": self.velodyne_path, "gt": self.gt_path,
                 "depth_u16": self.depth_u16_path}
 
-    def calib(self) -> KittiCalib:
-        """All matrices (road files: 8 keys required)."""
-        return read_kitti_calib(self.calib_path, require_road=True)
+    def calib(self, image_shape: tuple[int, ...] | None = None) -> KittiCalib:
+        """All matrices (road files: 8 keys required), validated against the image size when given."""
+        return read_kitti_calib(self.calib_path, require_road=True, image_shape=image_shape)
 
     def scan(self) -> np.ndarray:
         """(N, 4) float32 velodyne points."""
@@ -146,14 +169,16 @@ class KittiFrame(RawFrame):
         """(H, W) float32 metres from ``depth_u16`` (value / 1000; 0 = none)."""
         return read_png_u16(self.depth_u16_path).astype(np.float32) / np.float32(DEPTH_U16_SCALE)
 
-    def label(self, image_shape: tuple[int, ...] | None = None) -> np.ndarray:
-        """(H, W) uint8 road label 1 / 0 / 255; checks the size against ``image_shape`` when given."""
+    def label(self, image_shape: tuple[int, ...] | None = None, *, unknown: UnknownLabels = "error") -> np.ndarray:
+        """(H, W) uint8 road label 1 / 0 / 255; checks the size against ``image_shape`` when given.
+
+        ``unknown``: a colour outside the KITTI table is an error, or (``ignore``) 255."""
         if self.gt_path is None:
             raise DataError(self.image_path, "a frame with road GT", f"split {self.split} has no GT")
         gt = read_png(self.gt_path, mode="rgb")
         if image_shape is not None:
             check_same_size(self.gt_path, gt.shape, image_shape, "road GT")
-        return decode_kitti_road_gt(gt)
+        return decode_gt(self.gt_path, decode_kitti_road_gt, gt, unknown=unknown)
 
 
 class KittiRoad:

@@ -23,9 +23,19 @@ from pathlib import Path
 import numpy as np
 
 from psvdata.errors import DataError
-from psvdata.io import read_png
-from psvdata.labels import decode_orfd_gt
-from psvdata.readers.base import RawFrame, check_same_size, list_stems, read_calib_lines, read_depth_png, require_dir
+from psvdata.io import read_bytes, read_png
+from psvdata.labels import UnknownLabels, decode_orfd_gt
+from psvdata.readers.base import (
+    RawFrame,
+    check_intrinsics,
+    check_rotation,
+    check_same_size,
+    decode_gt,
+    list_stems,
+    read_calib_lines,
+    read_depth_png,
+    require_dir,
+)
 
 SPLITS = ("training", "validation", "testing")
 FLAT_SPLIT = "flat"
@@ -58,15 +68,30 @@ class OrfdCalib:
         return self.cam_K.copy()
 
 
-def read_orfd_calib(path: str | Path) -> OrfdCalib:
-    """Parse an ORFD calib file: lines ``key: v1 v2 ...`` (trailing spaces, no final newline allowed)."""
+def read_orfd_calib(path: str | Path, image_shape: tuple[int, ...] | None = None) -> OrfdCalib:
+    """Parse and validate an ORFD calib file: lines ``key: v1 v2 ...`` (trailing spaces, no final newline).
+
+    Every number must be finite; ``cam_K`` a pinhole matrix with positive focal lengths (principal point
+    near the centre of an image of ``image_shape`` (H, W, ...) when given); ``cam_RT`` a rigid transform
+    (rotation part orthonormal, last row 0 0 0 1); ``lidar_R`` a rotation.
+
+    Raises:
+        DataError: a missing key, a line that does not parse, a wrong count, or a failed check.
+    """
+    path = Path(path)
     values = read_calib_lines(path, "an ORFD calib file", CALIB_SIZES)
     missing = [k for k in CALIB_SIZES if k not in values]
     if missing:
         raise DataError(path, f"calib keys {list(CALIB_SIZES)}", f"missing key {missing[0]}",
                         "the calib file is truncated or of another format")
-    return OrfdCalib(values["cam_K"].reshape(3, 3), values["cam_RT"].reshape(4, 4),
-                     values["lidar_R"].reshape(3, 3), values["lidar_T"].copy())
+    calib = OrfdCalib(values["cam_K"].reshape(3, 3), values["cam_RT"].reshape(4, 4),
+                      values["lidar_R"].reshape(3, 3), values["lidar_T"].copy())
+    check_intrinsics(path, calib.cam_K, image_shape, key="cam_K")
+    check_rotation(path, "cam_RT", calib.cam_RT[:3, :3])
+    if not np.allclose(calib.cam_RT[3], (0.0, 0.0, 0.0, 1.0)):
+        raise DataError(path, "last row 0 0 0 1 in cam_RT", f"{calib.cam_RT[3].tolist()}")
+    check_rotation(path, "lidar_R", calib.lidar_R)
+    return calib
 
 
 @dataclass(frozen=True)
@@ -83,8 +108,9 @@ class OrfdFrame(RawFrame):
         return {"dense_depth": self.dense_depth_path, "calib": self.calib_path, "gt": self.gt_path,
                 "sparse_depth": self.sparse_depth_path, "lidar": self.lidar_path}
 
-    def calib(self) -> OrfdCalib:
-        return read_orfd_calib(self.calib_path)
+    def calib(self, image_shape: tuple[int, ...] | None = None) -> OrfdCalib:
+        """The validated calibration (principal point checked against ``image_shape`` when given)."""
+        return read_orfd_calib(self.calib_path, image_shape)
 
     def depth(self) -> np.ndarray:
         """(H, W) float32 metres from ``dense_depth`` (0 = none); error if all pixels are 0."""
@@ -97,15 +123,16 @@ class OrfdFrame(RawFrame):
     def lidar(self) -> np.ndarray:
         """(N, 5) float32 LiDAR points."""
         path = self.lidar_path
-        if not path.is_file():
-            raise DataError(path, "an ORFD LiDAR scan (.bin)", "no such file")
-        size = path.stat().st_size
-        if size % (4 * LIDAR_FIELDS) or size == 0:
-            raise DataError(path, f"a non-empty size that is a multiple of {4 * LIDAR_FIELDS} bytes", f"{size} bytes")
-        return np.fromfile(path, dtype="<f4").reshape(-1, LIDAR_FIELDS)
+        data = read_bytes(path, "an ORFD LiDAR scan (.bin)")
+        if len(data) % (4 * LIDAR_FIELDS) or not data:
+            raise DataError(path, f"a non-empty size that is a multiple of {4 * LIDAR_FIELDS} bytes",
+                            f"{len(data)} bytes")
+        return np.frombuffer(data, dtype="<f4").reshape(-1, LIDAR_FIELDS).copy()
 
-    def label(self, image_shape: tuple[int, ...] | None = None, *, ignore_sky: bool = False) -> np.ndarray:
-        """(H, W) uint8 label: value > 200 -> 1, else 0 (sky 128 -> 255 with ``ignore_sky``)."""
+    def label(self, image_shape: tuple[int, ...] | None = None, *, ignore_sky: bool = False,
+              unknown: UnknownLabels = "error") -> np.ndarray:
+        """(H, W) uint8 label: value > 200 -> 1, else 0 (sky 128 -> 255 with ``ignore_sky``); a value
+        other than 255 / 0 / 128 is an error, or (``unknown="ignore"``) 255."""
         gt = read_png(self.gt_path, mode="unchanged")
         if gt.ndim == 3:  # some copies are saved as 3 equal channels
             gt = gt[..., 0]
@@ -113,7 +140,7 @@ class OrfdFrame(RawFrame):
             raise DataError(self.gt_path, "an 8-bit grey GT image", f"{gt.dtype}")
         if image_shape is not None:
             check_same_size(self.gt_path, gt.shape, image_shape, "GT image")
-        return decode_orfd_gt(gt, ignore_sky=ignore_sky)
+        return decode_gt(self.gt_path, decode_orfd_gt, gt, ignore_sky=ignore_sky, unknown=unknown)
 
 
 class Orfd:
