@@ -7,3 +7,12 @@ Data flow: ``psvdata`` prepared folder -> ``psvnet.data`` (torch datasets) -> ``
 """
 
 __version__ = "0.1.0"
+
+
+def __getattr__(name: str):
+    """``psvnet.Predictor`` (:mod:`psvnet.api`), imported on first use so that ``import psvnet`` stays light."""
+    if name == "Predictor":
+        from psvnet.api import Predictor
+
+        return Predictor
+    raise AttributeError(f"module 'psvnet' has no attribute {name!r}")

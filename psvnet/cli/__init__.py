@@ -15,7 +15,15 @@ COMMANDS = {
     "report": "psvnet.cli.report:report",
     "plan": "psvnet.cli.plan:plan",
     "bench": "psvnet.cli.bench:bench",
+    "export": "psvnet.cli.export:export",
+    "info": "psvnet.cli.info:info",
 }
+
+
+class InputError(click.ClickException):
+    """Bad user input (a DataError / ConfigError): message without traceback, exit code 2."""
+
+    exit_code = 2
 
 
 @click.group(cls=LazyGroup, lazy_commands=COMMANDS)

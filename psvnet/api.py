@@ -1,0 +1,178 @@
+"""``psvnet.Predictor``: a trained checkpoint as one call, depth (+ RGB) in, navigable mask and polyline out.
+
+For a robot loop: no files are read or written after loading, inputs may be numpy or torch (on the
+predictor's device), batched or single. One call runs the whole inference path of ``psvnet predict``:
+
+1. SNE surface normals from the depth at the image's own resolution (:func:`psvdata.geometry.normals.sne_normals`,
+   with the KITTI horizon mask when the training data used it);
+2. the fed box (``fit``: whole image, or the bottom band) resized to the network input size
+   (normals bilinear with half-pixel centres, as ``cv2.INTER_LINEAR`` in :class:`psvnet.data.PreparedDataset`;
+   RGB by area averaging);
+3. the method's forward pass (PSV-Net: only E2);
+4. PSV-Net's polyline mapped to the image's pixels and rendered there as the hard mask (other methods:
+   the probability upsampled bilinearly and thresholded, ``prob > 0.5``).
+
+Example::
+
+    predictor = Predictor.from_checkpoint("runs/kitti/psv/labels_0/model.pt", device="cpu")
+    mask, polyline = predictor(depth_m, K)         # (H, W) bool, (T, 2) float32 pixels (x right, y down)
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from psvdata.geometry.normals import sne_normals
+from psvnet.checkpoint import load_method
+from psvnet.data import crop_box
+from psvnet.methods.base import Method
+
+Fit = Literal["resize", "bottom_crop"]
+HORIZON_MASK_DATASETS = ("kitti",)  # psvdata convert's default: the SNE horizon mask is on for KITTI only
+
+
+def _as_tensor(x: Any, device: torch.device) -> torch.Tensor:
+    return (x if torch.is_tensor(x) else torch.from_numpy(np.ascontiguousarray(x))).to(device)
+
+
+class Predictor:
+    """Inference with a trained method (see the module docstring).
+
+    Args:
+        method: a trained :class:`~psvnet.methods.base.Method` (eval mode).
+        device: where it runs.
+        head: sub-network (PSV-Net: ``net2`` default, ``net1``, ``prior``).
+        fit: ``resize`` (whole image) or ``bottom_crop`` (see :func:`psvnet.data.crop_box`).
+        horizon_mask: SNE's KITTI horizon mask (Y <= 0 invalid), as the training data was converted.
+        metadata: what the checkpoint records besides the weights (:func:`from_checkpoint` fills it).
+    """
+
+    def __init__(self, method: Method, device: str | torch.device = "cpu", *, head: str | None = None,
+                 fit: Fit = "resize", horizon_mask: bool = False, metadata: dict[str, Any] | None = None) -> None:
+        if fit not in ("resize", "bottom_crop"):
+            raise ValueError(f"fit must be 'resize' or 'bottom_crop', got {fit!r}")
+        self.device = torch.device(device)
+        self.method = method.to(self.device).eval()
+        self.head = head
+        self.fit = fit
+        self.horizon_mask = bool(horizon_mask)
+        self.input_size = method.input_size
+        self.metadata = dict(metadata or {})
+        needs = method.required_inputs(head) if hasattr(method, "required_inputs") else ("rgb", "normals")
+        self.needs_rgb = "rgb" in needs
+
+    @classmethod
+    def from_checkpoint(cls, path: str | Path, device: str | torch.device = "cpu", *, head: str | None = None,
+                        fit: Fit = "resize", horizon_mask: bool | None = None) -> Predictor:
+        """Load ``model.pt`` of ``psvnet train``.
+
+        Args:
+            horizon_mask: None = as the training data was converted (the ``horizon_mask`` recorded in the
+                checkpoint's data record; else on for KITTI-trained checkpoints, off otherwise).
+        """
+        method, ckpt = load_method(path, map_location=torch.device(device))
+        if horizon_mask is None:
+            convert = (ckpt.get("data") or {}).get("convert") or {}
+            horizon_mask = bool(convert.get("horizon_mask", ckpt.get("dataset") in HORIZON_MASK_DATASETS))
+        metadata = {k: v for k, v in ckpt.items() if k not in ("state_dict", "optimizers", "schedulers", "rng")}
+        return cls(method, device, head=head, fit=fit, horizon_mask=horizon_mask, metadata=metadata)
+
+    def normals(self, depth: Any, K: Any) -> torch.Tensor:
+        """SNE normals of a batch: depth (B, 1, H, W) metres (0 = none), K (3, 3) or (B, 3, 3) -> (B, 3, H, W)."""
+        return sne_normals(depth, K, horizon_mask=self.horizon_mask)
+
+    def __call__(self, depth: Any, K: Any, rgb: Any = None) -> tuple[Any, Any]:
+        """Predict the navigable region of one frame or a batch.
+
+        Args:
+            depth: Z-depth in metres (0 = none): numpy (H, W) or (B, H, W), torch (H, W), (B, H, W) or (B, 1, H, W).
+            K: intrinsics (3, 3) / (3, 4), or per frame (B, 3, 3) / (B, 3, 4) (numpy or torch), at the depth's size.
+            rgb: the image, when the method reads it (PSV-Net with ``net2_input`` rgb/both, SNE-RoadSeg,
+                OFF-Net): numpy uint8 (H, W, 3) / (B, H, W, 3), or torch (3, H, W) / (B, 3, H, W), uint8 or
+                float in [0, 1].
+
+        Returns:
+            ``(mask, polyline)``: mask (H, W) / (B, H, W) bool at the depth's resolution; polyline (T, 2) /
+            (B, T, 2) float32 vertex (x, y) pixel coordinates there (pixel centres at integers), or None for
+            methods without a polyline. numpy in, numpy out; torch in, torch out (on the predictor's device).
+        """
+        as_numpy = not torch.is_tensor(depth)
+        z = _as_tensor(depth, self.device).float()
+        single = z.ndim == 2
+        if z.ndim == 2:
+            z = z[None, None]
+        elif z.ndim == 3:
+            z = z[:, None]
+        if z.ndim != 4 or z.shape[1] != 1:
+            raise ValueError(f"depth: expected (H, W), (B, H, W) or (B, 1, H, W), got {tuple(np.shape(depth))}")
+        b, _, h, w = z.shape
+        image = None if rgb is None else self._rgb(rgb, (b, h, w))
+        if self.needs_rgb and image is None:
+            raise ValueError(f"this {self.method.name} checkpoint reads the RGB image (head {self.head}); pass rgb=")
+        prob, polyline = self.predict_normals(self.normals(z, K), image)
+        mask = prob > 0.5  # the decision rule of psvnet predict / evaluate (ties are not navigable)
+        if single:
+            mask = mask[0]
+            polyline = None if polyline is None else polyline[0]
+        if as_numpy:
+            return mask.cpu().numpy(), None if polyline is None else polyline.cpu().numpy()
+        return mask, polyline
+
+    @torch.no_grad()
+    def predict_normals(self, normals: torch.Tensor, rgb: torch.Tensor | None = None
+                        ) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """Steps 2-4 on normals already computed.
+
+        Args:
+            normals: (B, 3, H, W) SNE normals; rgb: (B, 3, H, W) float in [0, 1] or None.
+
+        Returns:
+            (B, H, W) float32 navigable probability at (H, W) (PSV-Net's polyline head: the hard rendered
+            region, 0 / 1, as ``psvnet evaluate`` scores it) and the (B, T, 2) float32 polyline in (H, W)
+            pixels (None for methods without one).
+        """
+        b, _, h, w = normals.shape
+        top, bottom, left, right = crop_box(h, w, self.input_size, self.fit)
+        size = self.input_size
+        batch = {"normals": F.interpolate(normals[:, :, top:bottom, left:right].float().to(self.device), size=size,
+                                          mode="bilinear", align_corners=False).clamp_(-1.0, 1.0)}
+        if rgb is not None:
+            batch["rgb"] = F.interpolate(rgb[:, :, top:bottom, left:right].float().to(self.device), size=size,
+                                         mode="area")
+        else:
+            batch["rgb"] = batch["normals"].new_zeros((b, 3, *size))
+        pred = self.method.predict(batch, self.head)
+        prob = torch.zeros((b, h, w), dtype=torch.float32, device=self.device)
+        polyline = pred.get("polyline")
+        if polyline is not None and hasattr(self.method, "render"):
+            sx, sy = (right - left) / size[1], (bottom - top) / size[0]
+            poly = polyline.double()
+            poly = torch.stack([(poly[..., 0] + 0.5) * sx - 0.5, (poly[..., 1] + 0.5) * sy - 0.5], -1)
+            region = self.method.render(poly, hard=True, size=(bottom - top, right - left))
+            prob[:, top:bottom, left:right] = (region > 0.5).float()
+            return prob, (poly + poly.new_tensor([left, top])).float()
+        box = (bottom - top, right - left)
+        prob[:, top:bottom, left:right] = F.interpolate(pred["prob"].float()[:, None], size=box, mode="bilinear",
+                                                        align_corners=False)[:, 0]
+        return prob, None
+
+    def _rgb(self, rgb: Any, shape: tuple[int, int, int]) -> torch.Tensor:
+        """numpy (H, W, 3) / (B, H, W, 3) uint8 or torch (3, H, W) / (B, 3, H, W) -> (B, 3, H, W) float [0, 1]."""
+        b, h, w = shape
+        if torch.is_tensor(rgb):
+            x = rgb.to(self.device)
+            x = x[None] if x.ndim == 3 else x
+        else:
+            a = np.asarray(rgb)
+            a = a[None] if a.ndim == 3 else a
+            x = torch.from_numpy(np.ascontiguousarray(a.transpose(0, 3, 1, 2)) if a.ndim == 4 else a).to(self.device)
+        if tuple(x.shape) != (b, 3, h, w):
+            layout = "(B, 3, H, W)" if torch.is_tensor(rgb) else "(B, H, W, 3)"
+            raise ValueError(f"rgb: expected {layout} matching the depth's batch and size {(b, h, w)}, "
+                             f"got {tuple(np.shape(rgb))}")
+        return x.float() / 255.0 if x.dtype == torch.uint8 else x.float()
