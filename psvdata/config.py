@@ -21,7 +21,10 @@ def read_params(path: str | Path = "params.yaml", *keys: str) -> dict[str, Any]:
     path = Path(path)
     if not path.is_file():
         return {}
-    data: Any = yaml.safe_load(path.read_text()) or {}
+    try:
+        data: Any = yaml.safe_load(path.read_text()) or {}
+    except (yaml.YAMLError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: expected a YAML parameters file, found a parse error ({exc})") from exc
     for key in keys:
         if not isinstance(data, dict) or key not in data:
             return {}

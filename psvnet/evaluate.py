@@ -1,16 +1,16 @@
 """Evaluate a trained checkpoint on one split of a prepared folder (model-spec section 5).
 
-Per frame: the method's navigable probability at its input size is brought back to the label's
-original resolution by :func:`psvnet.predict.at_original_size`, exactly as ``psvnet predict`` writes
-its masks (a polyline, PSV-Net's default head, is rendered as the hard mask at that resolution; other
-heads: :func:`~psvnet.predict.to_label_size`, bilinear upsampling of the fed box; with ``fit =
-bottom_crop`` the pixels above the fed bottom band are predicted non-navigable, probability 0; this is
-the decided ORFD handling for KITTI-trained networks: score at ORFD's full label resolution, never
-shrinking the evaluated area), thresholded (``prob >= threshold``, 0.5), and counted over the valid
-pixels (:mod:`psvnet.metrics`). The same probability map feeds the KITTI benchmark scores (MaxF, AP)
-in the perspective view and, when every frame's calib holds ``P2``, ``R0_rect`` and
-``Tr_cam_to_road``, in the bird's-eye view (prediction and label both resampled into the BEV grid of
-:mod:`psvdata.geometry.bev`; BEV cells outside the image are ignored).
+Per frame: the method's navigable probability at its input size is brought back to the label's original
+resolution by :func:`psvnet.predict.at_original_size`, exactly as ``psvnet predict`` writes its masks (a
+polyline, PSV-Net's default head, is rendered as the hard mask at that resolution; other heads:
+:func:`~psvnet.predict.to_label_size`, bilinear upsampling of the fed box; with ``fit = bottom_crop``
+the pixels above the fed bottom band are predicted non-navigable, probability 0; this is the decided
+ORFD handling for KITTI-trained networks: score at ORFD's full label resolution, never shrinking the
+evaluated area), thresholded by the one decision rule :func:`psvnet.metrics.navigable` (``prob > 0.5``,
+ties not navigable), and counted over the valid pixels (:mod:`psvnet.metrics`). The same probability map
+feeds the KITTI benchmark scores (MaxF, AP) in the perspective view and, when every frame's calib holds
+``P2``, ``R0_rect`` and ``Tr_cam_to_road``, in the bird's-eye view (prediction and label both resampled
+into the BEV grid of :mod:`psvdata.geometry.bev`; BEV cells outside the image are ignored).
 
 Outputs (paths derived from ``out``):
     ``out``                       metrics.json (flat: ``dvc metrics show``), see :func:`evaluate`
@@ -34,12 +34,13 @@ from tqdm import tqdm
 
 from psvdata.config import to_dict
 from psvdata.errors import DataError
-from psvdata.geometry.bev import BevPixelMap, bev_pixel_map, to_bev
+from psvdata.geometry.bev import BevPixelMap, to_bev
 from psvdata.io import write_json, write_png, write_text
 from psvdata.labels import IGNORE
 from psvdata.layout import INDEX_FILE, PreparedFrame
 from psvnet.checkpoint import load_method
 from psvnet.data import PreparedDataset, crop_box
+from psvnet.export.bev import devkit_pixel_map
 from psvnet.metrics import (
     COUNT_NAMES,
     METRIC_NAMES,
@@ -47,11 +48,12 @@ from psvnet.metrics import (
     confusion_counts,
     kitti_scores,
     metrics_from_counts,
+    navigable,
     quantise,
     reduce_counts,
     threshold_counts,
 )
-from psvnet.predict import at_original_size, to_original
+from psvnet.predict import at_original_size, check_head, to_original
 
 SCHEMA = "psvnet.metrics/1"
 DEFAULT_HEADS = {"psv": "net2"}  # PSV-Net's predict() default (psvnet.methods.base.Method.predict)
@@ -66,7 +68,7 @@ class EvaluateConfig:
         split: split of the prepared folder to score.
         head: sub-network to evaluate (PSV-Net ``net2`` / ``net1``); None = the method's default.
         fit: how frames are brought to the network input size (``resize`` or ``bottom_crop``).
-        threshold: a pixel is navigable when its probability is >= threshold.
+        threshold: a pixel is navigable when its probability is > threshold (ties are not).
         batch_size: frames per forward pass.
         examples: save prediction examples for the first N frames of the split.
         kitti_bev: also score in the bird's-eye view when the calib allows.
@@ -79,7 +81,7 @@ class EvaluateConfig:
     fit: Literal["resize", "bottom_crop"] = "resize"
     threshold: float = 0.5
     batch_size: int = 4
-    examples: int = 0
+    examples: int = 3
     kitti_bev: bool = True
     device: str = "cpu"
     data_source: Literal["synthetic", "real", "unknown"] = "unknown"
@@ -98,8 +100,9 @@ def normals_image(normals: np.ndarray) -> np.ndarray:
 
 
 class BevScorer:
-    """Per-threshold counts in the KITTI bird's-eye view (:mod:`psvdata.geometry.bev`, 800 x 400
-    cells of 5 cm, nearest image pixel per cell); BEV maps are cached per calibration and image size.
+    """Per-threshold counts in the KITTI bird's-eye view (800 x 400 cells of 5 cm, the image pixel of each
+    cell as the devkit's ``transform2BEV`` picks it, :func:`psvnet.export.bev.devkit_pixel_map`, the
+    lookup of ``psvnet export kitti-benchmark``); BEV maps are cached per calibration and image size.
     Cells that fall outside the image are ignored, like the devkit's black (not evaluated) area."""
 
     def __init__(self) -> None:
@@ -116,14 +119,47 @@ class BevScorer:
         q = prob if prob.dtype == np.uint8 else quantise(prob)
         key = b"".join(np.asarray(calib[k], np.float64).tobytes() for k in BEV_CALIB_KEYS) + repr(label.shape).encode()
         if key not in self._maps:
-            self._maps[key] = bev_pixel_map(calib["P2"], calib["R0_rect"], calib["Tr_cam_to_road"],
-                                            label.shape[0], label.shape[1])
+            self._maps[key] = devkit_pixel_map(calib["P2"], calib["R0_rect"], calib["Tr_cam_to_road"],
+                                               label.shape[0], label.shape[1])
         pixel_map = self._maps[key]
         return threshold_counts(to_bev(q, pixel_map), to_bev(label, pixel_map, fill=IGNORE))
 
 
 def _scores_without_curve(scores: dict) -> dict:
     return {k: v for k, v in scores.items() if k != "curve"}
+
+
+def check_inputs(ckpt: dict[str, Any], checkpoint: str | Path, prepared: str | Path, dataset: str,
+                 config: EvaluateConfig) -> None:
+    """Refuse what would score silently wrong: an unknown dataset, a prepared folder whose manifest names
+    another dataset or an unfinished conversion, a head the checkpoint's method does not have, labelled
+    frames whose label file is missing.
+
+    Raises:
+        DataError: naming the file (checkpoint, manifest, index or label), expected and found.
+    """
+    from psvdata.layout import MANIFEST_FILE, load_index, load_manifest
+    from psvdata.readers import DATASETS
+
+    prepared = Path(prepared)
+    if dataset not in DATASETS:
+        raise DataError(prepared, f"--dataset one of {list(DATASETS)}", repr(dataset))
+    check_head(ckpt, config.head, checkpoint)
+    if (prepared / MANIFEST_FILE).is_file():
+        manifest = load_manifest(prepared)
+        if manifest.get("dataset", dataset) != dataset:
+            raise DataError(prepared / MANIFEST_FILE, f"a prepared folder of dataset {dataset!r} (--dataset)",
+                            f"dataset {manifest['dataset']!r}", "pass the dataset the folder was converted from")
+        if manifest.get("status", "complete") != "complete":
+            raise DataError(prepared / MANIFEST_FILE, "a complete conversion", f"status {manifest['status']!r}",
+                            "rerun psvdata convert")
+    index = load_index(prepared, config.split)
+    labels = [prepared / p for p, has in zip(index["label"], index["has_label"], strict=True) if has and p]
+    missing = [p for p in labels if not p.is_file()]
+    if missing:
+        raise DataError(missing[0], "the label of every labelled frame (index.csv)",
+                        f"no such file ({len(missing)} of {len(labels)} labels missing)",
+                        "rerun psvdata convert on the raw tree")
 
 
 def evaluate(checkpoint: str | Path, prepared: str | Path, dataset: str, out: str | Path,
@@ -150,6 +186,7 @@ def evaluate(checkpoint: str | Path, prepared: str | Path, dataset: str, out: st
     out = Path(out)
     paths = side_paths(out)
     method, ckpt = load_method(checkpoint, map_location=config.device)
+    check_inputs(ckpt, checkpoint, prepared, dataset, config)
     input_size = (int(ckpt["input_size"][0]), int(ckpt["input_size"][1]))
     data = PreparedDataset(prepared, config.split, input_size, fit=config.fit)
     if len(data) == 0:
@@ -180,7 +217,7 @@ def evaluate(checkpoint: str | Path, prepared: str | Path, dataset: str, out: st
                     if label.shape != shape:
                         raise DataError(Path(prepared) / frame.row["label"], f"a label of shape {shape} (index.csv)",
                                         f"shape {label.shape}")
-                    c = confusion_counts(prob >= config.threshold, label)
+                    c = confusion_counts(navigable(prob, config.threshold), label)
                     counts.append(c)
                     rows.append([frame.frame, *c.tolist()])
                     q = quantise(prob)

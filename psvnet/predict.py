@@ -5,7 +5,8 @@ Per frame it writes ``<frame>_mask.png`` (uint8 0 / 255 hard mask at the origina
 methods that output a polyline (PSV-Net), ``<frame>_polyline.json`` with the vertex pixel
 coordinates at the original size (pixel centres at integer coordinates, x right, y down).
 PSV-Net's default head runs only E2 and renders the hard mask from the polyline at the original size;
-other methods' probabilities are resized bilinearly to the original size and thresholded at 0.5.
+other methods' probabilities are resized bilinearly to the original size and thresholded by
+:func:`psvnet.metrics.navigable` (``p > 0.5``; ties are not navigable).
 
 Inputs (decision): a prepared folder (``index.csv``; all frames, or one ``split``), or a folder of
 plain images ``*.png|*.jpg``. Normals cannot be computed from a plain RGB image, so an image folder
@@ -31,8 +32,18 @@ from psvdata.labels import IGNORE, NAVIGABLE_COLOUR
 from psvdata.layout import INDEX_FILE
 from psvnet.checkpoint import load_method
 from psvnet.data import PreparedDataset, crop_box
+from psvnet.metrics import navigable
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
+HEADS = {"psv": ("net2", "net1", "prior"), "sne": (), "off": ()}  # the heads each method's predict() has
+
+
+def check_head(ckpt: dict, head: str | None, path: str | Path) -> None:
+    """DataError naming the checkpoint when ``head`` is not one of its method's heads (None: the default)."""
+    heads = HEADS.get(ckpt["method"])
+    if head is not None and heads is not None and head not in heads:
+        raise DataError(path, f"a head of method {ckpt['method']!r}: "
+                        f"{', '.join(heads) if heads else 'none (leave --head out)'}", f"--head {head}")
 
 
 @dataclass(frozen=True)
@@ -204,7 +215,7 @@ def render_original(method, polyline: np.ndarray, shape: tuple[int, int], input_
     region = method.render(torch.from_numpy(poly - [left, top])[None].double(), hard=True,
                            size=(bottom - top, right - left))[0]
     mask = np.zeros((int(shape[0]), int(shape[1])), bool)
-    mask[top:bottom, left:right] = region.cpu().numpy() > 0.5
+    mask[top:bottom, left:right] = navigable(region.cpu().numpy())
     return mask, poly
 
 
@@ -240,6 +251,7 @@ def predict(config: PredictConfig) -> list[Path]:
     """Run the checkpoint over the input and write masks, overlays and polylines; returns the mask paths."""
     device = torch.device(config.device)
     method, ckpt = load_method(config.checkpoint, map_location=device, expect_method=config.method)
+    check_head(ckpt, config.head, config.checkpoint)
     size = tuple(ckpt["input_size"])
     source = Path(config.input)
     if not source.is_dir():
@@ -264,7 +276,7 @@ def predict(config: PredictConfig) -> list[Path]:
             name = data.name(k)
             polyline = None if polylines is None else polylines[j].cpu().numpy()
             full, poly = at_original_size(method, prob[j].numpy(), polyline, (h0, w0), size, config.fit)
-            mask = full > 0.5
+            mask = navigable(full)
             if poly is not None:
                 write_json(out / f"{name}_polyline.json", {
                     "frame": name, "height": h0, "width": w0, "vertices": poly.round(3).tolist(),

@@ -37,6 +37,7 @@ def test_loop_baseline_agrees_with_vectorised_projection():
 
 def test_cli_bench_writes_json(tmp_path, real_data):
     out = tmp_path / "bench.json"
+    (tmp_path / "none.yaml").write_text("")  # an empty parameters file: the built-in defaults
     result = CliRunner().invoke(main, ["bench", "-n", "1", "--threads", "1", "--no-baselines", "--real",
                                        str(real_data), "--json", str(out), "--params", str(tmp_path / "none.yaml")])
     assert result.exit_code == 0, result.output

@@ -54,6 +54,7 @@ def test_real_kitti_training_reports_missing(real_data):
 def test_cli_exit_codes(tmp_path, real_data):
     runner = CliRunner()
     root = write_tiny_indoor(tmp_path / "i")
+    (tmp_path / "none.yaml").write_text("")  # an empty parameters file: the built-in defaults
     res = runner.invoke(main, ["check", "indoor", str(root), "--quiet", "--params", str(tmp_path / "none.yaml")])
     assert res.exit_code == 0 and "OK: 4 frames" in res.output
     res = runner.invoke(main, ["check", "kitti", str(real_data / "kitti_road"), "--quiet",

@@ -320,12 +320,13 @@ def test_cli_convert_params_and_flags(kitti_tree, tmp_path):
     assert parameters["densify"] == "nearest" and parameters["split_seed"] == 3 and parameters["categories"] == ["um"]
     res = runner.invoke(main, ["convert", "kity", "--root", "x", "--out", "y"])
     assert res.exit_code == 2 and "'kity' is not one of" in res.output
+    (tmp_path / "none.yaml").write_text("")  # an empty parameters file: the built-in defaults
     res = runner.invoke(main, ["convert", "indoor", "--root", str(kitti_tree), "--out", str(tmp_path / "q"),
                                "--params", str(tmp_path / "none.yaml")])
-    assert res.exit_code == 1 and "INDOOR tree" in res.output
+    assert res.exit_code == 2 and "INDOOR tree" in res.output
     res = runner.invoke(main, ["convert", "orfd", "--root", str(kitti_tree), "--out", str(tmp_path / "q"),
                                "--densify", "none", "--params", str(tmp_path / "none.yaml")])
-    assert res.exit_code == 1 and "unknown keys ['densify']" in res.output
+    assert res.exit_code == 2 and "unknown keys ['densify']" in res.output
 
 
 def test_real_scan_whole_frame(real_data, tmp_path):

@@ -123,7 +123,7 @@ def test_cli_evaluate_with_params(tmp_path, fake):
     params.write_text("evaluate:\n  batchsize: 1\n")
     res = CliRunner().invoke(main, ["evaluate", "--checkpoint", str(ckpt), "--prepared", str(prepared), "--dataset",
                                     "kitti", "--out", str(out), "--params", str(params)])
-    assert res.exit_code != 0 and "batchsize" in str(res.exception)
+    assert res.exit_code == 2 and "batchsize" in res.output and "Traceback" not in res.output
 
 
 def test_bad_inputs(tmp_path, fake):

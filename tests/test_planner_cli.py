@@ -38,6 +38,12 @@ def run(args: list[str]):
     return CliRunner().invoke(main, ["plan", *args], catch_exceptions=False)
 
 
+def _empty(folder):
+    """An empty parameters file (the built-in defaults)."""
+    (folder / "empty.yaml").write_text("")
+    return folder / "empty.yaml"
+
+
 def test_plan_on_a_mask_writes_json_and_png(tmp_path) -> None:
     mask, rgb, _ = synthetic_frame()
     write_png(tmp_path / "mask.png", mask * 255)
@@ -45,7 +51,7 @@ def test_plan_on_a_mask_writes_json_and_png(tmp_path) -> None:
     write_json(tmp_path / "calib.json", {"K": K_SMALL.tolist(), "camera_height_m": 1.65, "camera_pitch_rad": 0.0})
     out = tmp_path / "out"
     result = run(["--mask", str(tmp_path / "mask.png"), "--image", str(tmp_path / "rgb.png"), "--calib",
-                  str(tmp_path / "calib.json"), "--goal", "0", "--out", str(out), "--params", str(tmp_path / "none")])
+                  str(tmp_path / "calib.json"), "--goal", "0", "--out", str(out), "--params", str(_empty(tmp_path))])
     assert result.exit_code == 0, result.output
     record = json.loads((out / "plan.json").read_text())
     assert record["feasible"] and record["index"] is not None and record["goal"]["heading_deg"] == 0.0
@@ -109,7 +115,7 @@ def test_plan_usage_errors(tmp_path) -> None:
     params.write_text("planner:\n  n_arcs: 3\n")
     unknown = CliRunner().invoke(main, ["plan", "--mask", str(tmp_path / "mask.png"), "--params", str(params),
                                         "--out", str(tmp_path)])
-    assert unknown.exit_code != 0 and "n_arcs" in str(unknown.exception)
+    assert unknown.exit_code == 2 and "n_arcs" in unknown.output and "Traceback" not in unknown.output
 
 
 @dataclass(frozen=True)

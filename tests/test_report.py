@@ -104,6 +104,7 @@ def test_missing_runs_are_listed_and_the_rest_rendered(runs, tmp_path):
     keep = [p for p in sorted((runs / "runs").rglob("metrics*.json"))
             if not (p.parts[-3] == "off" and p.name == "metrics_orfd.json") and "cityscapes" not in p.parts]
     out = tmp_path / "reports"
+    (tmp_path / "none.yaml").write_text("")  # an empty parameters file: the built-in defaults
     res = CliRunner().invoke(main, ["report", *sum((["--runs", str(p)] for p in keep), []), "--out", str(out),
                                     "--data-source", "synthetic", "--params", str(tmp_path / "none.yaml")])
     assert res.exit_code == 0, res.output

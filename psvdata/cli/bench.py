@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import click
+
+from psvdata.cli.common import load_params, params_option, user_errors
 
 
 @click.command()
@@ -12,18 +16,18 @@ import click
               help="Folder of the real sample files (default: ../shared/data/real; synthetic inputs if absent).")
 @click.option("--no-baselines", is_flag=True, default=False, help="Skip the slow naive baselines.")
 @click.option("--json", "json_path", type=click.Path(dir_okay=False), default=None, help="Also write the results here.")
-@click.option("--params", "params_path", type=click.Path(dir_okay=False), default="params.yaml", show_default=True,
-              help="params.yaml whose 'bench' section gives the defaults.")
+@params_option("bench")
+@user_errors
 def bench(repeats: int | None, threads: int | None, real_root: str | None, no_baselines: bool,
-          json_path: str | None, params_path: str) -> None:
+          json_path: str | None, params_path: Path | None) -> None:
     """Time SNE (1242x375, 1280x720), LiDAR projection, densification and one KITTI frame; print medians."""
     from psvdata.bench import BenchConfig, format_table, machine_info, run_bench
-    from psvdata.config import build_config, merge, read_params, to_dict
+    from psvdata.config import build_config, merge, to_dict
     from psvdata.io import write_json
 
     overrides = {"repeats": repeats, "threads": threads, "real_root": real_root,
                  "baselines": False if no_baselines else None}
-    config = build_config(BenchConfig, merge(read_params(params_path, "bench"), overrides), where="bench")
+    config = build_config(BenchConfig, merge(load_params(params_path, "bench"), overrides), where="bench")
     rows = run_bench(config, progress=True)
     info = machine_info(config)
     click.echo(format_table(rows))

@@ -6,32 +6,33 @@ from pathlib import Path
 
 import click
 
+from psvdata.cli.common import load_params, params_option, user_errors
 from psvdata.readers import DATASETS
 
 
 @click.command()
 @click.argument("dataset", type=click.Choice(DATASETS))
 @click.argument("root", type=click.Path(path_type=Path))
-@click.option("--params", "params_path", default="params.yaml", show_default=True, type=click.Path(path_type=Path),
-              help="parameters file; section convert.<dataset> decides what is checked")
+@params_option("convert.<dataset> (decides what is checked)")
 @click.option("--categories", help="KITTI: comma-separated categories, e.g. um,umm")
 @click.option("--depth-source", type=click.Choice(["velodyne", "depth_u16"]), help="KITTI depth source")
 @click.option("--include-testing/--no-include-testing", default=None, help="KITTI: check testing too")
+@click.option("--gt/--no-gt", "require_gt", default=None, help="ORFD: require every frame's gt_image")
+@click.option("--unknown-labels", type=click.Choice(["error", "ignore"]),
+              help="GT colours / ids outside the dataset's table: an error, or ignored (255)")
 @click.option("--quiet", is_flag=True, help="no progress bar")
-def check(dataset: str, root: Path, params_path: Path, categories: str | None, depth_source: str | None,
-          include_testing: bool | None, quiet: bool) -> None:
+@user_errors
+def check(dataset: str, root: Path, params_path: Path | None, categories: str | None, depth_source: str | None,
+          include_testing: bool | None, require_gt: bool | None, unknown_labels: str | None, quiet: bool) -> None:
     """Validate a raw DATASET tree at ROOT before converting it."""
     from psvdata.check import check_raw
-    from psvdata.config import merge, read_params
+    from psvdata.config import merge
     from psvdata.convert import make_config
-    from psvdata.errors import ConfigError
 
-    flags = {"depth_source": depth_source, "include_testing": include_testing,
+    flags = {"depth_source": depth_source, "include_testing": include_testing, "require_gt": require_gt,
+             "unknown_labels": unknown_labels,
              "categories": [c.strip() for c in categories.split(",") if c.strip()] if categories else None}
-    try:
-        config = make_config(dataset, merge(read_params(params_path, "convert", dataset), flags))
-    except ConfigError as exc:
-        raise click.ClickException(str(exc)) from exc
+    config = make_config(dataset, merge(load_params(params_path, "convert", dataset), flags))
     report = check_raw(dataset, root, config, progress=not quiet)
     click.echo(report.format())
     if not report.ok:

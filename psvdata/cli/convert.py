@@ -6,6 +6,7 @@ from pathlib import Path
 
 import click
 
+from psvdata.cli.common import load_params, params_option, user_errors
 from psvdata.readers import DATASETS
 
 
@@ -15,32 +16,46 @@ from psvdata.readers import DATASETS
 @click.option("--out", required=True, type=click.Path(path_type=Path), help="prepared folder to write")
 @click.option("--jobs", type=int, help="worker processes (parallel over frames)")
 @click.option("--on-error", type=click.Choice(["fail", "skip"]), help="stop at, or skip and record, a bad frame")
-@click.option("--params", "params_path", default="params.yaml", show_default=True, type=click.Path(path_type=Path),
-              help="parameters file; section convert.<dataset> (absent file = defaults)")
+@params_option("convert.<dataset>")
 @click.option("--categories", help="KITTI: comma-separated categories, e.g. um,umm")
 @click.option("--depth-source", type=click.Choice(["velodyne", "depth_u16"]), help="KITTI depth source")
 @click.option("--densify", type=click.Choice(["linear", "nearest", "none"]), help="KITTI scan densification")
 @click.option("--test-fraction", type=float, help="KITTI: share of each category's frames in test")
 @click.option("--split-seed", type=int, help="KITTI: seed of the train/test split")
 @click.option("--include-testing/--no-include-testing", default=None, help="KITTI: convert testing as benchmark")
+@click.option("--gt/--no-gt", "require_gt", default=None,
+              help="ORFD: every frame must have its gt_image (--no-gt: frames without one are converted unlabelled)")
+@click.option("--unknown-labels", type=click.Choice(["error", "ignore"]),
+              help="GT colours / ids outside the dataset's table: an error, or ignored (255)")
 @click.option("--quiet", is_flag=True, help="no progress bar")
-def convert(dataset: str, root: Path, out: Path, jobs: int | None, on_error: str | None, params_path: Path,
+@user_errors
+def convert(dataset: str, root: Path, out: Path, jobs: int | None, on_error: str | None, params_path: Path | None,
             categories: str | None, depth_source: str | None, densify: str | None, test_fraction: float | None,
-            split_seed: int | None, include_testing: bool | None, quiet: bool) -> None:
-    """Convert a raw DATASET tree into the prepared layout (RGB, depth, SNE normals, labels, index)."""
-    from psvdata.config import merge, read_params
+            split_seed: int | None, include_testing: bool | None, require_gt: bool | None,
+            unknown_labels: str | None, quiet: bool) -> None:
+    """Convert a raw DATASET tree into the prepared layout (RGB, depth, SNE normals, labels, index).
+
+    SIGINT / SIGTERM stop the workers and keep the finished frames (index.partial.csv); a rerun resumes.
+    """
+    from psvdata.config import merge
+    from psvdata.convert import ConvertInterrupted, make_config
     from psvdata.convert import convert as run
-    from psvdata.convert import make_config
-    from psvdata.errors import ConfigError, DataError
 
     flags = {"jobs": jobs, "on_error": on_error, "depth_source": depth_source, "densify": densify,
              "test_fraction": test_fraction, "split_seed": split_seed, "include_testing": include_testing,
-             "categories": [c.strip() for c in categories.split(",") if c.strip()] if categories else None}
+             "categories": [c.strip() for c in categories.split(",") if c.strip()] if categories else None,
+             "require_gt": require_gt, "unknown_labels": unknown_labels}
+    if dataset != "orfd" and require_gt is not None:
+        raise click.UsageError("--gt/--no-gt applies to orfd only")
+    if dataset == "indoor" and unknown_labels is not None:
+        raise click.UsageError("--unknown-labels does not apply to indoor (no ground truth)")
+    config = make_config(dataset, merge(load_params(params_path, "convert", dataset), flags))
     try:
-        config = make_config(dataset, merge(read_params(params_path, "convert", dataset), flags))
         result = run(dataset, root, out, config, progress=not quiet)
-    except (DataError, ConfigError) as exc:
-        raise click.ClickException(str(exc)) from exc
+    except ConvertInterrupted as exc:
+        click.echo(f"convert {dataset}: {exc}; the finished frames are listed in {out}/index.partial.csv, "
+                   "rerun the same command to resume", err=True)
+        raise SystemExit(128 + exc.signum) from None
     for item in result.skipped:
         click.echo(f"skipped {item['split']}/{item['frame']}: {item['error']}", err=True)
     click.echo(result.summary())

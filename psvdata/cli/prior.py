@@ -6,6 +6,7 @@ from pathlib import Path
 
 import click
 
+from psvdata.cli.common import load_params, params_option, user_errors
 from psvdata.readers import DATASETS
 
 
@@ -19,23 +20,20 @@ from psvdata.readers import DATASETS
 @click.option("--split", help="prepared split the frames come from (default train)")
 @click.option("--parametric/--from-labels", default=None, help="parametric lower-middle prior (no labels needed)")
 @click.option("--out", type=click.Path(path_type=Path), help="output .npy (default <prepared>/prior.npy)")
-@click.option("--params", "params_path", default="params.yaml", show_default=True, type=click.Path(path_type=Path))
+@params_option("prior.<dataset>")
+@user_errors
 def prior(dataset: str, prepared: Path, n: int | None, seed: int | None, alpha: float | None,
           size: tuple[int, int] | None, split: str | None, parametric: bool | None, out: Path | None,
-          params_path: Path) -> None:
+          params_path: Path | None) -> None:
     """Write the Net-I prior (.npy, .png preview, .json sidecar) of a prepared folder."""
-    from psvdata.config import build_config, merge, read_params
-    from psvdata.errors import ConfigError, DataError
+    from psvdata.config import build_config, merge
     from psvdata.prior import PriorConfig, make_prior
 
     flags = {"n": n, "seed": seed, "alpha": alpha, "size": list(size) if size else None, "split": split,
              "parametric": parametric}
-    try:
-        config = build_config(PriorConfig, merge(read_params(params_path, "prior", dataset), flags),
-                              where=f"prior.{dataset}")
-        result = make_prior(prepared, config, out=out, dataset=dataset)
-    except (DataError, ConfigError) as exc:
-        raise click.ClickException(str(exc)) from exc
+    config = build_config(PriorConfig, merge(load_params(params_path, "prior", dataset), flags),
+                          where=f"prior.{dataset}")
+    result = make_prior(prepared, config, out=out, dataset=dataset)
     h, w = result.prior.shape
     mode = "parametric" if config.parametric else f"{len(result.frames)} labelled {config.split} frames"
     click.echo(f"prior {dataset}: {h}x{w} from {mode}, range [{result.prior.min():.3f}, {result.prior.max():.3f}] "

@@ -6,7 +6,8 @@ from pathlib import Path
 
 import click
 
-from psvdata.config import build_config, merge, read_params
+from psvdata.cli.common import load_params, params_option, user_errors
+from psvdata.config import build_config, merge
 from psvdata.errors import ConfigError
 from psvdata.io import write_json
 from psvdata.synth import DATASETS, generator
@@ -23,13 +24,13 @@ from psvdata.synth.render import saved_config
 @click.option("--jobs", type=int, default=None, help="Worker processes (does not change the output).")
 @click.option("--width", type=int, default=None, help="Image width in pixels (intrinsics scale with it).")
 @click.option("--height", type=int, default=None, help="Image height in pixels.")
-@click.option("--params", "params_path", type=click.Path(dir_okay=False, path_type=Path), default="params.yaml",
-              show_default=True, help="params.yaml whose section synth.<dataset> gives the defaults.")
+@params_option("synth.<dataset>")
 @click.option("--preview", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Instead of a dataset, write the README picture of synthetic frames to this PNG.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
+@user_errors
 def synth(dataset: str | None, out: Path | None, truth: Path | None, frames: int | None, seed: int | None,
-          jobs: int | None, width: int | None, height: int | None, params_path: Path, preview: Path | None,
+          jobs: int | None, width: int | None, height: int | None, params_path: Path | None, preview: Path | None,
           quiet: bool) -> None:
     """Generate a synthetic DATASET (kitti, cityscapes, orfd, indoor) under --out.
 
@@ -44,10 +45,10 @@ def synth(dataset: str | None, out: Path | None, truth: Path | None, frames: int
     if dataset is None or out is None:
         raise click.UsageError("DATASET and --out are required (or give --preview PATH)")
     cls, run = generator(dataset)
-    values = merge(read_params(params_path, "synth", dataset),
+    values = merge(load_params(params_path, "synth", dataset),
                    {"frames": frames, "seed": seed, "jobs": jobs, "width": width, "height": height})
     try:
-        cfg = build_config(cls, values, where=f"{params_path}:synth.{dataset}")
+        cfg = build_config(cls, values, where=f"{params_path or 'defaults'}:synth.{dataset}")
     except (ConfigError, ValueError) as exc:
         raise click.BadParameter(str(exc)) from exc
     summary = run(cfg, out, truth, progress=not quiet)

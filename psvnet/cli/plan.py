@@ -6,8 +6,11 @@ from __future__ import annotations
 from pathlib import Path
 
 import click
+import numpy as np
 
-from psvdata.config import build_config, read_params
+from psvdata.cli.common import load_params, params_option, user_errors
+from psvdata.config import build_config
+from psvdata.errors import DataError
 
 
 @click.command()
@@ -27,16 +30,15 @@ from psvdata.config import build_config, read_params
 @click.option("--route", is_flag=True, help="Drive the synthetic route (receding horizon): GIF + CSV.")
 @click.option("--goal", default="0", show_default=True,
               help="Heading in degrees (positive right), or a ground point 'x,z' in metres (vehicle frame).")
-@click.option("--params", "params_path", type=click.Path(path_type=Path), default=Path("params.yaml"),
-              show_default=True, help="params.yaml; section 'planner' (and 'planner.route').")
+@params_option("planner (and planner.route)")
 @click.option("--out", required=True, type=click.Path(file_okay=False, path_type=Path), help="Output folder.")
 @click.option("--no-progress", is_flag=True, help="Hide the progress bar.")
+@user_errors
 def plan(mask_path: Path | None, image_path: Path | None, calib_path: Path | None, calib_size: str | None,
          checkpoint: Path | None, prepared: Path | None, split: str, frame: str | None, route: bool, goal: str,
-         params_path: Path, out: Path, no_progress: bool) -> None:
+         params_path: Path | None, out: Path, no_progress: bool) -> None:
     """Choose a motion primitive (JSON + picture), or run the synthetic route (--route, optionally on a
     checkpoint's predictions with --checkpoint)."""
-    from psvdata.errors import DataError
     from psvdata.io import read_png
     from psvnet.planner.config import PlannerConfig
     from psvnet.planner.files import (
@@ -56,7 +58,7 @@ def plan(mask_path: Path | None, image_path: Path | None, calib_path: Path | Non
              if on]
     if len(modes) != 1:
         raise click.UsageError(f"give exactly one of --mask, --checkpoint or --route (got {modes or 'none'})")
-    section = dict(read_params(params_path, "planner"))
+    section = dict(load_params(params_path, "planner"))
     route_section = section.pop("route", {}) or {}
     config = build_config(PlannerConfig, section, where="planner")
 
@@ -85,7 +87,8 @@ def plan(mask_path: Path | None, image_path: Path | None, calib_path: Path | Non
         if image is not None and image.shape[:2] != mask.shape:
             raise DataError(image_path, f"an image of the mask's size {mask.shape}", f"size {image.shape[:2]}")
         size = None if calib_size is None else _size(calib_size)
-        item = PlanInput(mask, image, None if calib_path is None else read_calib(calib_path), size,
+        calib = None if calib_path is None else _checked(calib_path, read_calib(calib_path))
+        item = PlanInput(mask, image, calib, size,
                          {"mask": str(mask_path), "image": None if image_path is None else str(image_path),
                           "calib": None if calib_path is None else str(calib_path)})
     planner, result = plan_input(config, item, target)
@@ -95,6 +98,21 @@ def plan(mask_path: Path | None, image_path: Path | None, calib_path: Path | Non
                    f"cost {result.cost[result.index]:.4f}) -> {out}")
     else:
         click.echo(f"{result.reason} -> {out}")
+
+
+def _checked(path: Path, calib: dict) -> dict:
+    """``calib`` when its ``K`` is a valid pinhole matrix and every number in it is finite, else a DataError."""
+    from psvdata.readers.base import check_finite, check_intrinsics
+
+    if "K" not in calib:
+        raise DataError(path, "a calibration with 'K' (3x3)", f"keys {sorted(calib)}")
+    for key, value in calib.items():
+        if isinstance(value, np.ndarray) or isinstance(value, (int, float)) and not isinstance(value, bool):
+            check_finite(path, key, value)
+    if np.shape(calib["K"]) != (3, 3):
+        raise DataError(path, "'K' of shape 3x3", f"shape {np.shape(calib['K'])}")
+    check_intrinsics(path, calib["K"])
+    return calib
 
 
 def _size(text: str) -> tuple[int, int]:

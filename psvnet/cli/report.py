@@ -6,6 +6,8 @@ from pathlib import Path
 
 import click
 
+from psvdata.cli.common import load_params, params_option, user_errors
+
 
 @click.command()
 @click.option("--runs", "runs", multiple=True, required=True, type=click.Path(path_type=Path),
@@ -19,17 +21,17 @@ import click
               help="Prepared folder holding the data-flow figure's frame.")
 @click.option("--data-source", type=click.Choice(["synthetic", "real", "unknown"]), default=None,
               help="Which data produced the numbers [from the metrics files].")
-@click.option("--params", "params_path", type=click.Path(path_type=Path), default=Path("params.yaml"),
-              show_default=True, help="params.yaml whose section `report` gives the defaults.")
+@params_option("report")
+@user_errors
 def report(runs: tuple[Path, ...], out: Path, speed: Path | None, dataflow_checkpoint: Path | None,
-           dataflow_prepared: Path | None, data_source: str | None, params_path: Path) -> None:
+           dataflow_prepared: Path | None, data_source: str | None, params_path: Path | None) -> None:
     """Write the paper's figures and tables, and reports/README.md, from evaluation metrics."""
-    from psvdata.config import build_config, merge, read_params
+    from psvdata.config import build_config, merge
     from psvnet.report import ReportConfig
     from psvnet.report import report as run_report
 
-    values = merge(read_params(params_path, "report"), {"data_source": data_source})
-    config = build_config(ReportConfig, values, where=f"{params_path}:report")
+    values = merge(load_params(params_path, "report"), {"data_source": data_source})
+    config = build_config(ReportConfig, values, where=f"{params_path or 'defaults'}:report")
     summary = run_report(list(runs), out, config, speed=speed, dataflow_checkpoint=dataflow_checkpoint,
                          dataflow_prepared=dataflow_prepared)
     for line in summary["missing"]:
