@@ -96,4 +96,4 @@ def test_make_prior_outputs_and_cli(tmp_path):
     assert np.load(tmp_path / "i.npy").shape == (30, 40)
     res = runner.invoke(main, ["prior", "--dataset", "kitti", "--prepared", str(root), "--n", "9",
                                "--params", str(params)])
-    assert res.exit_code == 1 and "at least n=9" in res.output
+    assert res.exit_code == 2 and "at least n=9" in res.output

@@ -144,7 +144,7 @@ def test_report_bad_inputs(runs, tmp_path):
     params.write_text("report:\n  method: [psv]\n")
     res = CliRunner().invoke(main, ["report", "--runs", str(runs / "runs"), "--out", str(tmp_path / "o"),
                                     "--params", str(params)])
-    assert res.exit_code != 0 and "method" in str(res.exception)
+    assert res.exit_code == 2 and "method" in res.output and "Traceback" not in res.output
 
 
 def test_expected_runs_cover_the_matrix():
