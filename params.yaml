@@ -26,26 +26,32 @@ prior:                        # psvdata prior: the Net-I prior
   indoor: {parametric: true, size: [96, 128], horizon: 0.45, top_width: 0.15, bottom_width: 0.5, softness: 0.03}
 
 datasets:                     # per-dataset training inputs: `psvnet train --dataset D` needs no other path
-  kitti: {prepared: data/prepared/kitti, prior: data/priors/kitti.npy, input_size: [96, 320], runs: runs,
+  kitti: {prepared: data/prepared/kitti, prior: data/priors/kitti.npy, input_size: [64, 208], runs: runs,
           psv: {vertices: 30}}
-  cityscapes: {prepared: data/prepared/cityscapes, prior: data/priors/cityscapes.npy, input_size: [96, 192],
+  cityscapes: {prepared: data/prepared/cityscapes, prior: data/priors/cityscapes.npy, input_size: [64, 128],
                runs: runs, psv: {vertices: 50}}
   indoor: {prepared: data/prepared/indoor, prior: data/priors/indoor.npy, input_size: [96, 128], runs: runs,
            psv: {vertices: 30}}
 
-train:                        # psvnet train (paper: epochs 15, batch 1; Net-I frozen after epoch 3)
-  # A method section may set its own epochs / batch_size: Net-I needs ~100 steps before it freezes,
-  # which the 6 demo epochs of 15 batches do not give it (measured: README, "Results on the synthetic demo").
-  common: {epochs: 6, batch_size: 2, seed: 0, label_seed: 0, device: cpu, num_workers: 0, monitor_frames: 8}
-  psv: {epochs: 24, n_aux: 3, net1_base: 8, net1_levels: 3, decoder_kernel: 1, net2_base: 8, gcn_hidden: 64,
+train:                        # psvnet train (psvnet/train.py: the budget rule, validation, monitoring)
+  # One budget for every method and label fraction: `steps` optimiser steps of `batch_size` frames
+  # (rounded up to whole epochs of the set a run trains on: a 1 % run of one frame gets as many
+  # updates as a 100 % run). No method section departs from it in the demo. A seeded 20 % of the
+  # labelled training frames is held out for validation (curves, model selection) for every run.
+  common: {steps: 300, batch_size: 2, seed: 0, label_seed: 0, device: cpu, num_workers: 0, monitor_frames: 8,
+           val_fraction: 0.2, val_every: 25, bn_frames: 16, select: last}
+  # PSV-Net: Net-I trains the first half of the run, then freezes (paper: 3 of 15 epochs; the demo's
+  # short runs need ~100 Net-I steps to leave the prior). The paper states no model selection: last.
+  psv: {n_aux: 3, net1_base: 8, net1_levels: 3, decoder_kernel: 1, net2_base: 8, gcn_hidden: 64,
         gcn_blocks: 2, net2_input: normals, lr1: 0.003, decoder_lr: 0.03, lr2: 0.0005, edge_weight: 0.02,
-        freeze_net1_after: 12,
+        freeze_net1_at: 0.5,
         gumbel_start: 1.0, gumbel_end: 0.5, sigma: 0.5, mc_samples: 2, kl_weight: 1.0, ce_weight: 1.0,
         lambda_ssim: 0.8, lambda_mse: 0.2, render_mode: polygon, render_tau: 1.0, render_band: 8.0,
         render_margin: 3.0}
-  sne: {depth: 18, pretrained: null, rgb_norm: imagenet, lr: 0.001, momentum: 0.9, weight_decay: 0.0005,
+  # Baselines: their published recipes keep the checkpoint of the best validation score (select: best_val).
+  sne: {select: best_val, depth: 18, pretrained: null, rgb_norm: imagenet, lr: 0.001, momentum: 0.9, weight_decay: 0.0005,
         lr_step_epochs: 25, lr_gamma: 0.9}
-  "off": {variant: b0, embed_dim: 256, drop_path_rate: 0.1, rgb_norm: imagenet, lr: 0.001, momentum: 0.9,
+  "off": {select: best_val, variant: b0, embed_dim: 256, drop_path_rate: 0.1, rgb_norm: imagenet, lr: 0.001, momentum: 0.9,
         weight_decay: 0.0005, lr_step_epochs: 25, lr_gamma: 0.9}
 
 evaluate: {split: test, head: null, fit: resize, threshold: 0.5, batch_size: 4, examples: 3, kitti_bev: true,

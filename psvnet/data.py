@@ -38,6 +38,21 @@ def labelled_subset(n_frames: int, fraction: float, seed: int) -> np.ndarray:
     return np.sort(order[:n])
 
 
+def validation_subset(has_label: list[bool], fraction: float, seed: int) -> np.ndarray:
+    """Indices (sorted) of the labelled training frames held out for validation.
+
+    ``n = round(fraction * L)`` of the ``L`` labelled frames, at least 1 when ``fraction > 0`` and
+    ``L >= 2``, and never all of them (one labelled frame stays for training); drawn by a seeded
+    permutation independent of :func:`labelled_subset`'s (seed stream ``[seed, 1]``).
+    """
+    labelled = np.flatnonzero(np.asarray(has_label, bool))
+    if fraction <= 0 or labelled.size < 2:
+        return np.zeros(0, dtype=np.int64)
+    n = min(labelled.size - 1, max(1, round(fraction * labelled.size)))
+    order = np.random.default_rng([seed, 1]).permutation(labelled.size)
+    return np.sort(labelled[order[:n]]).astype(np.int64)
+
+
 def crop_box(height: int, width: int, size: tuple[int, int], fit: Fit) -> tuple[int, int, int, int]:
     """Source box (top, bottom, left, right) fed to the network for an image of (height, width).
 

@@ -15,6 +15,14 @@ KITTI road benchmark scores (the official devkit ``evaluateRoad``): the confiden
 positive at threshold k when its quantised value ``q >= k``; FN / FP per threshold are accumulated
 over the split, then precision / recall curves, MaxF, and the 11-point interpolated average precision
 (recall levels ``numpy.arange(0, 1.1, 0.1)``, as the devkit).
+
+One decision rule (:func:`navigable`): a pixel is navigable when its probability is strictly above
+0.5 (equivalently: the navigable logit strictly above the other); an exact tie is not navigable, as
+in the published SNE-RoadSeg (``pred > 0.5``). Training monitors, evaluation, prediction and the
+planner all call it.
+
+Collapse (:func:`collapse_reason`): a run whose test predictions are (near) constant is reported as
+collapsed, never as a data point.
 """
 
 from __future__ import annotations
@@ -29,6 +37,48 @@ COUNT_NAMES = ("tp", "fp", "fn", "tn")
 METRIC_NAMES = ("iou", "accuracy", "precision", "recall", "f")
 N_THRESHOLDS = 256
 Reduction = Literal["per_image", "pooled"]
+DECISION_THRESHOLD = 0.5
+COLLAPSE_SHARE = 0.02  # predicted-positive share of valid pixels outside [2 %, 98 %] = (near) constant
+
+
+def navigable(prob, threshold: float = DECISION_THRESHOLD):
+    """The one decision rule: ``prob > threshold`` (ties are not navigable).
+
+    Args:
+        prob: navigable probability, a numpy array or a torch tensor of any shape.
+        threshold: decision threshold (0.5; the KITTI curves sweep their own thresholds).
+
+    Returns:
+        Bool array / tensor of the same shape.
+    """
+    return prob > threshold
+
+
+def collapse_reason(counts: np.ndarray) -> str | None:
+    """Why a split's predictions count as collapsed, or None when they do not.
+
+    Collapsed (from the counts summed over the split): the predicted-positive share of the valid
+    pixels is below ``COLLAPSE_SHARE`` or above ``1 - COLLAPSE_SHARE``, or the recall is below
+    ``COLLAPSE_SHARE`` (almost nothing navigable found), or the specificity is below
+    ``COLLAPSE_SHARE`` (almost every non-navigable pixel called navigable).
+
+    Args:
+        counts: (N, 4) or (4,) counts (tp, fp, fn, tn).
+    """
+    tp, fp, fn, tn = (float(v) for v in np.asarray(counts, np.int64).reshape(-1, 4).sum(axis=0))
+    valid = tp + fp + fn + tn
+    if valid == 0:
+        return None
+    share = (tp + fp) / valid
+    if share < COLLAPSE_SHARE:
+        return f"predicts navigable on {100 * share:.1f} % of the valid pixels (almost nothing)"
+    if share > 1 - COLLAPSE_SHARE:
+        return f"predicts navigable on {100 * share:.1f} % of the valid pixels (almost everything)"
+    if tp + fn > 0 and tp / (tp + fn) < COLLAPSE_SHARE:
+        return f"recall {tp / (tp + fn):.3f}: almost no navigable pixel found"
+    if fp + tn > 0 and tn / (fp + tn) < COLLAPSE_SHARE:
+        return f"specificity {tn / (fp + tn):.3f}: almost every non-navigable pixel called navigable"
+    return None
 
 
 def _check_same_shape(pred: np.ndarray, label: np.ndarray, what: str) -> None:

@@ -50,20 +50,22 @@ def parse_labels(value: str | None) -> float | None:
 @click.option("--labels", help="label fraction: 0, 0.01, 0.3, 1, or a percentage such as 1%")
 @click.option("--prior", help="Net-I prior .npy (psvdata prior)")
 @click.option("--out", help="run directory")
-@click.option("--epochs", type=int)
+@click.option("--steps", type=int, help="budget in optimiser steps (clears an epochs budget)")
+@click.option("--epochs", type=int, help="budget in epochs (clears a steps budget)")
 @click.option("--batch-size", type=int)
 @click.option("--input-size", help="network input HxW, e.g. 96x320")
 @click.option("--seed", type=int)
 @click.option("--label-seed", type=int)
 @click.option("--device", help="cpu, cuda, cuda:0 ...")
 @click.option("--num-workers", type=int)
+@click.option("--select", type=click.Choice(["last", "best_val"]), help="weights kept: last or best validation IoU")
 @click.option("--resume/--no-resume", default=None, help="continue an interrupted run from OUT/last.pt")
 @click.option("--set", "sets", multiple=True, help="method parameter override key=value (repeatable)")
 def train(params_path: Path, prepared: str | None, dataset: str | None, method: str | None, labels: str | None,
-          prior: str | None, out: str | None, epochs: int | None, batch_size: int | None, input_size: str | None,
-          seed: int | None, label_seed: int | None, device: str | None, num_workers: int | None,
-          resume: bool | None, sets: tuple[str, ...]) -> None:
-    """Train a method on a prepared folder; writes OUT/{model.pt,last.pt,history.csv,config.json}.
+          prior: str | None, out: str | None, steps: int | None, epochs: int | None, batch_size: int | None,
+          input_size: str | None, seed: int | None, label_seed: int | None, device: str | None, num_workers: int | None,
+          select: str | None, resume: bool | None, sets: tuple[str, ...]) -> None:
+    """Train a method on a prepared folder; writes OUT/{model.pt,last.pt,history.csv,config.json,live/}.
 
     Multi-process / multi-GPU: ``torchrun --nproc_per_node N $(which psvnet) train ...`` (DDP; gloo on
     CPU, nccl on CUDA; only rank 0 writes).
@@ -73,8 +75,8 @@ def train(params_path: Path, prepared: str | None, dataset: str | None, method: 
     from psvnet.train import train as run_train
 
     overrides = {"prepared": prepared, "dataset": dataset, "method": method, "labels": parse_labels(labels),
-                 "prior": prior,
-                 "out": out, "epochs": epochs, "batch_size": batch_size, "input_size": parse_size(input_size),
+                 "prior": prior, "out": out, "steps": steps, "epochs": epochs, "select": select,
+                 "batch_size": batch_size, "input_size": parse_size(input_size),
                  "seed": seed, "label_seed": label_seed, "device": device, "num_workers": num_workers,
                  "resume": resume}
     try:

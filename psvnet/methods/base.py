@@ -43,8 +43,17 @@ class Method(nn.Module):
         """Learning-rate schedulers, stepped once per epoch (default none)."""
         return []
 
-    def on_epoch_start(self, epoch: int) -> None:
-        """Hook for per-epoch state: freezing, temperature schedules (0-based epoch)."""
+    def on_epoch_start(self, epoch: int, epochs: int) -> None:
+        """Hook for per-epoch state: freezing, temperature schedules (0-based ``epoch`` of ``epochs``)."""
+
+    def schedule_warnings(self, epochs: int, steps_per_epoch: int) -> list[str]:
+        """Warnings about a schedule too short for this method (printed and recorded by training)."""
+        return []
+
+    @property
+    def initialisation(self) -> str:
+        """How the weights start: ``from scratch`` or e.g. ``ImageNet-initialised from <file>``."""
+        return "from scratch"
 
     def trains_on(self, label_fraction: float) -> str:
         """``"all"`` (uses unlabelled frames too), ``"labelled"`` (labelled subset only) or

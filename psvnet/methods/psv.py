@@ -2,7 +2,8 @@
 
 Net-I (categorical VAE over surface normals) produces a pseudo label; Net-II (IFE + GCN, decoder =
 the differentiable renderer of :mod:`psvnet.render`) fits a polyline to it. Both train jointly, each
-with its own Adam optimiser; Net-I is frozen once ``freeze_net1_after`` epochs are done.
+with its own Adam optimiser; Net-I is frozen once the share ``freeze_net1_at`` of the run's epochs is done
+(paper: after epoch 3 of 15, 0.2), so the same setting holds for any training budget.
 
 Decisions (model-spec [decide] items; the numbers were chosen on the synthetic scenes):
 
@@ -54,6 +55,7 @@ from psvnet.models.netii import NetII, initial_polyline
 from psvnet.render import render_region
 
 Net2Input = Literal["normals", "rgb", "both"]
+MIN_NET1_STEPS = 100  # optimiser steps Net-I needs before it freezes (measured on the synthetic demo)
 
 
 @dataclass(frozen=True)
@@ -61,8 +63,8 @@ class PSVConfig:
     """PSV-Net hyper-parameters (``train.psv`` in ``params.yaml``); defaults are the demo profile.
 
     Paper profile: ``vertices`` 30 (KITTI) / 50 (Cityscapes), ``net1_base`` 16, ``net2_base`` 16,
-    ``gcn_hidden`` 192, ``gcn_blocks`` 6, ``lr1`` 1e-3, ``lr2`` 1e-4, ``freeze_net1_after`` 3 (of 15
-    epochs), ``decoder_lr`` None, ``lambda_ssim`` 0.8, ``lambda_mse`` 0.2.
+    ``gcn_hidden`` 192, ``gcn_blocks`` 6, ``lr1`` 1e-3, ``lr2`` 1e-4, ``freeze_net1_at`` 0.2 (after
+    epoch 3 of 15), ``decoder_lr`` None, ``lambda_ssim`` 0.8, ``lambda_mse`` 0.2.
 
     Attributes:
         vertices: polyline vertices T.
@@ -76,7 +78,8 @@ class PSVConfig:
         edge_weight: weight of the edge-length regulariser of the polyline (Pixel2Mesh's edge loss:
             mean squared edge length over that of the evenly spaced initial polyline), which keeps
             the vertices spread along the boundary (moving them along it does not change L2).
-        freeze_net1_after: epochs after which Net-I is frozen.
+        freeze_net1_at: share of the run's epochs after which Net-I is frozen: it trains the first
+            ``max(1, round(freeze_net1_at * epochs))`` epochs (paper 3 of 15 = 0.2).
         gumbel_start, gumbel_end: Gumbel-Softmax temperature schedule.
         sigma, mc_samples, kl_weight: Net-I likelihood std, Monte-Carlo samples K, KL weight.
         ce_weight: weight of Net-I's cross-entropy on labelled pixels.
@@ -97,7 +100,7 @@ class PSVConfig:
     decoder_lr: float | None = 0.03
     lr2: float = 5e-4
     edge_weight: float = 0.02
-    freeze_net1_after: int = 3
+    freeze_net1_at: float = 0.5
     gumbel_start: float = 1.0
     gumbel_end: float = 0.5
     sigma: float = 0.5
@@ -139,6 +142,9 @@ class PSVMethod(Method):
         prior = np.asarray(prior, dtype=np.float32)
         if prior.shape != self.input_size:
             raise ConfigError(f"psv: prior of shape {prior.shape} does not match the input size {self.input_size}")
+        if not 0.0 < config.freeze_net1_at <= 1.0:
+            raise ConfigError(f"psv: freeze_net1_at is a share of the run's epochs in (0, 1], "
+                              f"got {config.freeze_net1_at}")
         if config.vertices < 2 or config.n_aux < 2:
             raise ConfigError(f"psv: need vertices >= 2 and n_aux >= 2, got {config.vertices}, {config.n_aux}")
         self.register_buffer("prior", torch.from_numpy(prior.copy()))
@@ -177,13 +183,28 @@ class PSVMethod(Method):
         return render_region(polyline, size, mode=c.render_mode, tau=c.render_tau, band=c.render_band,
                              n_aux=c.n_aux, margin=c.render_margin * scale, hard=hard)
 
-    def on_epoch_start(self, epoch: int) -> None:
-        """Freeze Net-I from epoch ``freeze_net1_after`` on; set the Gumbel temperature of the epoch."""
+    def net1_epochs(self, epochs: int) -> int:
+        """Epochs Net-I trains in a run of ``epochs`` (``freeze_net1_at`` of them, at least 1)."""
+        return max(1, min(epochs, round(self.config.freeze_net1_at * epochs)))
+
+    def schedule_warnings(self, epochs: int, steps_per_epoch: int) -> list[str]:
+        """A warning when Net-I trains fewer than ``MIN_NET1_STEPS`` optimiser steps (q then stays at
+        the prior: measured on the synthetic demo, README "Results")."""
+        steps = self.net1_epochs(epochs) * steps_per_epoch
+        if steps >= MIN_NET1_STEPS:
+            return []
+        return [f"psv: Net-I trains only {steps} optimiser steps ({self.net1_epochs(epochs)} epochs x "
+                f"{steps_per_epoch}) before it freezes, fewer than the {MIN_NET1_STEPS} it needs to leave "
+                "the prior; raise the budget (train.common.steps) or train.psv.freeze_net1_at"]
+
+    def on_epoch_start(self, epoch: int, epochs: int) -> None:
+        """Freeze Net-I once its :meth:`net1_epochs` are done; set the Gumbel temperature of the epoch."""
         c = self.config
-        frozen = epoch >= c.freeze_net1_after
+        trained = self.net1_epochs(epochs)
+        frozen = epoch >= trained
         for p in self.net1.parameters():
             p.requires_grad_(not frozen)
-        span = max(1, c.freeze_net1_after - 1)
+        span = max(1, trained - 1)
         t = min(1.0, epoch / span)
         self.gumbel_temperature = float(c.gumbel_start * (c.gumbel_end / c.gumbel_start) ** t)
 

@@ -18,6 +18,7 @@ from psvdata.config import to_dict
 from psvdata.errors import DataError
 from psvdata.io import atomic_path, read_json, read_png, write_json, write_png, write_text
 from psvdata.readers.kitti import read_kitti_calib
+from psvnet.metrics import navigable
 from psvnet.planner.config import PlannerConfig
 from psvnet.planner.figure import plan_figure
 from psvnet.planner.plan import Goal, Planner, PlanResult, make_planner
@@ -99,7 +100,8 @@ def input_from_checkpoint(checkpoint: str | Path, prepared: str | Path, split: s
         prob = method.predict(batch)["prob"][0].float().cpu().numpy()
     rgb = (sample["rgb"].numpy().transpose(1, 2, 0) * 255.0 + 0.5).astype(np.uint8)
     row = dataset.frames[i].row
-    return PlanInput(prob > threshold, rgb, dataset.frames[i].calib(), (int(row["height"]), int(row["width"])),
+    shape = (int(row["height"]), int(row["width"]))
+    return PlanInput(navigable(prob, threshold), rgb, dataset.frames[i].calib(), shape,
                      {"checkpoint": str(checkpoint), "method": ckpt["method"], "prepared": str(prepared),
                       "split": split, "frame": frame, "threshold": threshold})
 
@@ -113,7 +115,7 @@ def route_predictor(checkpoint: str | Path, threshold: float = 0.5) -> tuple[Pre
 
     Args:
         checkpoint: ``psvnet train`` checkpoint.
-        threshold: navigable where the upsampled probability is >= it.
+        threshold: navigable where the upsampled probability exceeds it (:func:`psvnet.metrics.navigable`).
 
     Returns:
         (predictor, source record for ``route.json``).
@@ -137,7 +139,7 @@ def route_predictor(checkpoint: str | Path, threshold: float = 0.5) -> tuple[Pre
                  "has_label": torch.tensor([False]), "index": torch.tensor([0], dtype=torch.int64)}
         with torch.no_grad():
             prob = method.predict(batch)["prob"][0].float().cpu().numpy()
-        return cv2.resize(prob, (size[1], size[0]), interpolation=cv2.INTER_LINEAR) >= threshold
+        return navigable(cv2.resize(prob, (size[1], size[0]), interpolation=cv2.INTER_LINEAR), threshold)
 
     return predict, {"checkpoint": str(checkpoint), "method": ckpt["method"], "input_size": [h, w],
                      "threshold": threshold}

@@ -28,6 +28,7 @@ from tqdm import tqdm
 from psvdata.errors import DataError
 from psvdata.io import read_json, write_json, write_text
 from psvdata.layout import INDEX_FILE
+from psvnet.metrics import navigable
 from psvnet.report import figures, tables
 from psvnet.report.collect import DATASET_NAMES, METHOD_NAMES, RunKey, collect, key_for, percent, percent_text
 from psvnet.report.readme import readme
@@ -108,7 +109,7 @@ def dataflow_panels(checkpoint: str | Path, prepared: str | Path, config: Report
         net2 = method.predict(batch, head="net2")
     latent = net1["prob"][0].float().numpy()
     panels = {"normals": normals_image(sample["normals"].numpy()), "latent": latent,
-              "pseudo": (latent >= 0.5).astype(np.float32), "rendered": net2["prob"][0].float().numpy()}
+              "pseudo": navigable(latent).astype(np.float32), "rendered": net2["prob"][0].float().numpy()}
     if bool(sample["has_label"]):
         panels["gt"] = figures.label_colours(sample["label"].numpy().astype(np.uint8))
     if ckpt.get("prior") is not None:

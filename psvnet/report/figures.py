@@ -17,6 +17,7 @@ from matplotlib.figure import Figure
 
 from psvdata.io import atomic_path, read_png
 from psvdata.labels import IGNORE, IGNORE_COLOUR, NAVIGABLE, NAVIGABLE_COLOUR, NON_NAVIGABLE_COLOUR
+from psvnet.metrics import navigable
 from psvnet.report.collect import (
     DATASET_NAMES,
     METHOD_LETTERS,
@@ -95,8 +96,8 @@ def label_colours(label: np.ndarray) -> np.ndarray:
 
 
 def overlay(rgb: np.ndarray, prob: np.ndarray, threshold: float = 0.5) -> np.ndarray:
-    """RGB (H, W, 3) uint8 with the predicted navigable region (prob >= threshold) tinted magenta."""
-    mask = prob >= threshold
+    """RGB (H, W, 3) uint8 with the predicted navigable region (:func:`psvnet.metrics.navigable`) tinted magenta."""
+    mask = navigable(prob, threshold)
     out = rgb.astype(np.float32)
     out[mask] = 0.45 * out[mask] + 0.55 * np.array(NAVIGABLE_COLOUR, np.float32)
     return out.astype(np.uint8)
