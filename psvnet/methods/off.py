@@ -10,6 +10,7 @@ import torch
 import torch.nn.functional as F
 
 from psvnet.methods.pixelwise import PixelwiseMethod, RgbNorm
+from psvnet.models.mit import load_mit_weights
 from psvnet.models.offnet import OFFNet
 
 
@@ -18,10 +19,14 @@ class OFFConfig:
     """OFF-Net hyper-parameters (``train.off`` in ``params.yaml``); defaults are the demo profile.
 
     Paper profile: ``variant: b2`` (24.7 M parameters with the 256-channel head), trained from
-    scratch, SGD lr 1e-3, momentum 0.9, weight decay 5e-4, lr x 0.9 every 25 epochs (the defaults).
+    scratch as the released OFF-Net code does (``pretrained: null``), SGD lr 1e-3, momentum 0.9,
+    weight decay 5e-4, lr x 0.9 every 25 epochs (the defaults).
 
     Attributes:
         variant: Mix Transformer variant (``b0``, ``b1``, ``b2``); demo b0 (3.7 M parameters).
+        pretrained: path of a local MiT ImageNet weights file of that variant (NVlabs ``mit_b*.pth``,
+            HuggingFace or mmsegmentation layout, see :func:`~psvnet.models.mit.load_mit_weights`),
+            or None (from scratch); loaded at the start of training, see :class:`OFFNetMethod`.
         embed_dim: all-MLP head width (256).
         drop_path_rate: encoder stochastic depth (SegFormer's 0.1).
         rgb_norm: ``imagenet`` (standardise RGB with ImageNet mean/std) or ``none`` (feed [0, 1]).
@@ -30,6 +35,7 @@ class OFFConfig:
     """
 
     variant: Literal["b0", "b1", "b2"] = "b0"
+    pretrained: str | None = None
     embed_dim: int = 256
     drop_path_rate: float = 0.1
     rgb_norm: RgbNorm = "imagenet"
@@ -45,6 +51,12 @@ class OFFNetMethod(PixelwiseMethod):
 
     Logits are at 1/4 resolution; training uses cross-entropy against the label downsampled to that
     size by nearest neighbour; ``predict`` upsamples the logits bilinearly to the input size.
+
+    ImageNet weights (``pretrained``) go into the encoder (all four stages; stage 1 is the one shared
+    by RGB and normals), the gate and head keep their initialisation. As for SNE-RoadSeg,
+    :meth:`load_pretrained` runs from :meth:`on_epoch_start` at epoch 0, so a trained checkpoint
+    rebuilds without the weights file, and a network that is never trained (label fraction 0)
+    keeps its random init.
     """
 
     name = "off"
@@ -54,7 +66,31 @@ class OFFNetMethod(PixelwiseMethod):
         super().__init__(config, input_size, prior)
         self.net = OFFNet(variant=config.variant, num_classes=2, embed_dim=config.embed_dim,
                           drop_path_rate=config.drop_path_rate)
-        self._announce(f"OFF-Net MiT-{config.variant} (from scratch)")
+        self.pretrained_loaded = False
+        weights = f"ImageNet weights from {config.pretrained} at epoch 0" if config.pretrained else "from scratch"
+        self._announce(f"OFF-Net MiT-{config.variant} ({weights})")
+
+    @property
+    def initialisation(self) -> str:
+        """``ImageNet-initialised from <file>`` when ``pretrained`` is set, else ``from scratch``."""
+        return f"ImageNet-initialised from {self.config.pretrained}" if self.config.pretrained else "from scratch"
+
+    def load_pretrained(self) -> None:
+        """Load the configured local MiT weights file into the encoder (once).
+
+        Raises:
+            DataError: the file is missing, in no known layout, or not the configured variant.
+        """
+        if self.config.pretrained is None or self.pretrained_loaded:
+            return
+        layout = load_mit_weights(self.net.encoder, self.config.pretrained)
+        self.pretrained_loaded = True
+        print(f"off: loaded ImageNet weights ({layout} layout) from {self.config.pretrained} into the encoder")
+
+    def on_epoch_start(self, epoch: int, epochs: int) -> None:
+        """At epoch 0 (a fresh run), load the ImageNet weights if configured."""
+        if epoch == 0:
+            self.load_pretrained()
 
     def target(self, label: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
         """(B, H, W) label -> (B, h, w) by nearest-neighbour downsampling to the 1/4-size logits."""

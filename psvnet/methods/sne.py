@@ -22,8 +22,9 @@ class SNEConfig:
 
     Attributes:
         depth: ResNet depth of both encoders (18, 34, 50, 101, 152); demo 18 (28.4 M parameters).
-        pretrained: path of a local torchvision-format ResNet weights file of that depth, or None
-            (loaded at the start of training, see :class:`SNERoadSegMethod`).
+        pretrained: path of a local torchvision-format ResNet weights file of that depth (see
+            :func:`~psvnet.models.resnet.load_torchvision_weights`), or None (from scratch);
+            loaded into both encoders at the start of training, see :class:`SNERoadSegMethod`.
         rgb_norm: ``imagenet`` (standardise RGB with ImageNet mean/std) or ``none`` (feed [0, 1]).
         lr, momentum, weight_decay: SGD settings.
         lr_step_epochs, lr_gamma: StepLR period (epochs) and factor.
@@ -44,10 +45,14 @@ class SNERoadSegMethod(PixelwiseMethod):
 
     Cross-entropy against the full-size label; trains on the labelled subset only.
 
-    ImageNet weights (``pretrained``) are loaded into both encoders by :meth:`load_pretrained`, which
-    :meth:`on_epoch_start` calls at the start of epoch 0 (**decision**): rebuilding a trained
-    checkpoint (``load_method``, ``--resume``) then never needs the weights file, and its stored
-    weights are what count. A network that is never trained (label fraction 0) keeps its random init.
+    ImageNet weights (``pretrained``) are loaded into both encoders by :meth:`load_pretrained`; the
+    normals encoder gets the very same weights as the RGB one, first convolution included, as the
+    published code does for surface normals (``RoadSeg(use_sne=True)`` builds its "another" encoder
+    from a second ImageNet torchvision ResNet, unchanged; only a 1-channel depth input gets the
+    channel mean of ``conv1`` there). :meth:`on_epoch_start` calls it at the start of epoch 0
+    (**decision**): rebuilding a trained checkpoint (``load_method``, ``--resume``) then never needs
+    the weights file, and its stored weights are what count. A network that is never trained
+    (label fraction 0) keeps its random init.
     """
 
     name = "sne"
@@ -57,8 +62,13 @@ class SNERoadSegMethod(PixelwiseMethod):
         super().__init__(config, input_size, prior)
         self.net = SNERoadSeg(depth=config.depth, num_classes=2)
         self.pretrained_loaded = False
-        weights = f"ImageNet weights from {config.pretrained} at epoch 0" if config.pretrained else "random init"
+        weights = f"ImageNet weights from {config.pretrained} at epoch 0" if config.pretrained else "from scratch"
         self._announce(f"SNE-RoadSeg ResNet-{config.depth} ({weights})")
+
+    @property
+    def initialisation(self) -> str:
+        """``ImageNet-initialised from <file>`` when ``pretrained`` is set, else ``from scratch``."""
+        return f"ImageNet-initialised from {self.config.pretrained}" if self.config.pretrained else "from scratch"
 
     def load_pretrained(self) -> None:
         """Load the configured local torchvision-format weights file into both encoders (once).
@@ -68,12 +78,12 @@ class SNERoadSegMethod(PixelwiseMethod):
         """
         if self.config.pretrained is None or self.pretrained_loaded:
             return
-        for encoder in (self.net.encoder_rgb, self.net.encoder_normal):
-            load_torchvision_weights(encoder, self.config.pretrained)
+        load_torchvision_weights(self.net.encoder_rgb, self.config.pretrained)
+        self.net.encoder_normal.load_state_dict(self.net.encoder_rgb.state_dict())  # a copy, not shared
         self.pretrained_loaded = True
         print(f"sne: loaded ImageNet weights from {self.config.pretrained} into both encoders")
 
-    def on_epoch_start(self, epoch: int) -> None:
+    def on_epoch_start(self, epoch: int, epochs: int) -> None:
         """At epoch 0 (a fresh run), load the ImageNet weights if configured."""
         if epoch == 0:
             self.load_pretrained()

@@ -8,7 +8,9 @@
 - SegFormer all-MLP head: per stage a Linear to ``embed_dim`` (256) channels, upsampled bilinearly to
   1/4 resolution, concatenated (stage 4 first, as SegFormer), 1x1 conv + BN + ReLU fuse, dropout 0.1,
   1x1 classifier. The stage-1 input to the head is the fused (gated) map.
-- Output: 2-class logits at 1/4 resolution (ceil(H/4), ceil(W/4)); trained from scratch.
+- Output: 2-class logits at 1/4 resolution (ceil(H/4), ceil(W/4)).
+- Trained from scratch as released, or with a local ImageNet MiT file loaded into ``encoder``
+  (:func:`psvnet.models.mit.load_mit_weights`; its stage 1 is the shared one).
 """
 
 from __future__ import annotations

@@ -13,7 +13,7 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from psvdata.errors import DataError
+from psvnet.models.weights import check_state_dict, listed, read_state_dict
 
 # depth -> (block type, blocks per stage)
 DEPTHS: dict[int, tuple[str, tuple[int, int, int, int]]] = {
@@ -144,45 +144,36 @@ class ResNet(nn.Module):
         return self.fc(torch.flatten(nn.functional.adaptive_avg_pool2d(feats[-1], 1), 1))
 
 
-def read_state_dict(path: str | Path) -> dict[str, torch.Tensor]:
-    """Read a weights file (a plain state dict, or a dict holding one under ``state_dict``/``model``)."""
-    path = Path(path)
-    if not path.is_file():
-        raise DataError(path, "a local torchvision-format ResNet weights file (.pth)", "no such file",
-                        "nothing is downloaded; point `pretrained` at a file you have, or set it to null")
-    try:
-        obj = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # torch raises many types for foreign or truncated files
-        raise DataError(path, "a torch state dict (.pth)", f"a file torch cannot load ({exc})") from exc
-    if isinstance(obj, dict):
-        for key in ("state_dict", "model"):
-            if isinstance(obj.get(key), dict):
-                obj = obj[key]
-                break
-    if not isinstance(obj, dict) or not all(isinstance(v, torch.Tensor) for v in obj.values()):
-        raise DataError(path, "a state dict mapping parameter names to tensors", f"a {type(obj).__name__}")
-    return {k.removeprefix("module."): v for k, v in obj.items()}
+def resnet_layout(state: dict[str, torch.Tensor]) -> str:
+    """What a state dict with torchvision ResNet names holds, e.g. "ResNet-34 weights" (for messages)."""
+    blocks = tuple(len({k.split(".")[1] for k in state if k.startswith(f"layer{i}.")}) for i in range(1, 5))
+    if not any(blocks):
+        return f"no torchvision ResNet keys (first keys: {listed(list(state))})"
+    kind = "bottleneck" if any(".conv3." in k for k in state) else "basic"
+    depths = [d for d, layout in DEPTHS.items() if layout == (kind, blocks)]
+    if depths:
+        return f"ResNet-{depths[0]} weights"
+    return f"a ResNet with {kind} blocks {'/'.join(map(str, blocks))} (no depth of {sorted(DEPTHS)})"
 
 
 def load_torchvision_weights(model: ResNet, path: str | Path) -> None:
-    """Load a torchvision-format weights file into ``model``; the ``fc`` classifier is ignored
-    when ``model`` has none. Every other key must be present with the right shape.
+    """Load a local torchvision-format ResNet weights file (e.g. ``resnet152-394f9c45.pth``) into ``model``.
+
+    Accepted: torchvision's key layout (``conv1.weight``, ``bn1.*``, ``layer1.0.conv1.weight``,
+    ``layer1.0.downsample.0.weight`` ...), as a plain state dict or a checkpoint dict holding it
+    under ``state_dict`` or ``model``, with or without a DataParallel ``module.`` prefix. The
+    ``fc`` classifier is ignored when ``model`` has none; BatchNorm ``num_batches_tracked`` may be
+    absent (torchvision's original files predate it). Every other key must be present with the
+    right shape.
 
     Raises:
-        DataError: the file is missing, not a state dict, or does not match this ResNet depth.
+        DataError: the file is missing, not a state dict, or not the weights of this ResNet depth
+            (the message lists a few missing / unexpected / wrong-shape keys and the depth found).
     """
-    state = read_state_dict(path)
+    what = f"torchvision ResNet-{model.depth} weights"
+    state = read_state_dict(path, what)
     if model.fc is None:
         state = {k: v for k, v in state.items() if not k.startswith("fc.")}
-    own = model.state_dict()
-    missing = sorted(set(own) - set(state))
-    unexpected = sorted(set(state) - set(own))
-    wrong = sorted(k for k in set(own) & set(state) if own[k].shape != state[k].shape)
-    if missing or unexpected or wrong:
-        parts = []
-        for what, keys in (("missing", missing), ("unexpected", unexpected), ("wrong shape", wrong)):
-            if keys:
-                parts.append(f"{len(keys)} {what} keys (e.g. {keys[0]})")
-        raise DataError(path, f"torchvision ResNet-{model.depth} weights", ", ".join(parts),
-                        "check that the file's ResNet depth matches the configured `depth`")
+    state = check_state_dict(model, state, path, what, resnet_layout(state),
+                             "check that the file's ResNet depth matches the configured `depth`")
     model.load_state_dict(state)

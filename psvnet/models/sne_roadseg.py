@@ -64,7 +64,8 @@ class SNERoadSeg(nn.Module):
         depth: ResNet depth of both encoders (18, 34, 50, 101, 152; the paper uses 152).
         num_classes: output classes (2: not navigable / navigable).
         pretrained: optional local torchvision-format ImageNet weights file loaded into both
-            encoders (as the authors did); never downloaded.
+            encoders, the normals encoder's ``conv1`` included (as the authors' code does for
+            surface normals); never downloaded.
     """
 
     def __init__(self, depth: int = 152, num_classes: int = 2, pretrained: str | Path | None = None) -> None:
@@ -73,7 +74,7 @@ class SNERoadSeg(nn.Module):
         self.encoder_normal = ResNet(depth)
         if pretrained is not None:
             load_torchvision_weights(self.encoder_rgb, pretrained)
-            load_torchvision_weights(self.encoder_normal, pretrained)
+            self.encoder_normal.load_state_dict(self.encoder_rgb.state_dict())
         f = self.encoder_rgb.channels
         # nodes x{i}_{j}: level i (1 = 1/2 resolution ... 5 = 1/32), j = dense-skip column
         self.conv = nn.ModuleDict()
