@@ -264,3 +264,38 @@ def test_bit_identical_to_published_conv2d_port(real_data):
     k[0, 2] -= 300
     k[1, 2] -= 150
     np.testing.assert_array_equal(sne_normals(depth, k, horizon_mask=True), sne_conv2d_reference(depth, k))
+
+
+def _holey_depth(seed: int, shape=(37, 53)) -> np.ndarray:
+    """A noisy wall with holes, NaNs and a few tiny depths (1/Z overflows to inf) to cover every rule."""
+    rng = np.random.default_rng(seed)
+    depth = _plane_depth(PLANES[2][0], PLANES[2][1], shape=shape) + rng.uniform(-0.3, 0.3, shape).astype(np.float32)
+    depth[rng.random(shape) < 0.1] = 0
+    depth[rng.random(shape) < 0.02] = np.nan
+    depth[rng.random(shape) < 0.01] = 1e-39
+    return depth.astype(np.float32)
+
+
+@pytest.mark.parametrize("horizon_mask", [False, True])
+def test_torch_path_matches_cpu_kernel(horizon_mask):
+    """The torch ops (the path of GPU batches, run here on CPU) and the fused CPU kernel give the same bits."""
+    from psvdata.geometry.normals import _intrinsics_torch, _sne_torch
+
+    k2 = np.array([[250.0, 0, 20.0], [0, 260.0, 14.0], [0, 0, 1]])
+    batch = torch.from_numpy(np.stack([_holey_depth(1), _holey_depth(2)])[:, None])
+    ks = np.stack([K, k2])
+    ours = sne_normals(batch, torch.from_numpy(ks), horizon_mask=horizon_mask)
+    ref = _sne_torch(batch, *_intrinsics_torch(torch.from_numpy(ks), 2), horizon_mask=horizon_mask)
+    assert (ref[:, 2] == -1).float().mean() > 0.1 and (ref[:, 2] != -1).float().mean() > 0.1
+    torch.testing.assert_close(ours, ref, rtol=0, atol=0)
+
+
+def test_bands_do_not_change_the_result(monkeypatch):
+    """One-row bands on two threads give exactly the normals of the whole image in one band."""
+    import psvdata.geometry.normals as normals
+
+    depth = _holey_depth(3)
+    monkeypatch.setattr(normals, "_BAND_ELEMENTS", 10**9)
+    whole = sne_normals(depth, K, horizon_mask=True)
+    monkeypatch.setattr(normals, "_BAND_ELEMENTS", 1)
+    np.testing.assert_array_equal(sne_normals(depth, K, horizon_mask=True), whole)

@@ -20,9 +20,9 @@ from psvdata.geometry._checks import check_depth2d
 # order of the published estimator's difference kernels (row-major over the 3x3 window, centre skipped).
 _NEIGHBOURS = ((0, 0), (0, 1), (0, 2), (1, 0), (1, 2), (2, 0), (2, 1), (2, 2))
 _PI32 = float(np.float32(3.141592657))  # the published constant, as float32 (== float32(pi))
-# Elements per band: below torch's intra-op grain size (32768) every op runs serially in its thread,
-# so bands run in parallel on a small thread pool without OpenMP barriers (which thrash when the
-# cores are shared) and each band's ~30 temporaries stay in the CPU cache.
+# Elements per CPU band: below torch's intra-op grain size (32768) every torch op runs serially in its
+# thread, so bands run in parallel on a small thread pool without OpenMP barriers (which thrash when
+# the cores are shared) and each band's temporaries stay in the CPU cache.
 _BAND_ELEMENTS = 32768
 
 
@@ -64,9 +64,10 @@ def sne_normals(depth: Any, K: Any, *, horizon_mask: bool = False) -> Any:
     7. Pixels with a NaN normal become exactly ``(0, 0, -1)``; every normal with ``ny > 0`` is negated.
 
     The result is bit-identical to a direct ``F.conv2d`` port of the published estimator
-    (:func:`psvdata.bench.sne_conv2d_reference`, tested). On CPU the image is processed in bands of rows
-    on ``torch.get_num_threads()`` threads (set it to 1 inside ``--jobs`` worker processes). Not
-    differentiable (the input is detached).
+    (:func:`psvdata.bench.sne_conv2d_reference`, tested). On CPU a fused numba kernel computes steps
+    1-5 and torch the angles, in bands of rows on ``torch.get_num_threads()`` threads (set it to 1 inside
+    ``--jobs`` worker processes); on other devices (GPU batches) everything runs in torch ops, with the
+    same result. Not differentiable (the input is detached).
 
     Args:
         depth: Z-depth in metres, 0 = invalid: numpy (H,W) or torch (B,1,H,W).
@@ -92,25 +93,40 @@ def sne_normals(depth: Any, K: Any, *, horizon_mask: bool = False) -> Any:
 def _sne_banded(
     depth: torch.Tensor, fx: torch.Tensor, fy: torch.Tensor, cx: torch.Tensor, cy: torch.Tensor, *, horizon_mask: bool
 ) -> torch.Tensor:
-    """:func:`_sne_torch` on CPU in bands of rows (with a 1-row halo), on ``torch.get_num_threads()`` threads.
+    """SNE of (B,1,H,W) float32 depth: the numba kernel on CPU, :func:`_sne_torch` on other devices.
 
-    The estimator is a 3x3 stencil, so a band computed with one extra row above and below gives exactly
-    the full-image values on its own rows (bit-identical). Other devices run in one piece.
+    On CPU the image is cut into bands of rows run on ``torch.get_num_threads()`` threads; per band the
+    fused numba kernels of :mod:`psvdata.geometry._kernels` do the arithmetic and torch the square roots
+    and angles (the float32 functions of the published estimator). Each band's arrays stay in the CPU
+    cache and its torch tensors are below torch's intra-op grain size (no OpenMP barriers, which thrash
+    when the cores are shared). The estimator is a 3x3 stencil, so the result is bit-identical to the
+    whole image in one piece (tested).
     """
     b, _, h, w = depth.shape
     if depth.device.type != "cpu":
         return _sne_torch(depth, fx, fy, cx, cy, horizon_mask=horizon_mask)
-    band = max(1, _BAND_ELEMENTS // (w + 2) - 4)
-    out = torch.empty((b, 3, h, w), dtype=torch.float32)
+    from psvdata.geometry import _kernels
+
+    z = depth.contiguous().numpy()
+    k = [t.reshape(b).numpy() for t in (fx, fy, cx, cy)]
+    band = max(1, _BAND_ELEMENTS // w)
+    out = np.empty((b, 3, h, w), dtype=np.float32)
     tasks = [(i, r0) for i in range(b) for r0 in range(0, h, band)]
 
     def run(task: tuple[int, int]) -> None:
         i, r0 = task
-        r1 = min(h, r0 + band)
-        a, e = max(0, r0 - 1), min(h, r1 + 1)
-        one = slice(i, i + 1)
-        res = _sne_torch(depth[one, :, a:e], fx[one], fy[one], cx[one], cy[one], horizon_mask=horizon_mask, row0=a)
-        out[one, :, r0:r1] = res[:, :, r0 - a : r1 - a]
+        n = min(h, r0 + band) - r0
+        nx, ny, sx, sy, sz = (np.empty((n, w), np.float32) for _ in range(5))
+        nz, sq = np.empty((8, n, w), np.float32), np.empty((8, n, w), np.float32)
+        _kernels.sne_candidates(z[i, 0], k[0][i], k[1][i], k[2][i], k[3][i], horizon_mask, r0, nx, ny, nz, sq)
+        torch.sqrt(torch.from_numpy(sq), out=torch.from_numpy(sq))
+        _kernels.sne_sums(nx, ny, nz, sq, sx, sy, sz)
+        ratio = torch.from_numpy(ny).div_(torch.from_numpy(nx))
+        phi = torch.atan(ratio).add_(_PI32)
+        cos_phi, sin_phi = torch.cos(phi).numpy(), torch.sin(phi).numpy()
+        _kernels.sne_tangent(sx, sy, sz, cos_phi, sin_phi, sx)
+        theta = torch.atan(torch.from_numpy(sx)).neg_()
+        _kernels.sne_finish(torch.sin(theta).numpy(), torch.cos(theta).numpy(), cos_phi, sin_phi, out[i, :, r0:r0 + n])
 
     workers = min(torch.get_num_threads(), len(tasks))
     if workers <= 1:
@@ -119,7 +135,7 @@ def _sne_banded(
     else:
         with ThreadPoolExecutor(max_workers=workers) as pool:
             list(pool.map(run, tasks))
-    return out
+    return torch.from_numpy(out)
 
 
 def _sne_torch(
@@ -130,14 +146,13 @@ def _sne_torch(
     cy: torch.Tensor,
     *,
     horizon_mask: bool,
-    row0: int = 0,
 ) -> torch.Tensor:
-    """SNE on (B,1,H,W) float32 depth with (B,1,1,1) intrinsics -> (B,3,H,W) float32.
+    """SNE on (B,1,H,W) float32 depth with (B,1,1,1) intrinsics -> (B,3,H,W) float32, in torch ops.
 
-    ``row0`` is the image row of the first row of ``depth`` (for bands of a larger image).
+    The path for GPU batches; on CPU the fused kernel of :func:`_sne_banded` gives the same bits.
     """
     _, _, h, w = depth.shape
-    v_map = torch.arange(row0, row0 + h, dtype=torch.float32, device=depth.device).view(1, 1, h, 1)
+    v_map = torch.arange(h, dtype=torch.float32, device=depth.device).view(1, 1, h, 1)
     u_map = torch.arange(w, dtype=torch.float32, device=depth.device).view(1, 1, 1, w)
     Z = depth.clone()
     Y = Z * (v_map - cy) / fx
