@@ -1,0 +1,148 @@
+"""psvnet.Predictor (depth + K in, mask + polyline out), psvnet.planner.plan, and the "own camera" path:
+a TUM RGB-D frame (640x480, depth uint16 / 5000) in the INDOOR layout through check, convert and the API."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import torch
+from tinypsv import ground_depth, write_tiny_psv
+
+import psvnet
+from psvdata.check import check_raw
+from psvdata.convert import convert
+from psvdata.geometry.normals import sne_normals
+from psvdata.io import read_png_u16
+from psvnet.checkpoint import load_method
+from psvnet.planner import Goal, GroundCamera, Planner, PlannerConfig, plan
+from psvnet.predict import render_original
+
+SIZE = (32, 96)
+FRAME = (75, 250)
+K = np.array([[200.0, 0.0, 125.0], [0.0, 200.0, 30.0], [0.0, 0.0, 1.0]])
+# TUM RGB-D freiburg1 colour intrinsics and depth encoding (vision.in.tum.de/data/datasets/rgbd-dataset)
+TUM_K = {"fx": 517.3, "fy": 516.5, "cx": 318.6, "cy": 255.3}
+TUM_DEPTH_SCALE = 5000.0
+TUM_SIZE = (480, 640)
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory) -> Path:
+    return write_tiny_psv(tmp_path_factory.mktemp("api") / "model.pt", SIZE)
+
+
+def _reference(path: Path, depth: np.ndarray, horizon_mask: bool) -> tuple[np.ndarray, np.ndarray]:
+    """What psvnet predict does for one frame: SNE at full size, cv2 resize, E2, render at full size."""
+    method, _ = load_method(path)
+    normals = sne_normals(depth, K, horizon_mask=horizon_mask)
+    small = cv2.resize(np.ascontiguousarray(normals.transpose(1, 2, 0)), SIZE[::-1], interpolation=cv2.INTER_LINEAR)
+    batch = {"normals": torch.from_numpy(np.clip(small, -1, 1).transpose(2, 0, 1).copy())[None],
+             "rgb": torch.zeros(1, 3, *SIZE)}
+    polyline = method.predict(batch)["polyline"][0].numpy()
+    return render_original(method, polyline, depth.shape, SIZE, "resize")
+
+
+def test_predictor_equals_the_predict_path(checkpoint: Path) -> None:
+    depth = ground_depth(FRAME, K)
+    depth[40:46, 100:120] = 0.0  # a hole: SNE marks it invalid
+    predictor = psvnet.Predictor.from_checkpoint(checkpoint)
+    assert predictor.horizon_mask  # a KITTI checkpoint: the horizon mask of psvdata convert
+    mask, polyline = predictor(depth, K)
+    ref_mask, ref_poly = _reference(checkpoint, depth, horizon_mask=True)
+    assert mask.shape == FRAME and mask.dtype == bool and polyline.shape == (12, 2)
+    assert np.abs(polyline - ref_poly).max() < 1e-4
+    assert (mask != ref_mask).sum() == 0
+
+
+def test_predictor_batches_numpy_and_torch(checkpoint: Path) -> None:
+    predictor = psvnet.Predictor.from_checkpoint(checkpoint)
+    flat, tilted = ground_depth(FRAME, K), ground_depth(FRAME, K, height=1.0, far=12.0)
+    single = [predictor(d, K) for d in (flat, tilted)]
+    masks, polys = predictor(np.stack([flat, tilted]), np.stack([K, K]))
+    assert masks.shape == (2, *FRAME) and polys.shape == (2, 12, 2)
+    for i, (m, p) in enumerate(single):
+        assert np.abs(polys[i] - p).max() < 1e-4 and (masks[i] != m).sum() == 0
+    t_mask, t_poly = predictor(torch.from_numpy(np.stack([flat, tilted]))[:, None], torch.from_numpy(K))
+    assert torch.is_tensor(t_mask) and t_mask.dtype == torch.bool and tuple(t_mask.shape) == (2, *FRAME)
+    assert np.abs(t_poly.numpy() - polys).max() < 1e-4
+    with pytest.raises(ValueError, match="depth: expected"):
+        predictor(np.zeros((1, 1, 1, *FRAME), np.float32), K)
+
+
+def test_predictor_bottom_crop_and_rgb_inputs(tmp_path: Path) -> None:
+    path = write_tiny_psv(tmp_path / "rgb.pt", SIZE, dataset="indoor", params={"net2_input": "rgb"})
+    predictor = psvnet.Predictor.from_checkpoint(path, fit="bottom_crop")
+    assert not predictor.horizon_mask
+    depth = ground_depth((120, 200), K)
+    with pytest.raises(ValueError, match="pass rgb="):
+        predictor(depth, K)
+    rgb = np.random.default_rng(0).integers(0, 255, (120, 200, 3), dtype=np.uint8)
+    mask, polyline = predictor(depth, K, rgb)
+    band = round(200 * SIZE[0] / SIZE[1])  # the fed bottom band of the network's aspect ratio
+    assert not mask[: 120 - band].any() and mask[120 - band:].any()
+    assert polyline[:, 1].min() >= 120 - band - 0.5 - 1e-6
+    as_tensor, _ = predictor(torch.from_numpy(depth), K, torch.from_numpy(rgb.transpose(2, 0, 1).copy()))
+    assert (as_tensor.numpy() == mask).all()
+    with pytest.raises(ValueError, match="rgb: expected"):
+        predictor(depth, K, rgb[:, :-1])
+
+
+def test_plan_convenience_matches_the_planner() -> None:
+    camera = GroundCamera.from_height_pitch(K, 1.6, 0.0, FRAME)
+    mask = np.zeros(FRAME, bool)
+    mask[35:, 60:190] = True
+    result = plan(mask, camera, 10.0)
+    expected = Planner(PlannerConfig(), camera).plan(mask, Goal(heading_deg=10.0))
+    assert result.index == expected.index and np.array_equal(result.cost, expected.cost)
+    half = cv2.resize(mask.astype(np.uint8), (125, 38), interpolation=cv2.INTER_NEAREST)
+    small = plan(torch.from_numpy(half), camera, Goal(heading_deg=10.0))  # camera resized to the mask
+    assert small.feasible and small.feasible_mask.shape == expected.feasible_mask.shape
+    with pytest.raises(ValueError, match="mask"):
+        plan(np.zeros((2, *FRAME)), camera)
+
+
+def _write_tum_sequence(root: Path, camera: dict | None = None) -> Path:
+    """One frame of the TUM RGB-D format (640x480 RGB, 16-bit depth / 5000) in the INDOOR layout."""
+    seq = root / "fr1_floor"
+    (seq / "rgb").mkdir(parents=True)
+    (seq / "depth").mkdir()
+    K_tum = np.array([[TUM_K["fx"], 0, TUM_K["cx"]], [0, TUM_K["fy"], TUM_K["cy"]], [0, 0, 1.0]])
+    depth_m = ground_depth(TUM_SIZE, K_tum, height=0.8, far=4.0)  # a floor before a wall 4 m away
+    depth_m[:, :40] = 0.0  # no return at the left border, as a Kinect often has
+    cv2.imwrite(str(seq / "depth" / "1305031102.160407.png"), np.round(depth_m * TUM_DEPTH_SCALE).astype(np.uint16))
+    rgb = np.random.default_rng(0).integers(0, 255, (*TUM_SIZE, 3), dtype=np.uint8)
+    cv2.imwrite(str(seq / "rgb" / "1305031102.160407.png"), rgb)
+    info = {**TUM_K, "depth_scale": TUM_DEPTH_SCALE} if camera is None else camera
+    (seq / "camera.json").write_text(json.dumps(info))
+    return root
+
+
+def test_own_camera_tum_frame_through_check_convert_and_predictor(tmp_path: Path, checkpoint: Path) -> None:
+    raw = _write_tum_sequence(tmp_path / "raw")
+    report = check_raw("indoor", raw, progress=False)
+    assert report.ok and report.frames == 1, report.format()
+    convert("indoor", raw, tmp_path / "prepared", progress=False)
+    stored = read_png_u16(raw / "fr1_floor" / "depth" / "1305031102.160407.png")
+    prepared = read_png_u16(tmp_path / "prepared" / "train" / "depth" / "fr1_floor_1305031102.160407.png")
+    # prepared depth is metres * 256 (psvdata.layout); TUM stores metres * 5000
+    assert np.abs(prepared / 256.0 - stored / TUM_DEPTH_SCALE).max() < 1 / 256
+    depth = stored.astype(np.float32) / TUM_DEPTH_SCALE
+    K_tum = np.array([[TUM_K["fx"], 0, TUM_K["cx"]], [0, TUM_K["fy"], TUM_K["cy"]], [0, 0, 1.0]])
+    mask, polyline = psvnet.Predictor.from_checkpoint(checkpoint, horizon_mask=False)(depth, K_tum)
+    assert mask.shape == TUM_SIZE and polyline.shape == (12, 2)
+    assert (polyline[:, 0].min() < 0) and (polyline[:, 0].max() > TUM_SIZE[1] - 1)  # border to border
+
+
+@pytest.mark.parametrize("camera, field", [
+    ({**TUM_K}, "depth_scale"),
+    ({**TUM_K, "depth_scale": 0}, "depth_scale"),
+    ({"fx": 517.3, "fy": 516.5, "cx": 318.6, "depth_scale": 5000.0}, "cy"),
+])
+def test_own_camera_check_names_the_bad_field(tmp_path: Path, camera: dict, field: str) -> None:
+    report = check_raw("indoor", _write_tum_sequence(tmp_path / "raw", camera), progress=False)
+    assert not report.ok
+    assert any("camera.json" in p.message and repr(field) in p.message for p in report.problems), report.format()

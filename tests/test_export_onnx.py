@@ -1,0 +1,78 @@
+"""``psvnet export onnx``: E2 as an ONNX graph, checked with onnxruntime against PyTorch (< 1e-3 px), and
+the bench's onnxruntime timing."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import onnx
+import pytest
+import torch
+from click.testing import CliRunner
+from test_evaluate_fixture import register_fake, write_checkpoint
+from tinypsv import ground_depth, write_tiny_psv
+
+import psvnet
+from psvdata.errors import ConfigError
+from psvnet.bench import BenchConfig, bench_onnx
+from psvnet.checkpoint import load_method
+from psvnet.cli import main
+from psvnet.export.onnx import export_onnx, run_onnx
+
+SIZE = (32, 96)
+K = np.array([[200.0, 0.0, 125.0], [0.0, 200.0, 30.0], [0.0, 0.0, 1.0]])
+
+
+def _normals(n: int, size: tuple[int, int]) -> np.ndarray:
+    g = torch.Generator().manual_seed(1)
+    return torch.nn.functional.normalize(torch.randn(n, 3, *size, generator=g), dim=1).numpy()
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory) -> Path:
+    return write_tiny_psv(tmp_path_factory.mktemp("onnx") / "model.pt", SIZE)
+
+
+def test_onnx_vertices_match_pytorch(tmp_path: Path, checkpoint: Path) -> None:
+    result = export_onnx(checkpoint, tmp_path / "e2.onnx")
+    assert result.size == SIZE and result.channels == 3 and result.vertices == 12
+    assert result.max_error_px is not None and result.max_error_px < 1e-3
+    method, _ = load_method(checkpoint)
+    images = _normals(3, SIZE)  # another batch size than the traced one: the batch axis is dynamic
+    with torch.no_grad():
+        expected = method.net2(torch.from_numpy(images))[-1].numpy()
+    got = run_onnx(tmp_path / "e2.onnx", images)
+    assert got.shape == (3, 12, 2) and np.abs(got - expected).max() < 1e-3
+    meta = {p.key: p.value for p in onnx.load(str(tmp_path / "e2.onnx")).metadata_props}
+    assert meta["method"] == "psv" and meta["input_size"] == "32x96" and meta["net2_input"] == "normals"
+
+
+def test_onnx_at_the_camera_size_matches_the_predictor(tmp_path: Path, checkpoint: Path) -> None:
+    frame = (75, 250)
+    result = CliRunner().invoke(main, ["export", "onnx", "--checkpoint", str(checkpoint), "--size", "75x250",
+                                       "--out", str(tmp_path / "cam.onnx")])
+    assert result.exit_code == 0, result.output
+    assert "image (B, 3, 75, 250) -> polyline (B, 12, 2)" in result.output and "max vertex error" in result.output
+    predictor = psvnet.Predictor.from_checkpoint(checkpoint)
+    depth = np.stack([ground_depth(frame, K), ground_depth(frame, K, height=1.0, far=12.0)])
+    normals = predictor.normals(torch.from_numpy(depth)[:, None], K)
+    _, expected = predictor.predict_normals(normals)
+    got = run_onnx(tmp_path / "cam.onnx", normals.numpy())
+    assert np.abs(got - expected.numpy()).max() < 1e-3
+
+
+def test_onnx_export_rejects_methods_without_e2(tmp_path: Path, monkeypatch) -> None:
+    register_fake(monkeypatch)
+    path = write_checkpoint(tmp_path / "fake.pt")
+    with pytest.raises(ConfigError, match="only PSV-Net"):
+        export_onnx(path, tmp_path / "x.onnx")
+    result = CliRunner().invoke(main, ["export", "onnx", "--checkpoint", str(path), "--out", str(tmp_path / "x.onnx")])
+    assert result.exit_code == 2 and "only PSV-Net" in result.output and not (tmp_path / "x.onnx").exists()
+
+
+def test_bench_reports_onnxruntime_beside_pytorch() -> None:
+    (row,) = bench_onnx(BenchConfig(sizes=((32, 96),), repeats=2, warmup=1, threads=1,
+                                    variants=(("psv", "PSV-Net E2", {"vertices": 10}), ("sne", "SNE", {}))))
+    assert row["size"] == "32x96" and row["torch_fps"] > 0 and row["onnxruntime_fps"] > 0
+    assert row["max_error_px"] < 1e-3
