@@ -6,6 +6,8 @@
   only E2 and renders the hard mask), SNE-RoadSeg and OFF-Net through ``Method.predict``, timed
   round-robin in one run (demo-profile variants, or the paper's with ``variants=PAPER_VARIANTS``).
 * One planning step of the visual planner (21 primitives at 375x1242).
+* PSV-Net's E2 (batch 1) in PyTorch and in onnxruntime (the graph of ``psvnet export onnx``) at the
+  inference sizes, timed round-robin, with the max vertex difference between the two.
 * One training step (forward, backward, optimiser step) of Net-I, of Net-II and of each other
   method at the demo input size and batch.
 
@@ -56,6 +58,7 @@ class BenchConfig:
             (``DEMO_VARIANTS``, ``PAPER_VARIANTS``).
         naive: also time the naive all-edges renderer.
         planner: also time one planning step (21 primitives at 375x1242, ``psvnet.planner``).
+        onnx: also time E2 in onnxruntime beside PyTorch (:func:`bench_onnx`).
     """
 
     render_size: tuple[int, int] = (384, 1248)
@@ -72,6 +75,7 @@ class BenchConfig:
     variants: tuple[tuple[str, str, dict[str, Any]], ...] = DEMO_VARIANTS
     naive: bool = True
     planner: bool = True
+    onnx: bool = True
 
 
 def median_time(fn: Callable[[], Any], repeats: int, warmup: int = 1) -> float:
@@ -223,6 +227,53 @@ def bench_train_steps(config: BenchConfig) -> dict[str, Any]:
     return out
 
 
+def bench_onnx(config: BenchConfig) -> list[dict[str, Any]]:
+    """Frames per second of PSV-Net's E2 (batch 1, no rendering) in PyTorch and in onnxruntime.
+
+    For every ``psv`` variant and size, E2 is exported (:func:`psvnet.export.onnx.save_e2`, into a
+    temporary folder) and both runtimes are timed round-robin on one seeded normals image, onnxruntime
+    with ``config.threads`` intra-op threads like torch.
+
+    Returns:
+        One row per (variant, size): ``label``, ``size`` "HxW", ``torch_fps``, ``onnxruntime_fps``,
+        ``max_error_px`` (max |onnxruntime - PyTorch| over the vertex coordinates, pixels), ``onnxruntime``
+        (its version).
+    """
+    import tempfile
+    from functools import partial
+
+    import onnxruntime
+
+    from psvnet.export.onnx import onnx_session, run_onnx, save_e2
+
+    rows: list[dict[str, Any]] = []
+    with tempfile.TemporaryDirectory() as folder:
+        for name, label, params in config.variants:
+            if name != "psv":
+                continue
+            for h, w in config.sizes:
+                torch.manual_seed(0)
+                method = build_method(name, dict(params), (h, w), _prior((h, w))).eval()
+                path = f"{folder}/e2_{h}x{w}.onnx"
+                graph, _ = save_e2(method, path)
+                session = onnx_session(path, config.threads)
+                image = _batch((h, w), 1)["normals"]
+                runs = {"torch": partial(graph, image), "onnxruntime": partial(run_onnx, session, image.numpy())}
+                times: dict[str, list[float]] = {k: [] for k in runs}
+                with torch.inference_mode():
+                    for r in range(config.warmup + config.repeats):
+                        for key, run in runs.items():
+                            start = time.perf_counter()
+                            run()
+                            if r >= config.warmup:
+                                times[key].append(time.perf_counter() - start)
+                    error = float(np.abs(run_onnx(session, image.numpy()) - graph(image).numpy()).max())
+                rows.append({"label": label, "size": f"{h}x{w}", "torch_fps": 1.0 / statistics.median(times["torch"]),
+                             "onnxruntime_fps": 1.0 / statistics.median(times["onnxruntime"]),
+                             "max_error_px": error, "onnxruntime": onnxruntime.__version__})
+    return rows
+
+
 def bench(config: BenchConfig) -> dict[str, Any]:
     """All three benchmarks; returns a JSON-ready dict."""
     threads = torch.get_num_threads()
@@ -234,6 +285,8 @@ def bench(config: BenchConfig) -> dict[str, Any]:
             from psvnet.planner.bench import bench_planner
 
             result["planner"] = bench_planner(repeats=max(20, 10 * config.repeats))
+        if config.onnx:
+            result["onnx"] = bench_onnx(config)
         return result
     finally:
         torch.set_num_threads(threads)

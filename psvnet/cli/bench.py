@@ -22,8 +22,9 @@ from psvnet.cli.train import parse_size
 @click.option("--variants", type=click.Choice(["demo", "paper", "both"]), default="demo", show_default=True,
               help="inference variants: demo (PSV demo, SNE-18, OFF-b0), paper (PSV paper, SNE-152, OFF-b2)")
 @click.option("--no-planner", is_flag=True, help="skip the planning-step benchmark")
+@click.option("--no-onnx", is_flag=True, help="skip PSV-Net's E2 in onnxruntime beside PyTorch")
 def bench(json_path: Path | None, repeats: int, threads: int, sizes: tuple[str, ...], methods: tuple[str, ...],
-          params_path: Path | None, no_naive: bool, variants: str, no_planner: bool) -> None:
+          params_path: Path | None, no_naive: bool, variants: str, no_planner: bool, no_onnx: bool) -> None:
     """Renderer fwd+bwd (banded vs naive), inference fps per method, one training step per network."""
     from psvdata.config import read_params
     from psvdata.io import write_json
@@ -35,7 +36,8 @@ def bench(json_path: Path | None, repeats: int, threads: int, sizes: tuple[str, 
     params = {m: read_params(params_path, "train", m) for m in names} if params_path else {}
     chosen = {"demo": DEMO_VARIANTS, "paper": PAPER_VARIANTS, "both": DEMO_VARIANTS + PAPER_VARIANTS}[variants]
     kwargs = {"repeats": repeats, "threads": threads, "methods": names, "params": params, "naive": not no_naive,
-              "variants": tuple(v for v in chosen if v[0] in names), "planner": not no_planner}
+              "variants": tuple(v for v in chosen if v[0] in names), "planner": not no_planner,
+              "onnx": not no_onnx}
     if sizes:
         kwargs["sizes"] = tuple(parse_size(s) for s in sizes)
     result = run_bench(BenchConfig(**kwargs))
@@ -51,6 +53,10 @@ def bench(json_path: Path | None, repeats: int, threads: int, sizes: tuple[str, 
         p = result["planner"]
         click.echo(f"planner {p['n_primitives']} primitives at {p['size'][0]}x{p['size'][1]}: "
                    f"median {p['median_ms']:.2f} ms per frame")
+    for row in result.get("onnx", []):
+        click.echo(f"{row['label']} at {row['size']} (batch 1): PyTorch {row['torch_fps']:.1f} fps, onnxruntime "
+                   f"{row['onnxruntime']} {row['onnxruntime_fps']:.1f} fps, max vertex difference "
+                   f"{row['max_error_px']:.1e} px")
     if json_path is not None:
         write_json(json_path, result)
         click.echo(f"-> {json_path}")
