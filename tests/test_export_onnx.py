@@ -11,7 +11,7 @@ import pytest
 import torch
 from click.testing import CliRunner
 from test_evaluate_fixture import register_fake, write_checkpoint
-from tinypsv import ground_depth, write_tiny_psv
+from tinypsv import TINY, ground_depth, write_tiny_psv
 
 import psvnet
 from psvdata.errors import ConfigError
@@ -73,6 +73,6 @@ def test_onnx_export_rejects_methods_without_e2(tmp_path: Path, monkeypatch) -> 
 
 def test_bench_reports_onnxruntime_beside_pytorch() -> None:
     (row,) = bench_onnx(BenchConfig(sizes=((32, 96),), repeats=2, warmup=1, threads=1,
-                                    variants=(("psv", "PSV-Net E2", {"vertices": 10}), ("sne", "SNE", {}))))
+                                    variants=(("psv", "PSV-Net E2", TINY), ("sne", "SNE", {}))))
     assert row["size"] == "32x96" and row["torch_fps"] > 0 and row["onnxruntime_fps"] > 0
     assert row["max_error_px"] < 1e-3

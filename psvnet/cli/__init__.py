@@ -20,12 +20,6 @@ COMMANDS = {
 }
 
 
-class InputError(click.ClickException):
-    """Bad user input (a DataError / ConfigError): message without traceback, exit code 2."""
-
-    exit_code = 2
-
-
 @click.group(cls=LazyGroup, lazy_commands=COMMANDS)
 @click.version_option(__version__, prog_name="psvnet")
 def main() -> None:

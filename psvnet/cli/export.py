@@ -7,6 +7,7 @@ from pathlib import Path
 
 import click
 
+from psvdata.cli.common import check_device, user_errors
 from psvnet.cli.train import parse_size
 
 
@@ -29,20 +30,16 @@ def export() -> None:
 @click.option("--fit", type=click.Choice(["resize", "bottom_crop"]), default="resize", show_default=True)
 @click.option("--device", default="cpu", show_default=True)
 @click.option("--zip/--no-zip", "make_zip", default=True, show_default=True, help="Also write kitti_road_bev.zip.")
+@user_errors
 def kitti_benchmark(checkpoint: Path, root: Path, out: Path, split: str, categories: str, depth_source: str | None,
                     densify: str | None, head: str | None, fit: str, device: str, make_zip: bool) -> None:
     """bev/<cat>_road_<idx>.png (the submission), perspective/ maps and kitti_road_bev.zip for every frame."""
-    from psvdata.errors import ConfigError, DataError
-    from psvnet.cli import InputError
     from psvnet.export.kitti import KittiBenchmarkConfig, export_kitti_benchmark
 
-    try:
-        config = KittiBenchmarkConfig(split=split, categories=tuple(c.strip() for c in categories.split(",") if c),
-                                      depth_source=depth_source, densify=densify, head=head, fit=fit,  # type: ignore[arg-type]
-                                      device=device, zip=make_zip)
-        result = export_kitti_benchmark(checkpoint, root, out, config)
-    except (ConfigError, DataError) as exc:
-        raise InputError(str(exc)) from exc
+    config = KittiBenchmarkConfig(split=split, categories=tuple(c.strip() for c in categories.split(",") if c),
+                                  depth_source=depth_source, densify=densify, head=head, fit=fit,  # type: ignore[arg-type]
+                                  device=check_device(device), zip=make_zip)
+    result = export_kitti_benchmark(checkpoint, root, out, config)
     click.echo(f"{len(result.names)} submission files in {result.bev_dir}"
                + (f"; upload {result.zip_path}" if result.zip_path else ""))
 
@@ -53,16 +50,12 @@ def kitti_benchmark(checkpoint: Path, root: Path, out: Path, split: str, categor
 @click.option("--size", default=None, help="HxW of the images the graph takes [the checkpoint's input size].")
 @click.option("--check/--no-check", default=True, show_default=True,
               help="Run the graph with onnxruntime and report the max vertex difference against PyTorch.")
+@user_errors
 def onnx(checkpoint: Path, out: Path, size: str | None, check: bool) -> None:
     """PSV-Net's E2 (image -> polyline) as an ONNX graph with a dynamic batch axis."""
-    from psvdata.errors import ConfigError, DataError
-    from psvnet.cli import InputError
     from psvnet.export.onnx import export_onnx
 
-    try:
-        result = export_onnx(checkpoint, out, parse_size(size), check=check)
-    except (ConfigError, DataError) as exc:
-        raise InputError(str(exc)) from exc
+    result = export_onnx(checkpoint, out, parse_size(size), check=check)
     h, w = result.size
     click.echo(f"E2 -> {result.path}: image (B, {result.channels}, {h}, {w}) -> polyline (B, {result.vertices}, 2)"
                + ("" if result.max_error_px is None else
