@@ -120,3 +120,20 @@ def test_linear_matches_scipy_griddata_on_random_values():
     v, u = np.mgrid[:H, :W]
     expected = ref(np.stack([u.ravel(), v.ravel()], 1).astype(float)).reshape(H, W)
     np.testing.assert_allclose(dense, expected, rtol=1e-5, atol=1e-5)
+
+
+def test_real_scan_linear_equals_scipy_linear_nd_interpolator(real_data):
+    """On a real HDL-64E scan (thousands of cocircular pixel quads) the values are scipy's own interpolant's."""
+    from scipy.interpolate import LinearNDInterpolator
+
+    root = real_data / "kitti_object" / "training"
+    calib = _calib(root / "calib" / "000001.txt")
+    points = np.fromfile(root / "velodyne" / "000001.bin", dtype="<f4").reshape(-1, 4)
+    sparse = lidar_to_depth(points, calib["P2"].reshape(3, 4), calib["R0_rect"].reshape(3, 3),
+                            calib["Tr_velo_to_cam"].reshape(3, 4), 375, 1242)
+    rows, cols = np.nonzero(sparse)
+    ref = LinearNDInterpolator(np.stack([cols, rows], 1).astype(float), sparse[rows, cols].astype(float), fill_value=0)
+    v, u = np.mgrid[:375, :1242]
+    expected = ref(np.stack([u.ravel(), v.ravel()], 1).astype(float)).reshape(375, 1242).astype(np.float32)
+    dense = densify_depth(sparse, "linear")
+    np.testing.assert_allclose(dense, expected, rtol=1e-6, atol=0)

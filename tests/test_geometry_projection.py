@@ -140,3 +140,20 @@ def test_real_kitti_scans(real_data, frame):
     assert filled[:115].sum() < 0.01 * filled.sum()
     if frame == "000001":  # exact agreement with a per-point loop (slow: one frame only)
         np.testing.assert_array_equal(depth, _loop_reference(points, calib, h, w))
+
+
+def test_any_float_layout_gives_the_same_map():
+    """float32 (N,4), a strided float64 (N,3) view and a Fortran-ordered copy project alike."""
+    rng = np.random.default_rng(5)
+    pts = np.concatenate([rng.uniform([2, -8, -3], [40, 8, 2], (2000, 3)), rng.uniform(0, 1, (2000, 1))], 1)
+    pts = pts.astype(np.float32)
+    ref = lidar_to_depth(pts, P2, R0, TR, H, W)
+    assert 200 < np.count_nonzero(ref) < 2000  # many pixels, some with several points
+    np.testing.assert_array_equal(lidar_to_depth(pts.astype(np.float64)[:, :3], P2, R0, TR, H, W), ref)
+    np.testing.assert_array_equal(lidar_to_depth(np.asfortranarray(pts), P2, R0, TR, H, W), ref)
+    uv, z = project_points(pts, P2, R0, TR)
+    cols, rows = np.floor(uv[:, 0] + 0.5).astype(int), np.floor(uv[:, 1] + 0.5).astype(int)
+    inside = (cols >= 0) & (cols < W) & (rows >= 0) & (rows < H)
+    expected = np.full((H, W), np.inf)
+    np.minimum.at(expected, (rows[inside], cols[inside]), z[inside])
+    np.testing.assert_array_equal(ref, np.where(np.isinf(expected), 0, expected).astype(np.float32))

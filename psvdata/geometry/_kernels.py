@@ -142,3 +142,68 @@ def sne_finish(sin_t, cos_t, cos_phi, sin_phi, out):
             out[0, r, j] = cx * sign
             out[1, r, j] = cy * sign
             out[2, r, j] = cz * sign
+
+
+@numba.njit(**_JIT)
+def raster_triangles(r_lo, r_hi, dx, dy, cj, rj, alpha, beta, gamma, dense):
+    """Scan-convert triangles with exact integer edge functions; write each one's plane at its pixel centres.
+
+    Triangle t covers the pixel centres ``(c, r)`` with ``dy_e c <= dx_e (r - rj_e) + dy_e cj_e`` for its
+    three edges e (counter-clockwise, closed). Triangles are written in order, rows top to bottom,
+    columns left to right, so where two share an edge the later one's value stays.
+
+    Args:
+        r_lo, r_hi: (T,) int64 first and last row of each triangle (inside the image).
+        dx, dy, cj, rj: (T,3) int64 edge vectors and edge start points (column, row).
+        alpha, beta, gamma: (T,) float64 plane ``alpha c + beta r + gamma``.
+        dense: (H,W) float32 output, written where a triangle covers a pixel centre.
+    """
+    w = dense.shape[1]
+    for t in range(r_lo.shape[0]):
+        for r in range(r_lo[t], r_hi[t] + 1):
+            lower = 0
+            upper = w - 1
+            empty = False
+            for e in range(3):
+                num = dx[t, e] * (r - rj[t, e]) + dy[t, e] * cj[t, e]
+                d = dy[t, e]
+                if d > 0:
+                    upper = min(upper, num // d)
+                elif d < 0:
+                    lower = max(lower, -((-num) // d))
+                elif num < 0:
+                    empty = True
+            if empty:
+                continue
+            for c in range(lower, upper + 1):
+                dense[r, c] = alpha[t] * c + beta[t] * r + gamma[t]
+
+
+@numba.njit(**_JIT)
+def project_nearest(points, matrix, depth):
+    """Sparse depth of a scan: each point in front (``z > 0``) goes to pixel ``floor(u + 0.5), floor(v + 0.5)``.
+
+    Args:
+        points: (N,3) or (N,4) float velodyne points in metres (a 4th column is ignored).
+        matrix: (3,4) float64 velodyne -> image matrix; ``(u z, v z, z) = M [x, y, z, 1]``.
+        depth: (H,W) float32 output: the nearest z of the points in each pixel (rounded from float64,
+            which commutes with the minimum), 0 where none landed.
+    """
+    h, w = depth.shape
+    depth[:] = np.float32(np.inf)
+    for i in range(points.shape[0]):
+        x = np.float64(points[i, 0])
+        y = np.float64(points[i, 1])
+        z = np.float64(points[i, 2])
+        d = matrix[2, 0] * x + matrix[2, 1] * y + matrix[2, 2] * z + matrix[2, 3]
+        if not d > 0:
+            continue
+        col = np.floor((matrix[0, 0] * x + matrix[0, 1] * y + matrix[0, 2] * z + matrix[0, 3]) / d + 0.5)
+        row = np.floor((matrix[1, 0] * x + matrix[1, 1] * y + matrix[1, 2] * z + matrix[1, 3]) / d + 0.5)
+        d32 = np.float32(d)
+        if 0 <= col < w and 0 <= row < h and d32 < depth[int(row), int(col)]:
+            depth[int(row), int(col)] = d32
+    for r in range(h):
+        for c in range(w):
+            if depth[r, c] == np.inf:
+                depth[r, c] = np.float32(0.0)

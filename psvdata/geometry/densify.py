@@ -72,8 +72,11 @@ def _rasterise_linear(rows: np.ndarray, cols: np.ndarray, values: np.ndarray, sh
     """Piecewise-linear interpolant of ``values`` at integer points, on the pixel grid (NaN outside).
 
     Each Delaunay triangle is scan-converted exactly: per row, its pixel centres form the column interval
-    allowed by its three edge functions (integer arithmetic); inside, the value is the triangle's plane.
+    allowed by its three edge functions (integer arithmetic); inside, the value is the triangle's plane
+    (a numba loop, :func:`psvdata.geometry._kernels.raster_triangles`).
     """
+    from psvdata.geometry._kernels import raster_triangles
+
     h, w = shape
     simplices = Delaunay(np.stack([cols, rows], axis=1).astype(np.float64)).simplices
     vc = cols[simplices].astype(np.int64)  # (T, 3)
@@ -94,25 +97,9 @@ def _rasterise_linear(rows: np.ndarray, cols: np.ndarray, values: np.ndarray, sh
     alpha = -(z * dy).sum(axis=1) / area2
     beta = (z * dx).sum(axis=1) / area2
     gamma = (z * (dy * cj - dx * rj)).sum(axis=1) / area2
-    # one entry per (triangle, row): the column interval of its pixel centres
-    r_lo = vr.min(axis=1)
-    n_rows = vr.max(axis=1) - r_lo + 1
-    t = np.repeat(np.arange(len(n_rows)), n_rows)
-    r = r_lo[t] + (np.arange(n_rows.sum()) - np.repeat(np.cumsum(n_rows) - n_rows, n_rows))
-    num = dx[t] * (r[:, None] - rj[t]) + dy[t] * cj[t]  # dy c <= num, per edge
-    dyt = dy[t]
-    upper = np.where(dyt > 0, np.floor_divide(num, np.where(dyt > 0, dyt, 1)), w - 1).min(axis=1)
-    lower = np.where(dyt < 0, -np.floor_divide(-num, np.where(dyt < 0, dyt, 1)), 0).max(axis=1)
-    empty = ((dyt == 0) & (num < 0)).any(axis=1)
-    upper = np.minimum(upper, w - 1)
-    lower = np.maximum(lower, 0)
-    count = np.where(empty, 0, np.maximum(upper - lower + 1, 0))
-    t_px = np.repeat(t, count)
-    r_px = np.repeat(r, count)
-    c_px = np.repeat(lower, count) + (np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count))
-    dense = np.full(h * w, np.nan, dtype=np.float32)
-    dense[r_px * w + c_px] = alpha[t_px] * c_px + beta[t_px] * r_px + gamma[t_px]
-    return dense.reshape(h, w)
+    dense = np.full((h, w), np.nan, dtype=np.float32)
+    raster_triangles(vr.min(axis=1), vr.max(axis=1), dx, dy, cj, rj, alpha, beta, gamma, dense)
+    return dense
 
 
 def _nearest(valid: np.ndarray) -> np.ndarray:

@@ -84,7 +84,8 @@ def lidar_to_depth(
     docstring); points outside ``0 <= col < width``, ``0 <= row < height`` or with ``z <= 0`` are
     dropped; the depth stored is ``z``; when several points land in one pixel the nearest wins.
     An empty scan, or one entirely behind the camera, gives an all-zero map (callers decide whether
-    that is an error).
+    that is an error). One pass over the points in a numba loop
+    (:func:`psvdata.geometry._kernels.project_nearest`).
 
     Args:
         points: (N,3) or (N,4) float velodyne points in metres.
@@ -94,14 +95,10 @@ def lidar_to_depth(
     Returns:
         (height, width) float32 depth in metres, 0 where no point landed.
     """
+    from psvdata.geometry._kernels import project_nearest
+
     pts = _check_points(points)
     h, w = check_image_size(height, width)
-    u, v, z = _project(pts, velo_to_image_matrix(P2, R0_rect, Tr_velo_to_cam))
-    cols = np.floor(u + 0.5)
-    rows = np.floor(v + 0.5)
-    inside = (cols >= 0) & (cols < w) & (rows >= 0) & (rows < h)
-    flat = rows[inside].astype(np.int64) * w + cols[inside].astype(np.int64)
-    nearest = np.full(h * w, np.inf)
-    np.minimum.at(nearest, flat, z[inside])  # nearest point wins in every pixel
-    nearest[np.isinf(nearest)] = 0.0
-    return nearest.astype(np.float32).reshape(h, w)
+    depth = np.empty((h, w), np.float32)
+    project_nearest(pts, velo_to_image_matrix(P2, R0_rect, Tr_velo_to_cam), depth)
+    return depth
