@@ -66,7 +66,7 @@ from tqdm import tqdm
 from psvdata import __version__
 from psvdata.config import build_config, to_dict
 from psvdata.errors import ConfigError, DataError
-from psvdata.io import ensure_dir, write_bytes, write_json, write_npy, write_png, write_text
+from psvdata.io import ensure_dir, missing_reason, write_bytes, write_json, write_npy, write_png, write_text
 from psvdata.labels import UnknownLabels
 from psvdata.layout import (
     DEPTH_SCALE,
@@ -343,6 +343,9 @@ def _compute_orfd(job: FrameJob, cfg: OrfdConvertConfig, with_normals: bool) -> 
     check_same_size(f.dense_depth_path, depth.shape, rgb.shape, "dense depth map")
     check_depth(depth, f.dense_depth_path)
     has_gt = job.labelled and (cfg.require_gt or f.gt_path.is_file())
+    if has_gt and not f.gt_path.is_file():
+        raise DataError(f.gt_path, "the frame's GT image (convert.orfd.require_gt: true)", missing_reason(f.gt_path),
+                        "frames without GT: convert with --no-gt (require_gt: false) to keep them unlabelled")
     label = f.label(rgb.shape, ignore_sky=cfg.ignore_sky, unknown=cfg.unknown_labels) if has_gt else None
     normals = _normals(depth, calib.K, cfg.horizon_mask, with_normals)
     return PreparedArrays(rgb, depth, normals, label, {"K": _matrix(calib.K)},
@@ -443,6 +446,8 @@ def source_hashes(frame: RawFrame, root: Path) -> dict[str, str]:
     """SHA-256 of every raw file the frame is made of, by path relative to ``root``."""
     out = {}
     for path in frame.sources():
+        if not path.is_file():
+            raise DataError(path, "a readable raw file", missing_reason(path))
         try:
             with open(path, "rb") as f:
                 out[_rel(path, root)] = hashlib.file_digest(f, "sha256").hexdigest()
