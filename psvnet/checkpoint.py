@@ -73,11 +73,12 @@ def data_record(train_config: dict[str, Any] | None) -> dict[str, Any] | None:
 
 
 def save_checkpoint(path: str | Path, payload: dict[str, Any]) -> None:
-    """Atomically save a checkpoint dict (see module docstring); adds format, versions, git rev, time and
-    the data record (keys already in ``payload`` win)."""
+    """Atomically save a checkpoint dict (see module docstring); adds format, versions, the git revision of
+    the psvnet source (not of the working directory), time and the data record (keys in ``payload`` win)."""
+    saved_at = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
     payload = {"format": FORMAT, "psvnet_version": __version__, "torch_version": torch.__version__,
-               "git_rev": git_revision(), "saved_at": datetime.datetime.now(datetime.timezone.utc).isoformat(
-                   timespec="seconds"), "data": data_record(payload.get("train_config")), **payload}
+               "git_rev": git_revision(Path(__file__).resolve().parent), "saved_at": saved_at,
+               "data": data_record(payload.get("train_config")), **payload}
     with atomic_path(path, suffix=".pt.tmp") as tmp:
         torch.save(payload, tmp)
 

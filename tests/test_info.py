@@ -11,8 +11,9 @@ import torch
 from click.testing import CliRunner
 from tinypsv import write_tiny_psv
 
+import psvnet
 from psvdata.errors import DataError
-from psvnet.checkpoint import FORMAT, info, load_checkpoint, load_method
+from psvnet.checkpoint import FORMAT, git_revision, info, load_checkpoint, load_method
 from psvnet.cli import main
 
 
@@ -98,3 +99,10 @@ def test_other_formats_give_a_clear_message(tmp_path: Path, content, expected: s
         load_checkpoint(path)
     result = CliRunner().invoke(main, ["info", str(path)])
     assert result.exit_code == 2 and "Traceback" not in result.output and "c.pt: expected" in result.output
+
+
+def test_git_revision_is_the_source_tree_s(tmp_path: Path, monkeypatch) -> None:
+    monkeypatch.chdir(tmp_path)  # training from another folder (not a git repository) still records the code's rev
+    ckpt = write_tiny_psv(tmp_path / "model.pt")
+    source = git_revision(Path(psvnet.__file__).resolve().parent)
+    assert load_checkpoint(ckpt)["git_rev"].split("-")[0] == source.split("-")[0]
