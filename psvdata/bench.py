@@ -185,6 +185,24 @@ def _synthetic_scan(n: int, seed: int = 0) -> np.ndarray:
     return pts.astype(np.float32)
 
 
+def kitti_depth_frame(real: Path | None = None) -> tuple[np.ndarray, np.ndarray, str]:
+    """A raw KITTI ``depth_u16`` frame: the real um_000000 under ``real`` (default the project's sample
+    files), else a synthetic road of the same size.
+
+    Returns:
+        (375,1242) uint16 depth in millimetres (0 = none), the (3,3) intrinsics K and a description.
+    """
+    from psvdata.io import read_png_u16
+    from psvdata.readers.kitti import read_kitti_calib
+
+    kitti = (DEFAULT_REAL_ROOT if real is None else Path(real)) / "kitti_road" / "testing"
+    if (kitti / "depth_u16" / "um_000000.png").is_file() and (kitti / "calib" / "um_000000.txt").is_file():
+        K = read_kitti_calib(kitti / "calib" / "um_000000.txt").K
+        return read_png_u16(kitti / "depth_u16" / "um_000000.png"), K, "real depth_u16 um_000000"
+    K = _kitti_calib()["P2"][:, :3]
+    return np.round(_synthetic_road_depth(375, 1242, K) * 1000.0).astype(np.uint16), K, "synthetic road"
+
+
 def _inputs(real: Path) -> dict[str, Any]:
     """Real inputs where present, synthetic ones of the same sizes otherwise."""
     from psvdata.io import read_png_u16
@@ -192,15 +210,8 @@ def _inputs(real: Path) -> dict[str, Any]:
     from psvdata.readers.orfd import read_orfd_calib
 
     out: dict[str, Any] = {}
-    kitti = real / "kitti_road" / "testing"
-    if (kitti / "depth_u16" / "um_000000.png").is_file() and (kitti / "calib" / "um_000000.txt").is_file():
-        out["kitti_depth"] = read_png_u16(kitti / "depth_u16" / "um_000000.png").astype(np.float32) / 1000.0
-        out["kitti_K"] = read_kitti_calib(kitti / "calib" / "um_000000.txt").K
-        out["kitti_src"] = "real depth_u16 um_000000"
-    else:
-        out["kitti_K"] = _kitti_calib()["P2"][:, :3]
-        out["kitti_depth"] = _synthetic_road_depth(375, 1242, out["kitti_K"])
-        out["kitti_src"] = "synthetic road"
+    raw, out["kitti_K"], out["kitti_src"] = kitti_depth_frame(real)
+    out["kitti_depth"] = raw.astype(np.float32) / 1000.0
     orfd = real / "orfd" / "testing" / "y0613_1242"
     calibs = sorted((orfd / "calib").glob("*.txt")) if orfd.is_dir() else []
     if calibs and (orfd / "dense_depth" / f"{calibs[0].stem}.png").is_file():

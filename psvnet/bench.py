@@ -10,6 +10,8 @@
   inference sizes, timed round-robin, with the max vertex difference between the two.
 * One training step (forward, backward, optimiser step) of Net-I, of Net-II and of each other
   method at the demo input size and batch.
+* With ``end_to_end``: frames per second of the whole PSV-Net inference path from a raw KITTI
+  ``depth_u16`` frame to the mask at label size (:func:`bench_end_to_end`).
 
 Methods are built with random weights (speed does not depend on them) from their demo-profile
 Config, or from ``params`` (e.g. the paper profile) when given.
@@ -21,6 +23,7 @@ import statistics
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -59,6 +62,8 @@ class BenchConfig:
         naive: also time the naive all-edges renderer.
         planner: also time one planning step (21 primitives at 375x1242, ``psvnet.planner``).
         onnx: also time E2 in onnxruntime beside PyTorch (:func:`bench_onnx`).
+        end_to_end: also time raw depth -> SNE -> E2 -> mask at label size (:func:`bench_end_to_end`).
+        real_root: folder of the real sample files for ``end_to_end`` (None: ``../shared/data/real``).
     """
 
     render_size: tuple[int, int] = (384, 1248)
@@ -76,6 +81,8 @@ class BenchConfig:
     naive: bool = True
     planner: bool = True
     onnx: bool = True
+    end_to_end: bool = False
+    real_root: str | None = None
 
 
 def median_time(fn: Callable[[], Any], repeats: int, warmup: int = 1) -> float:
@@ -274,6 +281,74 @@ def bench_onnx(config: BenchConfig) -> list[dict[str, Any]]:
     return rows
 
 
+_STAGES = ("depth", "sne", "resize", "e2", "render")  # of bench_end_to_end, in order
+
+
+def bench_end_to_end(config: BenchConfig) -> list[dict[str, Any]]:
+    """Frames per second of PSV-Net inference from a raw depth frame to the mask at label size (batch 1).
+
+    One frame, every stage timed: the KITTI ``depth_u16`` frame (uint16 millimetres, in memory, as a
+    driver hands it over; the real um_000000, else a synthetic road) -> metres -> SNE normals at full
+    resolution (KITTI horizon mask, :func:`psvdata.geometry.sne_normals`) -> resized to the input size
+    as the data pipeline does (bilinear, clipped to [-1, 1]) -> E2 (IFE + GCN: the polyline) -> the
+    polyline rendered as the hard mask at the label size (:func:`psvnet.predict.render_original`).
+    Runs round-robin over the ``psv`` variants at every size, so load changes hit all alike.
+
+    Returns:
+        One row per (variant, size): ``label``, ``size`` "HxW", ``label_size`` "HxW", ``input`` (which
+        frame), ``median_s``, ``fps`` (of the whole path), ``stages_ms`` (median per stage: ``depth``,
+        ``sne``, ``resize``, ``e2``, ``render``).
+    """
+    import cv2
+
+    from psvdata.bench import kitti_depth_frame
+    from psvdata.geometry import sne_normals
+    from psvnet.predict import render_original
+
+    raw, K, source = kitti_depth_frame(None if config.real_root is None else Path(config.real_root))
+    shape = raw.shape
+
+    def frame(method: Any, size: tuple[int, int], times: dict[str, list[float]] | None) -> np.ndarray:
+        h, w = size
+        stamps = [time.perf_counter()]
+        depth = raw.astype(np.float32) / 1000.0
+        stamps.append(time.perf_counter())
+        normals = sne_normals(depth, K, horizon_mask=True)
+        stamps.append(time.perf_counter())
+        small = cv2.resize(np.ascontiguousarray(normals.transpose(1, 2, 0)), (w, h), interpolation=cv2.INTER_LINEAR)
+        image = torch.from_numpy(np.clip(small, -1.0, 1.0).transpose(2, 0, 1).copy())[None]
+        stamps.append(time.perf_counter())
+        polyline = method.net2(method.net2_image({"normals": image}))[-1][0].numpy()
+        stamps.append(time.perf_counter())
+        mask, _ = render_original(method, polyline, shape, size, "resize")
+        stamps.append(time.perf_counter())
+        if times is not None:
+            for key, start, end in zip(_STAGES, stamps, stamps[1:], strict=False):
+                times[key].append(end - start)
+            times["total"].append(stamps[-1] - stamps[0])
+        return mask
+
+    built = []
+    for name, label, params in config.variants:
+        if name != "psv":
+            continue
+        for h, w in config.sizes:
+            torch.manual_seed(0)
+            method = build_method(name, dict(params), (h, w), _prior((h, w))).eval()
+            built.append((label, (h, w), method, {k: [] for k in (*_STAGES, "total")}))
+    with torch.inference_mode():
+        for r in range(config.warmup + config.repeats):
+            for _, size, method, times in built:
+                frame(method, size, times if r >= config.warmup else None)
+    rows = []
+    for label, (h, w), _, times in built:
+        median = statistics.median(times.pop("total"))
+        rows.append({"label": label, "size": f"{h}x{w}", "label_size": f"{shape[0]}x{shape[1]}", "input": source,
+                     "median_s": median, "fps": 1.0 / median,
+                     "stages_ms": {k: 1000.0 * statistics.median(v) for k, v in times.items()}})
+    return rows
+
+
 def bench(config: BenchConfig) -> dict[str, Any]:
     """All three benchmarks; returns a JSON-ready dict."""
     threads = torch.get_num_threads()
@@ -287,6 +362,8 @@ def bench(config: BenchConfig) -> dict[str, Any]:
             result["planner"] = bench_planner(repeats=max(20, 10 * config.repeats))
         if config.onnx:
             result["onnx"] = bench_onnx(config)
+        if config.end_to_end:
+            result["end_to_end"] = bench_end_to_end(config)
         return result
     finally:
         torch.set_num_threads(threads)

@@ -23,8 +23,13 @@ from psvnet.cli.train import parse_size
               help="inference variants: demo (PSV demo, SNE-18, OFF-b0), paper (PSV paper, SNE-152, OFF-b2)")
 @click.option("--no-planner", is_flag=True, help="skip the planning-step benchmark")
 @click.option("--no-onnx", is_flag=True, help="skip PSV-Net's E2 in onnxruntime beside PyTorch")
+@click.option("--end-to-end", is_flag=True,
+              help="also time PSV-Net from a raw KITTI depth frame to the mask at label size (SNE + E2 + render)")
+@click.option("--real", "real_root", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="real sample files for --end-to-end (default ../shared/data/real; a synthetic frame if absent)")
 def bench(json_path: Path | None, repeats: int, threads: int, sizes: tuple[str, ...], methods: tuple[str, ...],
-          params_path: Path | None, no_naive: bool, variants: str, no_planner: bool, no_onnx: bool) -> None:
+          params_path: Path | None, no_naive: bool, variants: str, no_planner: bool, no_onnx: bool,
+          end_to_end: bool, real_root: Path | None) -> None:
     """Renderer fwd+bwd (banded vs naive), inference fps per method, one training step per network."""
     from psvdata.config import read_params
     from psvdata.io import write_json
@@ -37,7 +42,7 @@ def bench(json_path: Path | None, repeats: int, threads: int, sizes: tuple[str, 
     chosen = {"demo": DEMO_VARIANTS, "paper": PAPER_VARIANTS, "both": DEMO_VARIANTS + PAPER_VARIANTS}[variants]
     kwargs = {"repeats": repeats, "threads": threads, "methods": names, "params": params, "naive": not no_naive,
               "variants": tuple(v for v in chosen if v[0] in names), "planner": not no_planner,
-              "onnx": not no_onnx}
+              "onnx": not no_onnx, "end_to_end": end_to_end, "real_root": None if real_root is None else str(real_root)}
     if sizes:
         kwargs["sizes"] = tuple(parse_size(s) for s in sizes)
     result = run_bench(BenchConfig(**kwargs))
@@ -57,6 +62,10 @@ def bench(json_path: Path | None, repeats: int, threads: int, sizes: tuple[str, 
         click.echo(f"{row['label']} at {row['size']} (batch 1): PyTorch {row['torch_fps']:.1f} fps, onnxruntime "
                    f"{row['onnxruntime']} {row['onnxruntime_fps']:.1f} fps, max vertex difference "
                    f"{row['max_error_px']:.1e} px")
+    for row in result.get("end_to_end", []):
+        stages = ", ".join(f"{k} {v:.1f}" for k, v in row["stages_ms"].items())
+        click.echo(f"end to end, {row['label']} at {row['size']} (mask at {row['label_size']}, {row['input']}): "
+                   f"{row['fps']:.1f} fps; median ms per stage: {stages}")
     if json_path is not None:
         write_json(json_path, result)
         click.echo(f"-> {json_path}")

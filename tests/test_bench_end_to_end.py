@@ -1,0 +1,44 @@
+"""``psvnet bench --end-to-end``: raw depth frame -> SNE -> E2 -> mask at label size (timings not asserted)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from click.testing import CliRunner
+
+from psvnet.bench import BenchConfig, bench_end_to_end
+from psvnet.cli import main
+
+TINY = {"vertices": 10, "net2_base": 4, "gcn_hidden": 16, "gcn_blocks": 1}
+
+
+def test_end_to_end_rows_and_stages(tmp_path: Path) -> None:
+    config = BenchConfig(sizes=((48, 160), (32, 96)), repeats=1, warmup=0, threads=1, real_root=str(tmp_path),
+                         variants=(("psv", "tiny", TINY), ("sne", "not PSV-Net", {"depth": 18})))
+    rows = bench_end_to_end(config)
+    assert [(r["label"], r["size"]) for r in rows] == [("tiny", "48x160"), ("tiny", "32x96")]
+    for row in rows:
+        assert row["label_size"] == "375x1242" and row["input"] == "synthetic road"
+        assert list(row["stages_ms"]) == ["depth", "sne", "resize", "e2", "render"]
+        assert abs(sum(row["stages_ms"].values()) / 1000.0 - row["median_s"]) < 1e-6  # one run: stages add up
+        assert abs(row["fps"] * row["median_s"] - 1) < 1e-9
+
+
+def test_cli_end_to_end_on_the_real_frame(tmp_path: Path, real_data: Path, monkeypatch) -> None:
+    """The flags reach the config; only the end-to-end part runs (the other benchmarks are stubbed out)."""
+    import psvnet.bench
+
+    def only_end_to_end(config: BenchConfig) -> dict:
+        assert config.end_to_end and config.real_root == str(real_data) and config.sizes == ((48, 160),)
+        return {"renderer": {"size": [1, 1], "vertices": 1, "aux": 1, "polygon_s": 0.0, "triangles_s": 0.0},
+                "inference": [], "train_step": {}, "end_to_end": bench_end_to_end(config)}
+
+    monkeypatch.setattr(psvnet.bench, "bench", only_end_to_end)
+    out = tmp_path / "speed.json"
+    result = CliRunner().invoke(main, ["bench", "--json", str(out), "--repeats", "1", "--threads", "1", "--size",
+                                       "48x160", "--method", "psv", "--end-to-end", "--real", str(real_data)])
+    assert result.exit_code == 0, result.output
+    (row,) = json.loads(out.read_text())["end_to_end"]
+    assert row["input"] == "real depth_u16 um_000000" and row["size"] == "48x160"
+    assert "end to end, PSV-Net E2 (demo profile) at 48x160 (mask at 375x1242" in result.output
