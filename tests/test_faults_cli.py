@@ -175,6 +175,14 @@ def test_defaults_outside_the_repository_are_stated(tmp_path: Path, monkeypatch)
     assert result.exit_code == 1 and "parameters: built-in defaults for convert.indoor" in result.output
 
 
+def test_indoor_prior_outside_the_repository_is_parametric(tmp_path: Path, monkeypatch) -> None:
+    prepared = write_prepared(tmp_path / "indoor", n_test=2, labelled=False, split="train")
+    monkeypatch.chdir(tmp_path)  # no params.yaml here: the built-in defaults, as params.yaml's prior.indoor
+    result = CliRunner().invoke(psvdata_main, ["prior", "--dataset", "indoor", "--prepared", str(prepared)])
+    assert result.exit_code == 0, result.output
+    assert "built-in defaults for prior.indoor" in result.output and "96x128 from parametric" in result.output
+
+
 def test_report_and_synth_outputs(tmp_path: Path) -> None:
     result = CliRunner().invoke(psvnet_main, ["report", "--runs", str(tmp_path / "nowhere"), "--out",
                                               str(tmp_path / "o"), "--params", str(_empty(tmp_path))])

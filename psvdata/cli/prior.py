@@ -9,6 +9,12 @@ import click
 from psvdata.cli.common import load_params, params_option, user_errors
 from psvdata.readers import DATASETS
 
+# Built-in per-dataset defaults over PriorConfig's (equal to params.yaml's prior.<dataset>): INDOOR has no
+# labels, so its prior is the parametric shape.
+DATASET_DEFAULTS: dict[str, dict] = {
+    "indoor": {"parametric": True, "size": [96, 128], "horizon": 0.45, "top_width": 0.15, "bottom_width": 0.5},
+}
+
 
 @click.command()
 @click.option("--dataset", required=True, type=click.Choice(DATASETS), help="dataset (params section prior.<dataset>)")
@@ -31,8 +37,8 @@ def prior(dataset: str, prepared: Path, n: int | None, seed: int | None, alpha: 
 
     flags = {"n": n, "seed": seed, "alpha": alpha, "size": list(size) if size else None, "split": split,
              "parametric": parametric}
-    config = build_config(PriorConfig, merge(load_params(params_path, "prior", dataset), flags),
-                          where=f"prior.{dataset}")
+    values = {**DATASET_DEFAULTS.get(dataset, {}), **load_params(params_path, "prior", dataset)}
+    config = build_config(PriorConfig, merge(values, flags), where=f"prior.{dataset}")
     result = make_prior(prepared, config, out=out, dataset=dataset)
     h, w = result.prior.shape
     mode = "parametric" if config.parametric else f"{len(result.frames)} labelled {config.split} frames"

@@ -62,11 +62,11 @@ class CityscapesSynthConfig:
     ``frames`` / ``val_frames``: frames in train / val, spread over the split's cities.
     """
 
-    frames: int = 8
-    val_frames: int = 4
-    width: int = 1024
-    height: int = 512
-    seed: int = 0
+    frames: int = 16
+    val_frames: int = 6
+    width: int = 768
+    height: int = 384
+    seed: int = 1
     jobs: int = 1
     shadows: bool = True
     disparity_sigma_px: float = 0.15

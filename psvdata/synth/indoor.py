@@ -53,7 +53,7 @@ class IndoorSynthConfig:
     width: int = 640
     height: int = 480
     fx: float = 525.0
-    seed: int = 0
+    seed: int = 3
     jobs: int = 1
     depth_scale: float = 1000.0
     depth_noise_k: float = 0.0015

@@ -75,8 +75,8 @@ class KittiSynthConfig:
     ``frames`` / ``test_frames``: frames per category in training / testing.
     """
 
-    frames: int = 4
-    test_frames: int = 2
+    frames: int = 20
+    test_frames: int = 1
     categories: tuple[str, ...] = KITTI_CATEGORIES
     width: int = BASE_WIDTH
     height: int = BASE_HEIGHT

@@ -68,13 +68,13 @@ class OrfdSynthConfig:
     sequences of ``frames_per_sequence``.
     """
 
-    frames: int = 8
+    frames: int = 4
     val_frames: int = 2
-    test_frames: int = 4
+    test_frames: int = 8
     frames_per_sequence: int = 4
     width: int = 640
     height: int = 360
-    seed: int = 0
+    seed: int = 2
     jobs: int = 1
     shadows: bool = True
     frame_step_m: float = 1.5
