@@ -3,16 +3,26 @@
 Files written under ``out`` (always all of them, so that ``dvc.yaml`` can declare them; a figure or
 table whose inputs are missing says so):
 
-    label_efficiency_<dataset>.png / .csv   mIoU vs % labels, one line per method (``curve_datasets``)
-    domain_adaptation.md / .tex / .csv      KITTI -> ORFD, labels x methods, mIoU mean ± std
-    ablation.md / .tex / .csv               PSV-Net Net-I vs Net-II: A, P, R, F, IoU (percent) and gain
+    label_efficiency_<dataset>.png / .csv   mIoU vs % labels, one line per method (``curve_datasets``),
+                                            the prior alone as a dashed line / ``prior`` rows
+    domain_adaptation.md / .tex / .csv      KITTI -> ORFD, labels x (methods, prior alone), mIoU mean ± std
+    ablation.md / .tex / .csv               PSV-Net prior alone, Net-I, Net-II: A, P, R, F, IoU (percent), gain
+    training_runs.md / .csv                 one row per trained run of the curve datasets: budget, steps,
+                                            epochs, wall time, final loss, best val IoU, selection, init
+    training_curves.png                     validation IoU and train loss against the optimiser step
     qualitative_<dataset>.png               RGB, GT, then S/O/P at each label fraction
     dataflow.png                            normals, GT, prior, Net-I latent, pseudo label, Net-II output
     indoor_examples.png                     image, normals, predicted region, polyline
     speed.md / .csv                         inference speed of the methods (``psvnet bench --json``)
     README.md                               our numbers beside the paper's, data source, missing runs,
-                                            the paper's claims checked on our numbers
-    summary.json                            data source, missing runs, warnings, claims (machine-readable)
+                                            the paper's claims checked on our numbers, training budgets,
+                                            collapsed and unconverged runs
+    summary.json                            data source, missing runs, warnings, claims, flagged runs
+                                            (machine-readable)
+
+A collapsed evaluation (near-constant predictions, :func:`psvnet.metrics.collapse_reason`) or an
+unconverged one (its training record says ``converged`` False) is marked in every table cell, CSV
+(``collapsed``, ``unconverged``, ``flag_reason``) and figure, and no claim resting on one is ``holds``.
 """
 
 from __future__ import annotations
@@ -30,7 +40,20 @@ from psvdata.io import read_json, write_json, write_text
 from psvdata.layout import INDEX_FILE
 from psvnet.metrics import navigable
 from psvnet.report import figures, tables
-from psvnet.report.collect import DATASET_NAMES, METHOD_NAMES, RunKey, collect, key_for, percent, percent_text
+from psvnet.report.collect import (
+    DATASET_NAMES,
+    METHOD_NAMES,
+    PRIOR,
+    ROW_NAMES,
+    RunKey,
+    collect,
+    key_for,
+    percent,
+    percent_text,
+    prior_key,
+    run_flags,
+    trained,
+)
 from psvnet.report.readme import readme
 
 DataSource = Literal["synthetic", "real", "unknown"]
@@ -73,11 +96,14 @@ class ReportConfig:
 
 
 def expected_runs(config: ReportConfig) -> list[RunKey]:
-    """Every evaluation the report draws on."""
+    """Every evaluation the report draws on (the prior alone of each curve, domain and ablation dataset)."""
     keys = [key_for(m, d, d, f) for d in config.curve_datasets for m in config.methods for f in config.fractions]
+    keys += [prior_key(d, d) for d in config.curve_datasets]
     keys += [key_for(m, config.domain_train, config.domain_test, f) for m in config.methods for f in config.fractions]
+    keys += [prior_key(config.domain_train, config.domain_test)]
     keys += [key_for("psv", d, d, config.ablation_fraction, h) for d in config.ablation_datasets
              for h in ("net1", "net2")]
+    keys += [prior_key(d, d) for d in config.ablation_datasets]
     return list(dict.fromkeys(keys))
 
 
@@ -155,7 +181,7 @@ def report(sources: list[str | Path], out: str | Path, config: ReportConfig = Re
     missing = [k.describe() for k in expected_runs(config) if k not in evals]
     notes: list[str] = []
     written: list[Path] = []
-    steps = tqdm(total=6, desc="report", unit="part")
+    steps = tqdm(total=7, desc="report", unit="part")
 
     curves = {}
     for dataset in config.curve_datasets:
@@ -186,6 +212,14 @@ def report(sources: list[str | Path], out: str | Path, config: ReportConfig = Re
                                                             "(`psvnet bench --json PATH`, then `--speed PATH`)\n")
     write_text(out / "speed.csv", speed_table["frame"].to_csv(index=False))
     written += [out / "speed.md", out / "speed.csv"]
+    steps.update()
+
+    runs = tables.training_runs(evals, config.curve_datasets, config.methods, config.fractions)
+    write_text(out / "training_runs.md", training_markdown(runs))
+    write_text(out / "training_runs.csv", runs["frame"].to_csv(index=False))
+    notes += figures.training_curves(evals, config.curve_datasets, config.methods, config.fractions,
+                                     out / "training_curves.png", config.dpi)
+    written += [out / "training_runs.md", out / "training_runs.csv", out / "training_curves.png"]
     steps.update()
 
     for dataset in config.curve_datasets:
@@ -225,10 +259,11 @@ def report(sources: list[str | Path], out: str | Path, config: ReportConfig = Re
         f"its checkpoint {evals[indoor[0]]['checkpoint']}")
     summary = {"data_source": data_source, "n_evaluations": len(evals), "missing": missing,
                "domain_fits": domain_fits, "indoor": indoor_text,
-               "warnings": warnings, "notes": notes, "claims": claims, "dataflow": dataflow_info,
+               "warnings": warnings, "notes": notes, "claims": claims, "flagged": flagged_runs(evals),
+               "untrained": runs["untrained"], "dataflow": dataflow_info,
                "speed_methods": speed_table["present"], "files": sorted(p.name for p in [*written,
                                                                                          out / "README.md"])}
-    write_text(out / "README.md", readme(summary, curves, domain, ablation, speed_table, config))
+    write_text(out / "README.md", readme(summary, curves, domain, ablation, speed_table, runs["frame"], config))
     write_json(out / "summary.json", summary)
     steps.update()
     steps.close()
@@ -236,27 +271,69 @@ def report(sources: list[str | Path], out: str | Path, config: ReportConfig = Re
     return summary
 
 
-def _miou(frame: pd.DataFrame, method: str, pct: float) -> float | None:
+def training_markdown(runs: dict[str, Any]) -> str:
+    """``training_runs.md``: the per-run training table and the runs untrained by design."""
+    lines = ["# Training runs", "",
+             "One row per trained run of the label-efficiency datasets, from the training record stored in its "
+             "checkpoint (steps and epochs made, wall time summed over epochs, train loss of the last epoch, best "
+             "IoU on the held-out validation part of the training split, the epoch kept by checkpoint selection). "
+             "Data: `training_runs.csv`; curves: `training_curves.png`.", "", runs["markdown"]]
+    if runs["untrained"]:
+        lines += ["Untrained by design (nothing to train at this label fraction; the seeded initial weights were "
+                  "evaluated):", "", *[f"- {u}" for u in runs["untrained"]], ""]
+    return "\n".join(lines)
+
+
+def flagged_runs(evals: dict[RunKey, dict]) -> list[dict[str, Any]]:
+    """Every collapsed or unconverged evaluation: ``run`` (description), ``flags`` (flag -> reason) and
+    ``untrained`` (no optimiser step: a baseline at 0% labels, untrained by design)."""
+    return [{"run": key.describe(), "flags": flags, "untrained": trained(evals[key]) is False}
+            for key in sorted(evals, key=lambda k: (k.train, k.test, k.method, k.pct, k.head or ""))
+            if (flags := run_flags(evals[key]))]
+
+
+def _row(frame: pd.DataFrame, method: str, pct: float) -> pd.Series | None:
     row = frame[(frame["method"] == method) & (frame["label_percent"] == pct) & frame["present"]]
-    return None if row.empty else float(row["miou_mean"].iloc[0])
+    return None if row.empty else row.iloc[0]
+
+
+def _miou(frame: pd.DataFrame, method: str, pct: float) -> float | None:
+    row = _row(frame, method, pct)
+    return None if row is None else float(row["miou_mean"])
+
+
+def _flagged(frame: pd.DataFrame, points: list[tuple[str, float]]) -> list[str]:
+    """Why the evaluations at ``points`` (method, percent) of a mIoU table are not evidence."""
+    out = []
+    for method, pct in points:
+        row = _row(frame, method, pct)
+        if row is not None and isinstance(row["flag_reason"], str):
+            where = DATASET_NAMES.get(row["train"], row["train"])
+            if row["test"] != row["train"]:
+                where += f" -> {DATASET_NAMES.get(row['test'], row['test'])}"
+            label = ROW_NAMES.get(method, method) + ("" if method == PRIOR else f" {percent_text(pct)}%")
+            out.append(f"{label} ({where}) {row['flag_reason']}")
+    return out
 
 
 def check_claims(curves: dict[str, pd.DataFrame], in_domain: pd.DataFrame, domain: pd.DataFrame,
                  ablation: pd.DataFrame, config: ReportConfig) -> list[dict[str, Any]]:
-    """The paper's claims (issue 6 item 6) checked on our numbers.
+    """The paper's claims (issue 6 item 6) checked on our numbers, and PSV-Net at 0% against the prior alone.
 
-    Each claim: ``claim``, ``status`` (``holds`` / ``does not hold`` / ``not measurable``), ``detail``.
-    Baselines at 0% labels are untrained networks and are left out of the label-improvement and
+    Each claim: ``claim``, ``status`` (``holds`` / ``does not hold`` / ``not measurable`` / ``not
+    established``), ``detail``. A claim that rests on a collapsed or unconverged evaluation is ``not
+    established`` whatever the comparison gives, and its detail names those runs and why. Baselines at
+    0% labels are untrained networks by design and are left out of the label-improvement and
     domain-drop comparisons.
     """
     claims = []
     pcts = [percent(f) for f in config.fractions]
     baselines = [m for m in config.methods if m != "psv"]
-    trained = [p for p in pcts if p > 0]
+    trained_pcts = [p for p in pcts if p > 0]
     for dataset, frame in curves.items():
         name = DATASET_NAMES.get(dataset, dataset)
         psv0 = _miou(frame, "psv", 0.0)
-        one = trained[0] if trained else None
+        one = trained_pcts[0] if trained_pcts else None
         base = {m: _miou(frame, m, one) for m in baselines} if one is not None else {}
         if psv0 is None or not base or any(v is None for v in base.values()):
             claims.append(_claim(f"{name}: PSV-Net at 0% labels is above the baselines at the smallest labelled "
@@ -265,9 +342,17 @@ def check_claims(curves: dict[str, pd.DataFrame], in_domain: pd.DataFrame, domai
             detail = f"PSV-Net 0%: {psv0:.3f}; " + ", ".join(f"{METHOD_NAMES[m]} {percent_text(one)}%: {v:.3f}"
                                                              for m, v in base.items())
             claims.append(_claim(f"{name}: PSV-Net at 0% labels is above the baselines at {percent_text(one)}%",
-                                 psv0 > max(base.values()), detail))
+                                 psv0 > max(base.values()), detail,
+                                 _flagged(frame, [("psv", 0.0), *[(m, one) for m in baselines]])))
+        prior = _miou(frame, PRIOR, pcts[0]) if pcts else None
+        text = f"{name}: PSV-Net at 0% labels beats the prior alone"
+        if psv0 is None or prior is None:
+            claims.append(_claim(text, None, "missing runs"))
+        else:
+            claims.append(_claim(text, psv0 > prior, f"PSV-Net 0%: {psv0:.3f}, prior alone: {prior:.3f} "
+                                 f"(gain {psv0 - prior:+.3f})", _flagged(frame, [("psv", 0.0), (PRIOR, pcts[0])])))
         for method in config.methods:
-            points = [(p, _miou(frame, method, p)) for p in (pcts if method == "psv" else trained)]
+            points = [(p, _miou(frame, method, p)) for p in (pcts if method == "psv" else trained_pcts)]
             points = [(p, v) for p, v in points if v is not None]
             text = f"{name}: {METHOD_NAMES.get(method, method)} improves with labels"
             if len(points) < 2:
@@ -276,7 +361,8 @@ def check_claims(curves: dict[str, pd.DataFrame], in_domain: pd.DataFrame, domai
             monotone = all(b[1] >= a[1] for a, b in zip(points, points[1:], strict=False))
             detail = ", ".join(f"{percent_text(p)}%: {v:.3f}" for p, v in points) + (
                 "" if monotone else " (not monotone)")
-            claims.append(_claim(text, points[-1][1] > points[0][1], detail))
+            claims.append(_claim(text, points[-1][1] > points[0][1], detail,
+                                 _flagged(frame, [(method, p) for p, _ in points])))
     for dataset in config.ablation_datasets:
         rows = ablation[(ablation["dataset"] == dataset)].set_index("row")
         text = f"{DATASET_NAMES.get(dataset, dataset)}: Net-II is not below Net-I (IoU)"
@@ -284,12 +370,16 @@ def check_claims(curves: dict[str, pd.DataFrame], in_domain: pd.DataFrame, domai
             claims.append(_claim(text, None, "missing runs"))
         else:
             n1, n2 = rows.loc["Net-I", "IoU"], rows.loc["Net-II", "IoU"]
-            claims.append(_claim(text, n2 >= n1, f"Net-I {n1:.1f}, Net-II {n2:.1f}"))
-    drops = {}
+            flagged = [f"{row} ({DATASET_NAMES.get(dataset, dataset)}) {rows.loc[row, 'flag_reason']}"
+                       for row in ("Net-I", "Net-II") if isinstance(rows.loc[row, "flag_reason"], str)]
+            claims.append(_claim(text, n2 >= n1, f"Net-I {n1:.1f}, Net-II {n2:.1f}", flagged))
+    drops, flagged = {}, []
     for method in config.methods:
-        diffs = [a - b for p in trained if (a := _miou(in_domain, method, p)) is not None
+        diffs = [a - b for p in trained_pcts if (a := _miou(in_domain, method, p)) is not None
                  and (b := _miou(domain, method, p)) is not None]
         drops[method] = float(np.mean(diffs)) if diffs else None
+        flagged += _flagged(in_domain, [(method, p) for p in trained_pcts if _miou(domain, method, p) is not None])
+        flagged += _flagged(domain, [(method, p) for p in trained_pcts if _miou(in_domain, method, p) is not None])
     text = (f"{DATASET_NAMES.get(config.domain_train, config.domain_train)} -> "
             f"{DATASET_NAMES.get(config.domain_test, config.domain_test)} hurts the baselines more than PSV-Net "
             "(mean mIoU drop over the labelled fractions)")
@@ -297,11 +387,15 @@ def check_claims(curves: dict[str, pd.DataFrame], in_domain: pd.DataFrame, domai
         claims.append(_claim(text, None, "missing runs"))
     else:
         detail = ", ".join(f"{METHOD_NAMES.get(m, m)} {d:+.3f}" for m, d in drops.items())
-        claims.append(_claim(text, all(drops["psv"] < drops[m] for m in baselines), detail))
+        claims.append(_claim(text, all(drops["psv"] < drops[m] for m in baselines), detail, flagged))
     return claims
 
 
-def _claim(text: str, holds: bool | None, detail: str) -> dict[str, Any]:
+def _claim(text: str, holds: bool | None, detail: str, flagged: list[str] | None = None) -> dict[str, Any]:
+    """A checked claim; one resting on ``flagged`` evaluations (collapsed / unconverged) is not established."""
+    if holds is not None and flagged:
+        return {"claim": text, "status": "not established",
+                "detail": f"{detail}; the comparison would say {'holds' if holds else 'does not hold'}, but it "
+                          f"rests on {'; '.join(flagged)}"}
     status = "not measurable" if holds is None else "holds" if holds else "does not hold"
     return {"claim": text, "status": status, "detail": detail}
-

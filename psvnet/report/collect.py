@@ -2,7 +2,9 @@
 
 An evaluation is identified by :class:`RunKey` (method, train dataset, test dataset, label percent,
 head), read from the metrics file itself, never from its path, so the runs tree may be laid out in
-any way (``dvc.yaml`` names them ``runs/<dataset>/<method>/labels_<pct>/...``).
+any way (``dvc.yaml`` names them ``runs/<dataset>/<method>/labels_<pct>/...``). Metrics files written
+before the collapse detector and the training record still load: a missing ``collapsed`` counts as not
+collapsed and a missing ``training`` as unknown.
 """
 
 from __future__ import annotations
@@ -12,12 +14,17 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import pandas as pd
+
 from psvdata.errors import DataError
-from psvnet.evaluate import DEFAULT_HEADS, SCHEMA
+from psvnet.evaluate import DEFAULT_HEADS, SCHEMA, side_paths
 
 METHOD_NAMES = {"sne": "SNE-RoadSeg", "off": "OFF-Net", "psv": "PSV-Net"}
 METHOD_LETTERS = {"sne": "S", "off": "O", "psv": "P"}
 DATASET_NAMES = {"kitti": "KITTI", "cityscapes": "Cityscapes", "orfd": "ORFD", "indoor": "INDOOR"}
+PRIOR = "prior"  # the tables' reference row: the Net-I prior alone (``psvnet evaluate --head prior``)
+ROW_NAMES = {**METHOD_NAMES, PRIOR: "Prior alone"}
+FLAGS = ("collapsed", "unconverged")  # why an evaluation is not evidence (see run_flags)
 
 
 def percent(fraction: float) -> float:
@@ -111,3 +118,43 @@ def examples_dir(metrics: dict[str, Any]) -> Path | None:
         return None
     folder = Path(metrics["_path"]).parent / rel
     return folder if folder.is_dir() else None
+
+
+def prior_key(train: str, test: str) -> RunKey:
+    """The prior-alone evaluation: ``psvnet evaluate --head prior`` of the PSV-Net 0% checkpoint (the
+    prior does not depend on the label fraction)."""
+    return RunKey("psv", train, test, 0.0, PRIOR)
+
+
+def run_flags(metrics: dict[str, Any]) -> dict[str, str]:
+    """``collapsed`` / ``unconverged`` -> reason, for an evaluation that is one or both (else empty).
+
+    Collapsed: the evaluation's ``collapsed`` (:func:`psvnet.metrics.collapse_reason`); unconverged:
+    its training record says ``converged`` False. Old metrics files without these keys have no flags.
+    """
+    flags = {}
+    if metrics.get("collapsed"):
+        flags["collapsed"] = metrics.get("collapse_reason") or "near-constant predictions"
+    training = metrics.get("training") or {}
+    if training.get("converged") is False:
+        flags["unconverged"] = training.get("convergence") or "validation IoU still rising"
+    return flags
+
+
+def trained(metrics: dict[str, Any]) -> bool | None:
+    """Whether the evaluated run made optimiser steps (False: untrained by design); None when unknown."""
+    training = metrics.get("training")
+    return None if not training else int(training.get("steps") or 0) > 0
+
+
+def history(metrics: dict[str, Any]) -> pd.DataFrame | None:
+    """The run's per-epoch training curves (``<stem>_history.csv`` beside the metrics file: epoch, step,
+    loss, ..., train_iou, val_iou); None when the file is absent or has no rows."""
+    path = side_paths(metrics["_path"])["history"]
+    if not path.is_file():
+        return None
+    try:
+        frame = pd.read_csv(path)
+    except pd.errors.EmptyDataError:
+        return None
+    return None if frame.empty or "step" not in frame else frame

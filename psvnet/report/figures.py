@@ -1,6 +1,8 @@
 """Figures of the report (matplotlib, Agg canvas, no pyplot state): label-efficiency curves,
-qualitative grids, the data-flow figure and INDOOR examples. Every figure is written even when its
-inputs are missing (then it says what is missing), so that ``dvc.yaml`` can declare it as an output.
+training curves, qualitative grids, the data-flow figure and INDOOR examples. Collapsed and
+unconverged evaluations (:func:`psvnet.report.collect.run_flags`) are marked, never hidden. Every
+figure is written even when its inputs are missing (then it says what is missing), so that
+``dvc.yaml`` can declare it as an output.
 """
 
 from __future__ import annotations
@@ -22,14 +24,23 @@ from psvnet.report.collect import (
     DATASET_NAMES,
     METHOD_LETTERS,
     METHOD_NAMES,
+    PRIOR,
+    ROW_NAMES,
     RunKey,
     examples_dir,
+    history,
     key_for,
     percent,
     percent_text,
+    run_flags,
+    trained,
 )
+from psvnet.report.tables import flag_names, marked
 
 POLYLINE_COLOUR = (1.0, 0.9, 0.0)
+FLAG_STYLE = {"collapsed": {"marker": "x", "color": "red", "markersize": 10, "markeredgewidth": 2},
+              "unconverged": {"marker": "s", "color": "darkorange", "markersize": 11, "markerfacecolor": "none",
+                              "markeredgewidth": 1.5}}  # drawn over the point of a flagged evaluation
 MAX_PANEL_WIDTH = 480  # pixels: panels are downsampled to this width before drawing
 
 
@@ -52,7 +63,8 @@ def message_figure(path: str | Path, title: str, lines: list[str], dpi: int) -> 
 
 def label_efficiency(frame: pd.DataFrame, dataset: str, methods: tuple[str, ...], fractions: tuple[float, ...],
                      path: str | Path, dpi: int) -> None:
-    """mIoU (mean ± std over images) against % labels, one line per method.
+    """mIoU (mean ± std over images) against % labels, one line per method, the prior alone as a
+    horizontal dashed line; collapsed points get a red x, unconverged ones an orange square.
 
     The x axis places the label fractions at equal spacing (0, 1, 30, 100 % are far from linear);
     baselines at 0% are untrained networks: drawn with hollow markers.
@@ -61,6 +73,7 @@ def label_efficiency(frame: pd.DataFrame, dataset: str, methods: tuple[str, ...]
     ax = fig.add_subplot()
     xs = np.arange(len(fractions))
     pcts = [percent(f) for f in fractions]
+    legend_flags: set[str] = set()
     for method in methods:
         rows = frame[(frame["method"] == method) & frame["present"]].set_index("label_percent")
         pos = [i for i, p in enumerate(pcts) if p in rows.index]
@@ -72,18 +85,83 @@ def label_efficiency(frame: pd.DataFrame, dataset: str, methods: tuple[str, ...]
         if method != "psv" and pcts[pos[0]] == 0.0:
             ax.plot(xs[pos[0]], mean[0], marker="o", markersize=9, markerfacecolor="white",
                     color=line.lines[0].get_color(), linestyle="none")
+        for i, value in zip(pos, mean, strict=True):
+            for flag in flag_names(rows.loc[pcts[i]]):
+                ax.plot(xs[i], value, linestyle="none", label=flag if flag not in legend_flags else "_nolegend_",
+                        **FLAG_STYLE[flag])
+                legend_flags.add(flag)
+    prior = frame[(frame["method"] == PRIOR) & frame["present"]]
+    if not prior.empty:
+        ax.axhline(float(prior["miou_mean"].iloc[0]), linestyle="--", color="0.35", linewidth=1.2,
+                   label=marked(ROW_NAMES[PRIOR], flag_names(prior.iloc[0])))
     ax.set_xticks(xs, [f"{percent_text(p)}%" for p in pcts])
     ax.set_xlabel("training labels")
     ax.set_ylabel("mIoU (mean ± std over test images)")
-    ax.set_ylim(0.0, 1.0)
+    ax.set_ylim(-0.03, 1.03)  # room for the marks of a collapsed run at 0 or 1
     ax.grid(alpha=0.3)
     name = DATASET_NAMES.get(dataset, dataset)
-    ax.set_title(f"Label efficiency on {name} (hollow: untrained baseline at 0%)", fontsize=9)
+    ax.set_title(f"Label efficiency on {name} (hollow: untrained baseline at 0%; dashed: prior alone)", fontsize=9)
     if ax.lines:
         ax.legend(loc="lower right", fontsize=8)
     else:
         ax.text(0.5, 0.5, f"no {name} evaluations found", ha="center", transform=ax.transAxes)
     save_figure(fig, path, dpi)
+
+
+def training_curves(evals: dict[RunKey, dict], datasets: tuple[str, ...], methods: tuple[str, ...],
+                    fractions: tuple[float, ...], path: str | Path, dpi: int) -> list[str]:
+    """Grid (one row per dataset, one column per method) of each run's validation IoU against the
+    optimiser step (solid, one line per label fraction) and its train loss (dotted, right axis), read
+    from the ``_history.csv`` beside each metrics file. Untrained, missing and curve-less runs are
+    written in the panel; a collapsed or unconverged run is named so in the legend and marked at its
+    last validation point. Returns notes on trained runs without a curve.
+    """
+    fig = Figure(figsize=(4.4 * max(1, len(methods)), 3.3 * max(1, len(datasets))), layout="constrained")
+    axes = fig.subplots(max(1, len(datasets)), max(1, len(methods)), squeeze=False)
+    notes = []
+    for r, dataset in enumerate(datasets):
+        for c, method in enumerate(methods):
+            ax = axes[r, c]
+            loss_ax = ax.twinx()
+            said = []
+            for i, fraction in enumerate(fractions):
+                key = key_for(method, dataset, dataset, fraction)
+                metrics = evals.get(key)
+                tag = f"{percent_text(percent(fraction))}%"
+                if metrics is None or trained(metrics) is False:
+                    said.append(f"{tag}: {'missing' if metrics is None else 'untrained'}")
+                    continue
+                curve = history(metrics)
+                if curve is None:
+                    said.append(f"{tag}: no training curve")
+                    notes.append(f"training curves: {key.describe()} has no training curve")
+                    continue
+                flags = list(run_flags(metrics))
+                colour = f"C{i}"
+                if "loss" in curve:
+                    loss_ax.plot(curve["step"], curve["loss"], linestyle=":", color=colour)
+                val = curve.dropna(subset=["val_iou"]) if "val_iou" in curve else curve.iloc[:0]
+                if val.empty:
+                    said.append(f"{tag}: no validation curve")
+                    continue
+                ax.plot(val["step"], val["val_iou"], marker="o", markersize=3, color=colour, label=marked(tag, flags))
+                for flag in flags:
+                    ax.plot(val["step"].iloc[-1], val["val_iou"].iloc[-1], linestyle="none", **FLAG_STYLE[flag])
+            ax.set_ylim(0.0, 1.0)
+            ax.grid(alpha=0.3)
+            ax.set_title(f"{METHOD_NAMES.get(method, method)} on {DATASET_NAMES.get(dataset, dataset)}", fontsize=9)
+            ax.set_xlabel("optimiser step", fontsize=8)
+            ax.set_ylabel("validation IoU (solid)", fontsize=8)
+            loss_ax.set_ylabel("train loss (dotted)", fontsize=8)
+            if said:
+                ax.text(0.02, 0.98, "\n".join(said), va="top", ha="left", fontsize=7, transform=ax.transAxes)
+            if ax.lines:  # on the loss axis, which is drawn above the IoU axis
+                loss_ax.legend(*ax.get_legend_handles_labels(), loc="lower right", fontsize=7, title="labels",
+                               title_fontsize=7)
+    fig.suptitle("Training curves (validation IoU on the held-out part of the training split; red x: collapsed, "
+                 "orange square: unconverged)", fontsize=9)
+    save_figure(fig, path, dpi)
+    return notes
 
 
 def label_colours(label: np.ndarray) -> np.ndarray:

@@ -6,9 +6,9 @@ from typing import Any
 
 import pandas as pd
 
-from psvnet.report.collect import DATASET_NAMES, METHOD_NAMES, percent, percent_text
+from psvnet.report.collect import DATASET_NAMES, METHOD_NAMES, PRIOR, ROW_NAMES, percent, percent_text
 from psvnet.report.paper import DOMAIN_ADAPTATION, PSV_FPS
-from psvnet.report.tables import ABLATION_COLUMNS, markdown_table, mean_std_text
+from psvnet.report.tables import ABLATION_COLUMNS, flag_names, markdown_table, marked, mean_std_text
 
 DATA_SOURCE_TEXT = {
     "synthetic": "the **synthetic demo data** (`psvdata synth`, demo profile: tiny images, few epochs). These "
@@ -21,6 +21,14 @@ DATA_SOURCE_TEXT = {
 }
 
 
+PRIOR_TEXT = ("**Prior alone** is the trivial reference: the Net-I prior thresholded at 0.5 (`psvnet evaluate "
+              "--head prior` of the PSV-Net 0% checkpoint). The prior does not depend on the label fraction, so "
+              "its one value is repeated under every fraction.")
+SELECT_TEXT = {"best_val": "the weights of the best validation IoU (`best_val`)", "last": "the last weights (`last`)"}
+TRAINING_FIELDS = (("budget", "budget"), ("batch_size", "batch size"), ("select", "checkpoint selection"),
+                   ("initialisation", "initialisation"))
+
+
 def _name(dataset: str) -> str:
     return DATASET_NAMES.get(dataset, dataset)
 
@@ -28,10 +36,11 @@ def _name(dataset: str) -> str:
 def _efficiency_section(dataset: str, frame: pd.DataFrame, config: Any) -> list[str]:
     header = ["method", *[f"{percent_text(percent(f))}%" for f in config.fractions]]
     rows = []
-    for method in config.methods:
+    for method in (*config.methods, PRIOR):
         cells = frame[frame["method"] == method].set_index("label_percent")
-        rows.append([METHOD_NAMES.get(method, method), *[
-            mean_std_text(_value(cells, percent(f), "miou_mean"), _value(cells, percent(f), "miou_std"))
+        rows.append([ROW_NAMES.get(method, method), *[
+            marked(mean_std_text(_value(cells, percent(f), "miou_mean"), _value(cells, percent(f), "miou_std")),
+                   flag_names(cells.loc[percent(f)]) if percent(f) in cells.index else [])
             for f in config.fractions]])
     return [f"### {_name(dataset)}", "", markdown_table(header, rows),
             f"![label efficiency {dataset}](label_efficiency_{dataset}.png) (data: `label_efficiency_{dataset}.csv`)",
@@ -45,9 +54,63 @@ def _value(cells: pd.DataFrame, pct: float, column: str) -> float | None:
     return None if pd.isna(value) else float(value)
 
 
+def _differs(values: list[tuple[Any, str]]) -> str:
+    """One value, or ``differs between runs: a (run, run); b (run)``."""
+    groups: dict[str, list[str]] = {}
+    for value, run in values:
+        groups.setdefault(str(value), []).append(run)
+    if len(groups) == 1:
+        return next(iter(groups))
+    return "differs between runs: " + "; ".join(f"{v} ({', '.join(runs)})" for v, runs in groups.items())
+
+
+def _training_section(summary: dict[str, Any], training: pd.DataFrame, config: Any) -> list[str]:
+    lines = ["## Training budget and initialisation", "",
+             "Read from the training record of each trained run of the label-efficiency datasets. Per run: "
+             "`training_runs.md` / `training_runs.csv` (labelled frames, steps, epochs, batch, wall time, final "
+             "train loss, best validation IoU, selected epoch, initialisation, converged, collapsed); curves: "
+             "`training_curves.png` (validation IoU on the held-out part of the training split and train loss "
+             "against the optimiser step).", ""]
+    records = training.to_dict("records")
+    for method in config.methods:
+        runs = [r for r in records if r["method"] == method]
+        known = [r for r in runs if r["training_record"]]
+        name = METHOD_NAMES.get(method, method)
+        if not known:
+            lines.append(f"- **{name}**: " + ("no trained run found" if not runs else
+                                             "no training record (evaluations written before it existed)"))
+            continue
+        tags = [f"{_name(r['dataset'])} {percent_text(r['label_percent'])}%" for r in known]
+        parts = []
+        for column, text in TRAINING_FIELDS:
+            values = [SELECT_TEXT.get(r[column], r[column]) if column == "select" else r[column] for r in known]
+            parts.append(f"{text} {_differs(list(zip(values, tags, strict=True)))}")
+        line = f"- **{name}**: " + "; ".join(parts)
+        if len(known) < len(runs):
+            line += (f"; {len(runs) - len(known)} run(s) without a training record (evaluated before it existed): "
+                     + ", ".join(f"{_name(r['dataset'])} {percent_text(r['label_percent'])}%" for r in runs
+                                 if not r["training_record"]))
+        lines.append(line)
+    if summary.get("untrained"):
+        lines += ["", "Untrained by design (nothing to train at that label fraction): "
+                  + "; ".join(summary["untrained"]) + "."]
+    lines += ["", "### Collapsed or unconverged evaluations", ""]
+    if summary["flagged"]:
+        lines += ["Collapsed: near-constant test predictions (predicted-positive share of the valid pixels outside "
+                  "2-98 %, or recall / specificity near 0); unconverged: validation IoU still rising at the end of "
+                  "training. They are marked in every table and figure and no claim resting on one counts as "
+                  "holding.", ""]
+        lines += [f"- {f['run']}: " + "; ".join(f"{k} ({v})" for k, v in f["flags"].items())
+                  + (" (untrained by design: not counted against the claims)" if f["untrained"] else "")
+                  for f in summary["flagged"]]
+    else:
+        lines.append("None: no evaluation is collapsed or unconverged.")
+    return [*lines, ""]
+
+
 def readme(summary: dict[str, Any], curves: dict[str, pd.DataFrame], domain: dict[str, Any],
-           ablation: dict[str, Any], speed: dict[str, Any], config: Any) -> str:
-    """The Markdown text of ``reports/README.md``."""
+           ablation: dict[str, Any], speed: dict[str, Any], training: pd.DataFrame, config: Any) -> str:
+    """The Markdown text of ``reports/README.md`` (``training``: the frame of the per-run training table)."""
     lines = ["# Results: PSV-Net and its baselines", "",
              f"These numbers were produced from {DATA_SOURCE_TEXT[summary['data_source']]}", "",
              f"{summary['n_evaluations']} evaluations were found. mIoU is the mean ± standard deviation over test "
@@ -65,30 +128,33 @@ def readme(summary: dict[str, Any], curves: dict[str, pd.DataFrame], domain: dic
     lines += ["## Label efficiency (mIoU against % training labels)", "",
               "The paper shows these curves as figures only (no numbers to put beside ours). SNE-RoadSeg and "
               "OFF-Net train on the labelled subset only, so at 0% labels they are **untrained networks** "
-              "(seeded random weights), drawn with hollow markers; PSV-Net at 0% is fully self-supervised.", ""]
+              "(seeded random weights), drawn with hollow markers; PSV-Net at 0% is fully self-supervised. "
+              f"{PRIOR_TEXT} In the figures it is the dashed line; a red x marks a collapsed evaluation and an "
+              "orange square an unconverged one.", ""]
     for dataset, frame in curves.items():
         lines += _efficiency_section(dataset, frame, config)
 
     train, test = config.domain_train, config.domain_test
     lines += [f"## Domain adaptation {_name(train)} -> {_name(test)} (mIoU, ours / paper)", ""]
     frame = domain["frame"].set_index(["label_percent", "method"])
-    header = ["labels", *[METHOD_NAMES.get(m, m) for m in config.methods]]
+    header = ["labels", *[ROW_NAMES.get(m, m) for m in (*config.methods, PRIOR)]]
     rows = []
     for fraction in config.fractions:
         pct = percent(fraction)
         row = [f"{percent_text(pct)}%"]
-        for method in config.methods:
+        for method in (*config.methods, PRIOR):
             ours = frame.loc[(pct, method)]
             paper = DOMAIN_ADAPTATION.get(method, {}).get(pct)
-            row.append(f"{mean_std_text(_none(ours['miou_mean']), _none(ours['miou_std']))} / "
-                       f"{'n/a' if paper is None else mean_std_text(*paper)}")
+            row.append(f"{marked(mean_std_text(_none(ours['miou_mean']), _none(ours['miou_std'])), flag_names(ours))}"
+                       f" / {'n/a' if paper is None else mean_std_text(*paper)}")
         rows.append(row)
     fits = ", ".join(summary.get("domain_fits") or ["no evaluation"])
     lines += [markdown_table(header, rows),
               f"Models trained on {_name(train)} are tested on {_name(test)} without retraining; frames were "
               f"brought to the {_name(train)} input size with fit `{fits}` (`bottom_crop`: the full-width bottom "
               "band of the training aspect ratio is fed and the pixels above it count as predicted "
-              f"non-navigable) and scored at {_name(test)}'s label resolution. Files: `domain_adaptation.md`, "
+              f"non-navigable) and scored at {_name(test)}'s label resolution. The prior alone is the PSV-Net 0% "
+              f"checkpoint's prior applied to {_name(test)} the same way. Files: `domain_adaptation.md`, "
               "`.tex`, `.csv`.", ""]
 
     lines += [f"## Ablation: Net-I vs Net-II ({percent_text(percent(config.ablation_fraction))}% labels, "
@@ -102,13 +168,14 @@ def readme(summary: dict[str, Any], curves: dict[str, pd.DataFrame], domain: dic
             ours = rec[short]
             paper = rec[f"paper_{short}"]
             fmt = "+.1f" if rec["row"] == "gain" else ".1f"
-            ours_text = "missing" if ours is None or pd.isna(ours) else format(ours, fmt)
+            ours_text = "missing" if ours is None or pd.isna(ours) else marked(format(ours, fmt), flag_names(rec))
             paper_text = "n/a" if paper is None or pd.isna(paper) else format(paper, fmt)
             cells.append(f"{ours_text} / {paper_text}")
         rows.append([f"{_name(rec['dataset'])} {rec['row']}", *cells])
     lines += [markdown_table(header, rows), "Files: `ablation.md`, `.tex`, `.csv`.", ""]
-    lines += ["Net-I's output is the pseudo label (argmax of q); Net-II's is the mask rendered from the "
-              "polyline (only E2 runs at inference).", ""]
+    lines += ["Prior: the Net-I prior alone thresholded at 0.5 (the 0% checkpoint's); Net-I's output is the "
+              "pseudo label (argmax of q); Net-II's is the mask rendered from the polyline (only E2 runs at "
+              "inference); gain = Net-II - Net-I.", ""]
 
     lines += ["## Inference speed", ""]
     if speed["markdown"]:
@@ -118,10 +185,16 @@ def readme(summary: dict[str, Any], curves: dict[str, pd.DataFrame], domain: dic
         lines += ["No inference-speed measurements were given (`psvnet bench --json PATH`, then "
                   f"`psvnet report --speed PATH`). The paper reports {PSV_FPS:g} frames/s on an RTX 2080 Super.", ""]
 
-    lines += ["## The paper's claims, checked on our numbers", ""]
+    lines += _training_section(summary, training, config)
+
+    lines += ["## The paper's claims, checked on our numbers", "",
+              "**not established**: the comparison rests on a collapsed or unconverged evaluation (named in the "
+              "claim), so it is no evidence either way.", ""]
     lines += [f"- **{c['status']}**: {c['claim']} ({c['detail']})" for c in summary["claims"]] + [""]
 
-    lines += ["## Figures", ""]
+    lines += ["## Figures", "",
+              "- `training_curves.png`: validation IoU and train loss against the optimiser step, one panel per "
+              "dataset and method, one line per label fraction"]
     for dataset in config.curve_datasets:
         lines.append(f"- `qualitative_{dataset}.png`: RGB, GT, then S/O/P at each label fraction ({_name(dataset)})")
     lines += ["- `dataflow.png`: normal image, GT, prior, Net-I latent channel, pseudo label, Net-II output"
