@@ -65,6 +65,8 @@ stages:
       - data/priors/${item.dataset}.npy
       - psvnet/train.py
       - psvnet/data.py
+      - psvnet/metrics.py
+      - psvnet/checkpoint.py
       - psvnet/methods
       - psvnet/models
       - psvnet/render.py
@@ -83,6 +85,8 @@ stages:
       - data/priors/indoor.npy
       - psvnet/train.py
       - psvnet/data.py
+      - psvnet/metrics.py
+      - psvnet/checkpoint.py
       - psvnet/methods
       - psvnet/models
       - psvnet/render.py
@@ -108,11 +112,22 @@ stages:
       - data/prepared/${item.dataset}
       - psvnet/evaluate.py
       - psvnet/metrics.py
+      - psvnet/predict.py
+      - psvnet/data.py
+      - psvnet/checkpoint.py
+      - psvnet/methods
+      - psvnet/models
+      - psvnet/render.py
     params:
       - evaluate
     metrics:
       - evals/${item.dataset}/${item.method}/labels_${item.labels}/metrics.json:
           cache: false
+    plots:
+      - evals/${item.dataset}/${item.method}/labels_${item.labels}/metrics_history.csv:
+          cache: false
+          x: step
+          y: val_iou
     outs:
       - evals/${item.dataset}/${item.method}/labels_${item.labels}/metrics_per_image.csv
       - evals/${item.dataset}/${item.method}/labels_${item.labels}/metrics_pr.csv
@@ -131,11 +146,22 @@ stages:
       - data/prepared/orfd
       - psvnet/evaluate.py
       - psvnet/metrics.py
+      - psvnet/predict.py
+      - psvnet/data.py
+      - psvnet/checkpoint.py
+      - psvnet/methods
+      - psvnet/models
+      - psvnet/render.py
     params:
       - evaluate
     metrics:
       - evals/kitti_to_orfd/${item.method}/labels_${item.labels}/metrics.json:
           cache: false
+    plots:
+      - evals/kitti_to_orfd/${item.method}/labels_${item.labels}/metrics_history.csv:
+          cache: false
+          x: step
+          y: val_iou
     outs:
       - evals/kitti_to_orfd/${item.method}/labels_${item.labels}/metrics_per_image.csv
       - evals/kitti_to_orfd/${item.method}/labels_${item.labels}/metrics_pr.csv
@@ -158,10 +184,45 @@ stages:
       metrics:
         - evals/${item}/psv_net1/labels_0/metrics.json:
             cache: false
+      plots:
+        - evals/${item}/psv_net1/labels_0/metrics_history.csv:
+            cache: false
       outs:
         - evals/${item}/psv_net1/labels_0/metrics_per_image.csv
         - evals/${item}/psv_net1/labels_0/metrics_pr.csv
         - evals/${item}/psv_net1/labels_0/metrics_examples
+
+  evaluate-prior:             # the trivial reference: the Net-I prior thresholded at 0.5 (no network)
+    foreach:
+      kitti: {dataset: kitti, test: kitti, out: kitti, fit: resize}
+      cityscapes: {dataset: cityscapes, test: cityscapes, out: cityscapes, fit: resize}
+      kitti_to_orfd: {dataset: kitti, test: orfd, out: kitti_to_orfd, fit: bottom_crop}
+    do:
+      cmd: >-
+        psvnet evaluate --checkpoint runs/${item.dataset}/psv/labels_0/model.pt --head prior
+        --prepared data/prepared/${item.test} --dataset ${item.test} --fit ${item.fit}
+        --out evals/${item.out}/prior/labels_0/metrics.json
+      deps:
+        - runs/${item.dataset}/psv/labels_0
+        - data/prepared/${item.test}
+        - psvnet/evaluate.py
+        - psvnet/metrics.py
+        - psvnet/predict.py
+        - psvnet/data.py
+        - psvnet/checkpoint.py
+        - psvnet/methods
+        - psvnet/models
+        - psvnet/render.py
+      params:
+        - evaluate
+      metrics:
+        - evals/${item.out}/prior/labels_0/metrics.json:
+            cache: false
+      outs:
+        - evals/${item.out}/prior/labels_0/metrics_per_image.csv
+        - evals/${item.out}/prior/labels_0/metrics_pr.csv
+        - evals/${item.out}/prior/labels_0/metrics_history.csv
+        - evals/${item.out}/prior/labels_0/metrics_examples
 
   evaluate-indoor:
     cmd: >-
@@ -172,6 +233,12 @@ stages:
       - data/prepared/indoor
       - psvnet/evaluate.py
       - psvnet/metrics.py
+      - psvnet/predict.py
+      - psvnet/data.py
+      - psvnet/checkpoint.py
+      - psvnet/methods
+      - psvnet/models
+      - psvnet/render.py
     params:
       - evaluate
     outs:

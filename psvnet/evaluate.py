@@ -16,6 +16,7 @@ Outputs (paths derived from ``out``):
     ``out``                       metrics.json (flat: ``dvc metrics show``), see :func:`evaluate`
     ``<stem>_per_image.csv``      frame, tp, fp, fn, tn, iou, accuracy, precision, recall, f
     ``<stem>_pr.csv``             threshold, precision/recall per view (the KITTI P/R curves)
+    ``<stem>_history.csv``        the checkpoint's training curves (psvnet/train.py's history.csv rows)
     ``examples_dir/<frame>_{rgb,label,normals,prob}.png`` + ``<frame>.json`` (polyline at the
     original size) for the first ``examples`` frames of the split (qualitative figures).
 """
@@ -45,6 +46,7 @@ from psvnet.metrics import (
     COUNT_NAMES,
     METRIC_NAMES,
     N_THRESHOLDS,
+    collapse_reason,
     confusion_counts,
     kitti_scores,
     metrics_from_counts,
@@ -91,7 +93,7 @@ def side_paths(out: str | Path) -> dict[str, Path]:
     """Paths written beside ``out``: ``per_image`` CSV, ``pr`` CSV, default ``examples`` folder."""
     out = Path(out)
     return {"per_image": out.with_name(out.stem + "_per_image.csv"), "pr": out.with_name(out.stem + "_pr.csv"),
-            "examples": out.with_name(out.stem + "_examples")}
+            "history": out.with_name(out.stem + "_history.csv"), "examples": out.with_name(out.stem + "_examples")}
 
 
 def normals_image(normals: np.ndarray) -> np.ndarray:
@@ -180,7 +182,10 @@ def evaluate(checkpoint: str | Path, prepared: str | Path, dataset: str, out: st
         ``prepared``, ``data_source``, ``n_images`` (labelled frames scored), ``n_unlabelled``,
         ``per_image`` {metric: {mean, std, n}}, ``pooled`` {metric: value}, ``kitti``
         {``perspective``: {maxF, AP, precision, recall, threshold}, ``bev``: same or None},
-        ``examples_dir`` (relative to ``out``'s folder) and the resolved ``config``. A split
+        ``examples_dir`` (relative to ``out``'s folder), ``predicted_positive_share``, ``collapsed`` and
+        ``collapse_reason`` (:func:`psvnet.metrics.collapse_reason`), ``training`` (the run's summary
+        from the checkpoint, :func:`psvnet.train.training_summary`; None for the prior head) and the
+        resolved ``config``. A split
         without any label yields None metrics (only examples are useful then, e.g. INDOOR).
     """
     out = Path(out)
@@ -232,6 +237,7 @@ def evaluate(checkpoint: str | Path, prepared: str | Path, dataset: str, out: st
             bar.update(len(probs))
 
     counts_arr = np.asarray(counts, np.int64).reshape(-1, 4)
+    collapse = collapse_reason(counts_arr) if counts else None
     persp = kitti_scores(persp_curve) if counts else None
     bev_scores = kitti_scores(bev_curve) if counts and bev is not None else None
     result: dict[str, Any] = {
@@ -256,6 +262,10 @@ def evaluate(checkpoint: str | Path, prepared: str | Path, dataset: str, out: st
         },
         "examples_dir": os.path.relpath(examples, out.parent) if n_examples else None,
         "n_examples": n_examples,
+        "predicted_positive_share": _positive_share(counts_arr) if counts else None,
+        "collapsed": collapse is not None,
+        "collapse_reason": collapse,
+        "training": None if head == "prior" else ckpt.get("training"),
         "config": to_dict(config),
     }
     per_image = pd.DataFrame(rows, columns=["frame", *COUNT_NAMES])
@@ -268,11 +278,13 @@ def evaluate(checkpoint: str | Path, prepared: str | Path, dataset: str, out: st
             pr[f"precision_{view}"] = scores["curve"]["precision"]
             pr[f"recall_{view}"] = scores["curve"]["recall"]
     write_text(paths["pr"], pr.to_csv(index=False))
+    history = [] if head == "prior" else ckpt.get("history") or []
+    write_text(paths["history"], pd.DataFrame(history).to_csv(index=False))
     write_json(out, result)
     miou = result["per_image"]["iou"]["mean"] if counts else None
     tqdm.write(f"evaluate: {result['method']} ({result['train_dataset']}, {result['label_fraction']} labels, "
                f"head {head}) on {dataset}/{config.split}: {len(counts)} images, mIoU "
-               f"{'n/a' if miou is None else f'{miou:.3f}'} -> {out}")
+               f"{'n/a' if miou is None else f'{miou:.3f}'}{f' (COLLAPSED: {collapse})' if collapse else ''} -> {out}")
     return result
 
 
@@ -296,6 +308,12 @@ def _save_example(folder: Path, frame: PreparedFrame, prob: np.ndarray, label: n
         "has_label": label is not None,
         "polyline": None if poly is None else poly.round(3).tolist(),
     })
+
+
+def _positive_share(counts: np.ndarray) -> float:
+    """Share of the valid pixels predicted navigable, from (N, 4) counts summed over the split."""
+    tp, fp, fn, tn = counts.sum(axis=0).tolist()
+    return (tp + fp) / max(1, tp + fp + fn + tn)
 
 
 def _fraction(ckpt: dict[str, Any]) -> float | None:

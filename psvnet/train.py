@@ -162,8 +162,8 @@ def run_dir(runs: str | Path, dataset: str, method: str, labels: float) -> Path:
 
 
 METHOD_SCHEDULE_KEYS = ("steps", "epochs", "batch_size", "select")
-RESUME_KEYS = ("prepared", "dataset", "split", "seed", "label_seed", "batch_size", "steps", "epochs",
-               "val_fraction", "select")
+RESUME_KEYS = ("prepared", "dataset", "split", "seed", "label_seed", "batch_size", "val_fraction", "select")
+"""Settings a resumed run must share with its ``last.pt`` (the budget may grow: a resume may train on)."""
 
 
 def _with_budget(values: dict[str, Any], source: dict[str, Any]) -> dict[str, Any]:
@@ -195,7 +195,7 @@ def load_train_config(params_path: str | Path | None, overrides: dict[str, Any],
     if unknown:
         raise ConfigError(f"{params_path}: section train has unknown keys {unknown}; "
                           f"expected 'common' and method sections {sorted(METHODS)}")
-    values = dict(section.get("common") or {})
+    values = _with_budget({}, dict(section.get("common") or {}))
     dataset = overrides.get("dataset") or values.get("dataset", "kitti")
     per_dataset = dict(read_params(params_path, "datasets", dataset)) if params_path is not None else {}
     dataset_methods = {m: per_dataset.pop(m) for m in list(per_dataset) if m in METHODS}

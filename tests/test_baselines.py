@@ -74,15 +74,15 @@ def test_local_torchvision_weights_load_into_both_encoders(tmp_path) -> None:
             assert torch.equal(value, source.state_dict()[key]), key
     method = build_method("sne", {"depth": 18, "pretrained": str(path)}, (64, 96))
     assert not torch.equal(method.net.encoder_rgb.conv1.weight, source.conv1.weight)  # deferred to training
-    method.on_epoch_start(1)  # a resumed run: keeps its own weights
+    method.on_epoch_start(1, 2)  # a resumed run: keeps its own weights
     assert not method.pretrained_loaded
-    method.on_epoch_start(0)
+    method.on_epoch_start(0, 2)
     for encoder in (method.net.encoder_rgb, method.net.encoder_normal):
         assert torch.equal(encoder.layer4[1].bn2.running_var, source.layer4[1].bn2.running_var)
     path.unlink()  # a trained checkpoint rebuilds without the weights file
     build_method("sne", {"depth": 18, "pretrained": str(path)}, (64, 96))
     with pytest.raises(DataError, match="no such file"):
-        build_method("sne", {"depth": 18, "pretrained": str(path)}, (64, 96)).on_epoch_start(0)
+        build_method("sne", {"depth": 18, "pretrained": str(path)}, (64, 96)).on_epoch_start(0, 1)
 
 
 def test_wrong_weights_files_give_clear_errors(tmp_path) -> None:

@@ -31,7 +31,7 @@ def batch_of(prepared: str, n: int = 2) -> dict[str, torch.Tensor]:
 
 @pytest.mark.parametrize("name", ["sne", "off"])
 def test_train_labelled_fraction_then_predict(name: str, prepared: str, tmp_path) -> None:
-    config = TrainConfig(prepared=prepared, out=str(tmp_path / name), method=name, labels=0.3, epochs=1,
+    config = TrainConfig(steps=None, prepared=prepared, out=str(tmp_path / name), method=name, labels=0.3, epochs=1,
                          batch_size=2, input_size=SIZE, monitor_frames=2, params=SMALL[name])
     result = train(config)
     assert result.trained and len(result.history) == 1
@@ -46,7 +46,7 @@ def test_train_labelled_fraction_then_predict(name: str, prepared: str, tmp_path
 
 @pytest.mark.parametrize("name", ["sne", "off"])
 def test_fraction_zero_stores_the_seeded_untrained_network(name: str, prepared: str, tmp_path) -> None:
-    config = TrainConfig(prepared=prepared, out=str(tmp_path / name), method=name, labels=0.0, epochs=1,
+    config = TrainConfig(steps=None, prepared=prepared, out=str(tmp_path / name), method=name, labels=0.0, epochs=1,
                          batch_size=2, input_size=SIZE, seed=3, params=SMALL[name])
     result = train(config)
     assert not result.trained and result.history == []
@@ -63,10 +63,10 @@ def test_fraction_zero_stores_the_seeded_untrained_network(name: str, prepared: 
 def test_resume_continues_the_baseline_run(prepared: str, tmp_path) -> None:
     common = dict(prepared=prepared, out=str(tmp_path / "run"), method="off", labels=1.0, batch_size=3,
                   input_size=SIZE, monitor_frames=0, params={**SMALL["off"], "drop_path_rate": 0.0})
-    train(TrainConfig(epochs=1, **common))
-    result = train(TrainConfig(epochs=2, resume=True, **common))
+    train(TrainConfig(steps=None, epochs=1, **common))
+    result = train(TrainConfig(steps=None, epochs=2, resume=True, **common))
     assert [row["epoch"] for row in result.history] == [1, 2]
-    uninterrupted = train(TrainConfig(epochs=2, **{**common, "out": str(tmp_path / "straight")}))
+    uninterrupted = train(TrainConfig(steps=None, epochs=2, **{**common, "out": str(tmp_path / "straight")}))
     a, _ = load_method(result.model)
     b, _ = load_method(uninterrupted.model)
     for (key, va), vb in zip(a.state_dict().items(), b.state_dict().values(), strict=True):

@@ -22,9 +22,9 @@ import torch
 torch.set_num_threads(1)
 from psvnet.train import TrainConfig, train
 prepared, prior, out = sys.argv[1:4]
-train(TrainConfig(prepared=prepared, out=out, prior=prior, epochs=2, batch_size=2, input_size=(24, 80),
+train(TrainConfig(steps=None, prepared=prepared, out=out, prior=prior, epochs=2, batch_size=2, input_size=(24, 80),
                   monitor_frames=0, params={"vertices": 8, "net1_base": 4, "net1_levels": 2, "net2_base": 2,
-                                            "gcn_hidden": 8, "gcn_blocks": 1, "freeze_net1_after": 1}))
+                                            "gcn_hidden": 8, "gcn_blocks": 1, "freeze_net1_at": 0.5}))
 """
 
 

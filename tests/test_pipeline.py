@@ -56,7 +56,7 @@ OVERRIDES: dict[str, Any] = {
     "train": {
         "common": {"epochs": 1, "batch_size": 2, "monitor_frames": 1},
         "psv": {"epochs": 1, "net1_base": 4, "net1_levels": 2, "net2_base": 4, "gcn_hidden": 16, "gcn_blocks": 1,
-                "freeze_net1_after": 1},
+                "freeze_net1_at": 0.5},
         "off": {"embed_dim": 32},
     },
     "evaluate": {"examples": 1},

@@ -145,7 +145,7 @@ def test_prior_is_required_and_checked() -> None:
 
 
 def test_net1_starts_at_the_prior_and_freezes_on_schedule() -> None:
-    method = _method(freeze_net1_after=2, gumbel_start=1.0, gumbel_end=0.5)
+    method = _method(freeze_net1_at=0.5, gumbel_start=1.0, gumbel_end=0.5)  # 2 of 4 epochs
     q = method.predict(_batch(), head="net1")["prob"]
     # the U-Net's output is added to the prior's log-odds: q departs from the prior, but on its side
     assert ((q > 0.5) == torch.from_numpy(_prior() > 0.5)).float().mean() > 0.7
@@ -153,13 +153,14 @@ def test_net1_starts_at_the_prior_and_freezes_on_schedule() -> None:
     assert prior.shape == q.shape and torch.equal(prior[0], torch.from_numpy(_prior()))
     with pytest.raises(ValueError, match="unknown head"):
         method.predict(_batch(), head="net3")
-    method.on_epoch_start(0)
+    assert method.net1_epochs(4) == 2 and method.net1_epochs(1) == 1 and method.net1_epochs(30) == 15
+    method.on_epoch_start(0, 4)
     assert method.gumbel_temperature == pytest.approx(1.0) and not method.net1_frozen
-    method.on_epoch_start(1)
+    method.on_epoch_start(1, 4)
     assert method.gumbel_temperature == pytest.approx(0.5) and not method.net1_frozen
     losses = method(_batch(), 1)
     assert set(losses) >= {"loss", "net1", "net2", "kl", "recon", "l2", "edge"} and losses["net1"] != 0
-    method.on_epoch_start(2)
+    method.on_epoch_start(2, 4)
     assert method.net1_frozen and all(not p.requires_grad for p in method.net1.parameters())
     losses = method(_batch(), 2)
     assert losses["net1"].item() == 0.0 and "kl" not in losses
@@ -168,9 +169,18 @@ def test_net1_starts_at_the_prior_and_freezes_on_schedule() -> None:
     assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in method.net2.parameters())
 
 
+def test_short_net1_schedule_warns() -> None:
+    method = _method(freeze_net1_at=0.5)
+    assert method.schedule_warnings(24, 15) == []  # 12 epochs x 15 steps = 180 Net-I steps
+    warning = method.schedule_warnings(6, 15)  # 3 x 15 = 45 < 100
+    assert len(warning) == 1 and "45 optimiser steps" in warning[0]
+    with pytest.raises(ConfigError, match="freeze_net1_at"):
+        _method(freeze_net1_at=0.0)
+
+
 def test_labelled_frames_supervise_both_nets() -> None:
     method = _method(edge_weight=0.0)
-    method.on_epoch_start(0)
+    method.on_epoch_start(0, 2)
     torch.manual_seed(1)
     labelled = method(_batch(labelled=True), 0)
     assert "ce" in labelled and labelled["ce"] > 0
@@ -201,7 +211,7 @@ def test_predict_heads() -> None:
 
 def test_triangle_mode_trains() -> None:
     method = _method(render_mode="triangles")
-    method.on_epoch_start(0)
+    method.on_epoch_start(0, 2)
     method(_batch(), 0)["loss"].backward()
     grads = [p.grad for p in method.net2.parameters() if p.grad is not None]
     assert grads and all(torch.isfinite(g).all() for g in grads)

@@ -24,7 +24,7 @@ from psvnet.train import TrainConfig, train
 
 SIZE = (48, 160)
 TINY_PSV = {"vertices": 12, "net1_base": 4, "net1_levels": 2, "net2_base": 4, "gcn_hidden": 16, "gcn_blocks": 1,
-            "net2_input": "rgb", "freeze_net1_after": 2}
+            "net2_input": "rgb", "freeze_net1_at": 0.67}
 
 
 @pytest.mark.slow
@@ -49,7 +49,7 @@ def test_psv_trains_and_predicts_on_real_kitti(real_data: Path, tmp_path: Path) 
     np.save(tmp_path / "prior.npy", prior)
 
     run = tmp_path / "run"
-    history = train(TrainConfig(prepared=str(tmp_path / "prepared"), out=str(run), prior=str(tmp_path / "prior.npy"),
+    history = train(TrainConfig(steps=None, prepared=str(tmp_path / "prepared"), out=str(run), prior=str(tmp_path / "prior.npy"),
                                 split="benchmark", epochs=3, batch_size=3, input_size=SIZE, labels=0.0,
                                 params=TINY_PSV, monitor_frames=0)).history
     assert len(history) == 3 and all(np.isfinite(row["loss"]) for row in history)

@@ -25,7 +25,7 @@ from psvnet.train import TrainConfig, load_prior, load_train_config, run_dir, tr
 
 SIZE = (36, 120)
 TINY_PSV = {"vertices": 8, "net1_base": 4, "net1_levels": 2, "net2_base": 2, "gcn_hidden": 8, "gcn_blocks": 1,
-            "freeze_net1_after": 1}
+            "freeze_net1_at": 0.5}
 
 
 @dataclass(frozen=True)
@@ -76,8 +76,8 @@ def data(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
 
 def _config(data: tuple[Path, Path], out: Path, **kw: object) -> TrainConfig:
     prepared, prior = data
-    values = {"prepared": str(prepared), "out": str(out), "prior": str(prior), "epochs": 1, "batch_size": 3,
-              "input_size": SIZE, "params": TINY_PSV, "monitor_frames": 2, **kw}
+    values = {"prepared": str(prepared), "out": str(out), "prior": str(prior), "steps": None, "epochs": 1,
+              "batch_size": 3, "input_size": SIZE, "params": TINY_PSV, "monitor_frames": 2, "val_fraction": 0.0, **kw}
     return TrainConfig(**values)  # type: ignore[arg-type]
 
 
@@ -87,9 +87,12 @@ def _same_weights(a: Path, b: Path) -> bool:
 
 
 def test_run_directory_contract(data: tuple[Path, Path], tmp_path: Path) -> None:
-    result = train(_config(data, tmp_path / "run", epochs=2, labels=0.5))
+    result = train(_config(data, tmp_path / "run", epochs=2, labels=0.5, val_every=1))
     assert result.trained and len(result.history) == 2
-    assert {p.name for p in (tmp_path / "run").iterdir()} == {"model.pt", "last.pt", "history.csv", "config.json"}
+    assert {p.name for p in (tmp_path / "run").iterdir()} == {"model.pt", "last.pt", "history.csv", "config.json",
+                                                              "live"}
+    live = json.loads((tmp_path / "run" / "live" / "metrics.json").read_text())
+    assert live["step"] == 2 and 0 <= live["train_iou"] <= 1  # dvclive's last values (epoch 2)
     rows = list(csv.DictReader((tmp_path / "run" / "history.csv").open()))
     assert [r["epoch"] for r in rows] == ["1", "2"]
     assert {"loss", "net1", "net2", "lr0", "lr1", "seconds", "train_iou"} <= set(rows[0])
@@ -149,7 +152,7 @@ def test_folder_without_labels_is_rejected_when_labels_are_requested(tmp_path: P
     prepared = write_tiny_prepared(tmp_path / "p", n_train=3, n_test=1, size=(48, 160), labelled=False)
     prior = tmp_path / "prior.npy"
     np.save(prior, np.full((48, 160), 0.5, np.float32))
-    with pytest.raises(DataError, match="0 of 3 frames labelled"):
+    with pytest.raises(DataError, match="no labelled frame outside the validation part"):
         train(_config((prepared, prior), tmp_path / "run", labels=0.3))
 
 
