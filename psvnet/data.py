@@ -1,7 +1,8 @@
 """Torch datasets over a prepared folder (see ``psvdata.layout``) and the seeded label subsets.
 
 Every sample is a dict of tensors at the training size (H, W):
-    ``normals`` (3, H, W) float32 in [-1, 1] (bilinear resize), ``rgb`` (3, H, W) float32 in [0, 1],
+    ``normals`` (3, H, W) float32 in [-1, 1] (:func:`resize_normals`: mean of the measured normals),
+    ``rgb`` (3, H, W) float32 in [0, 1],
     ``label`` (H, W) int64 with 1 / 0 / 255 ignore (nearest resize; all 255 when unlabelled or when
     the frame is outside the labelled subset), ``has_label`` () bool, ``index`` () int64.
 """
@@ -20,6 +21,53 @@ from psvdata.labels import IGNORE
 from psvdata.layout import PreparedFrame, prepared_frames
 
 Fit = Literal["resize", "bottom_crop"]
+
+
+MISSING_NORMAL = (0.0, 0.0, -1.0)  # SNE's normal where depth is missing (psvdata.geometry.normals)
+MIN_MEASURED_SHARE = 0.5  # a resized cell with less measured area than this is "missing"
+
+
+def area_weights(n_in: int, n_out: int) -> np.ndarray:
+    """(n_out, n_in) float64 matrix of exact area averaging along one axis: row ``i`` holds the share
+    of input pixel ``j`` covered by output pixel ``i`` (pixel edges at ``i * n_in / n_out``), rows sum
+    to 1. Upsampling (n_out > n_in) gives nearest-neighbour-like box weights."""
+    edges = np.arange(n_out + 1) * (n_in / n_out)
+    lo, hi = edges[:-1, None], edges[1:, None]
+    j = np.arange(n_in)[None, :]
+    overlap = np.clip(np.minimum(hi, j + 1) - np.maximum(lo, j), 0.0, None)
+    return overlap / overlap.sum(axis=1, keepdims=True)
+
+
+def resize_normals(normals: np.ndarray, size: tuple[int, int], min_share: float = MIN_MEASURED_SHARE) -> np.ndarray:
+    """Resize a normal map by averaging only its *measured* normals (**decision**, issue 17).
+
+    Each output cell is the area-weighted mean of the input normals it covers that are not the
+    missing-depth sentinel (0, 0, -1), renormalised to unit length; a cell whose measured share of
+    area is below ``min_share`` is the sentinel. So noise is averaged over the whole cell (bilinear
+    would point-sample it at large downscales) and the sentinel never mixes into a valid normal.
+
+    Args:
+        normals: (3, H, W) float normals in [-1, 1] (SNE output).
+        size: output (h, w) in pixels.
+        min_share: the least measured area share of a valid output cell.
+
+    Returns:
+        (3, h, w) float32 normals.
+    """
+    if normals.ndim != 3 or normals.shape[0] != 3:
+        raise ValueError(f"resize_normals: expected (3, H, W) normals, got shape {normals.shape}")
+    x = np.asarray(normals, np.float32)
+    sentinel = np.asarray(MISSING_NORMAL, np.float32)[:, None, None]
+    measured = np.abs(x - sentinel).max(axis=0) > 1e-3
+    wh = area_weights(x.shape[1], size[0]).astype(np.float32)
+    ww = area_weights(x.shape[2], size[1]).astype(np.float32)
+    stacked = np.concatenate([x * measured, measured[None].astype(np.float32)])  # (4, H, W)
+    pooled = (wh @ stacked) @ ww.T  # (4, h, w): separable area averaging
+    mean, share = pooled[:3], pooled[3]
+    norm = np.linalg.norm(mean, axis=0)
+    valid = (share >= min_share) & (norm > 1e-6)
+    out = np.where(valid, mean / np.where(valid, norm, 1.0), sentinel)
+    return out.astype(np.float32)
 
 
 def labelled_subset(n_frames: int, fraction: float, seed: int) -> np.ndarray:
@@ -104,15 +152,14 @@ class PreparedDataset(Dataset):
         rgb = frame.rgb()
         top, bottom, left, right = crop_box(rgb.shape[0], rgb.shape[1], self.size, self.fit)
         rgb = cv2.resize(rgb[top:bottom, left:right], (w, h), interpolation=cv2.INTER_AREA)
-        normals = frame.normals()[:, top:bottom, left:right].transpose(1, 2, 0)
-        normals = cv2.resize(np.ascontiguousarray(normals), (w, h), interpolation=cv2.INTER_LINEAR)
+        normals = resize_normals(frame.normals()[:, top:bottom, left:right], (h, w))
         has_label = self.exposes_label(i)
         if has_label:
             label = cv2.resize(frame.label()[top:bottom, left:right], (w, h), interpolation=cv2.INTER_NEAREST)
         else:
             label = np.full((h, w), IGNORE, np.uint8)
         sample = {
-            "normals": torch.from_numpy(np.clip(normals, -1.0, 1.0).transpose(2, 0, 1).copy()),
+            "normals": torch.from_numpy(np.clip(normals, -1.0, 1.0)),
             "rgb": torch.from_numpy(rgb.transpose(2, 0, 1).astype(np.float32) / 255.0),
             "label": torch.from_numpy(label.astype(np.int64)),
             "has_label": torch.tensor(has_label),

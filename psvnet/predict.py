@@ -31,7 +31,7 @@ from psvdata.io import read_png, write_json, write_png
 from psvdata.labels import IGNORE, NAVIGABLE_COLOUR
 from psvdata.layout import INDEX_FILE
 from psvnet.checkpoint import load_method
-from psvnet.data import PreparedDataset, crop_box
+from psvnet.data import PreparedDataset, crop_box, resize_normals
 from psvnet.metrics import navigable
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
@@ -113,8 +113,7 @@ class ImageFolder(Dataset):
             if raw.shape != (3, h0, w0):
                 raise DataError(npath, f"float32 normals of shape (3, {h0}, {w0}) matching {path.name}",
                                 f"shape {raw.shape}")
-            crop = np.ascontiguousarray(raw[:, top:bottom, left:right].transpose(1, 2, 0))
-            normals = np.clip(cv2.resize(crop, (w, h), interpolation=cv2.INTER_LINEAR), -1, 1).transpose(2, 0, 1)
+            normals = np.clip(resize_normals(raw[:, top:bottom, left:right], (h, w)), -1, 1)
         return {
             "normals": torch.from_numpy(np.ascontiguousarray(normals, dtype=np.float32)),
             "rgb": torch.from_numpy(small.transpose(2, 0, 1).astype(np.float32) / 255.0),

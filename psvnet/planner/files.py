@@ -125,16 +125,17 @@ def route_predictor(checkpoint: str | Path, threshold: float = 0.5) -> tuple[Pre
 
     from psvdata.labels import IGNORE
     from psvnet.checkpoint import load_method
+    from psvnet.data import resize_normals
 
     method, ckpt = load_method(checkpoint)
     h, w = method.input_size
 
     def predict(rgb: np.ndarray, normals: np.ndarray) -> np.ndarray:
         size = rgb.shape[:2]
-        image = cv2.resize(rgb, (w, h), interpolation=cv2.INTER_LINEAR).astype(np.float32) / 255.0
-        nrm = cv2.resize(np.ascontiguousarray(normals.transpose(1, 2, 0)), (w, h), interpolation=cv2.INTER_LINEAR)
+        image = cv2.resize(rgb, (w, h), interpolation=cv2.INTER_AREA).astype(np.float32) / 255.0
+        nrm = np.clip(resize_normals(normals, (h, w)), -1.0, 1.0)
         batch = {"rgb": torch.from_numpy(image.transpose(2, 0, 1).copy())[None],
-                 "normals": torch.from_numpy(np.clip(nrm, -1.0, 1.0).transpose(2, 0, 1).copy())[None],
+                 "normals": torch.from_numpy(nrm)[None],
                  "label": torch.full((1, h, w), IGNORE, dtype=torch.int64),
                  "has_label": torch.tensor([False]), "index": torch.tensor([0], dtype=torch.int64)}
         with torch.no_grad():

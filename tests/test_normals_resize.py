@@ -1,0 +1,48 @@
+"""Normals brought to the network size by averaging only the measured normals (issue 17 item 1)."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from psvnet.data import area_weights, resize_normals
+
+
+def test_area_weights_equal_opencv_inter_area() -> None:
+    image = np.random.default_rng(0).random((375, 1242)).astype(np.float32)
+    ours = area_weights(375, 64) @ image @ area_weights(1242, 208).T
+    assert np.abs(ours - cv2.resize(image, (208, 64), interpolation=cv2.INTER_AREA)).max() < 1e-5
+    assert np.allclose(area_weights(7, 3).sum(axis=1), 1.0)
+
+
+def test_holes_never_mix_into_valid_normals_and_noise_is_averaged() -> None:
+    rng = np.random.default_rng(1)
+    h, w = 60, 120
+    road = np.array([0.0, -1.0, 0.0])
+    normals = road[:, None, None] + rng.normal(0.0, 0.3, (3, h, w))  # stereo-like noise
+    normals /= np.linalg.norm(normals, axis=0, keepdims=True)
+    missing = np.zeros((h, w), bool)
+    missing[:, :30] = True  # a hole: the first two output columns are fully missing
+    missing[:, 30:40] = rng.random((h, 10)) < 0.4  # a cell with 40 % holes
+    normals[:, missing] = np.array([0.0, 0.0, -1.0])[:, None]
+    out = resize_normals(normals.astype(np.float32), (4, 8))  # 15 x 15 pixel cells
+    sentinel = np.all(out == np.array([0, 0, -1], np.float32)[:, None, None], axis=0)
+    assert sentinel[:, :2].all() and not sentinel[:, 2:].any()
+    valid = out[:, ~sentinel]
+    assert np.allclose(np.linalg.norm(valid, axis=0), 1.0, atol=1e-5)
+    # only measured normals averaged: every valid cell points up, even beside the hole (a bilinear or
+    # area resize of the raw map would pull column 2 towards (0, 0, -1))
+    assert (valid[1] < -0.95).all() and np.abs(valid[2]).max() < 0.2
+    bilinear = cv2.resize(np.ascontiguousarray(normals.transpose(1, 2, 0)), (8, 4), interpolation=cv2.INTER_LINEAR)
+    assert np.median(np.abs(bilinear[..., 1] + 1.0)) > 2 * np.median(np.abs(out[1, ~sentinel] + 1.0))
+
+
+def test_too_few_measured_pixels_make_a_missing_cell() -> None:
+    normals = np.zeros((3, 10, 10), np.float32)
+    normals[2] = -1.0
+    normals[:, :4, :] = np.array([0.0, -1.0, 0.0], np.float32)[:, None, None]  # 40 % measured
+    assert np.array_equal(resize_normals(normals, (1, 1))[:, 0, 0], [0, 0, -1])
+    assert np.allclose(resize_normals(normals, (1, 1), min_share=0.3)[:, 0, 0], [0, -1, 0])
+    with pytest.raises(ValueError, match=r"\(3, H, W\)"):
+        resize_normals(normals[0], (1, 1))
