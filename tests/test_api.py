@@ -146,3 +146,16 @@ def test_own_camera_check_names_the_bad_field(tmp_path: Path, camera: dict, fiel
     report = check_raw("indoor", _write_tum_sequence(tmp_path / "raw", camera), progress=False)
     assert not report.ok
     assert any("camera.json" in p.message and repr(field) in p.message for p in report.problems), report.format()
+
+
+def test_usage_example_runs(tmp_path: Path, checkpoint: Path, capsys) -> None:
+    """docs/usage.md's ten-line example, on a tiny prepared folder instead of the demo's."""
+    from prepared_fixture import write_tiny_prepared
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "usage.md").read_text()
+    example = text.split("```python\n", 1)[1].split("```", 1)[0]
+    prepared = write_tiny_prepared(tmp_path / "prepared", n_train=1, n_test=1)
+    example = (example.replace("runs/kitti/psv/labels_0/model.pt", str(checkpoint))
+               .replace("data/prepared/kitti", str(prepared)))
+    exec(compile(example, "docs/usage.md", "exec"), {})
+    assert capsys.readouterr().out.split()[1] in ("True", "False")
