@@ -28,6 +28,7 @@ test: $(STAMP)
 lint: $(STAMP)
 	.venv/bin/ruff check .
 
+# The README's speed tables quote these two files (medians of 5 runs, each baseline in the same run).
 bench: $(STAMP)
-	.venv/bin/psvdata bench
-	.venv/bin/psvnet bench
+	.venv/bin/psvdata bench --repeats 5 --json evals/bench_data.json
+	.venv/bin/psvnet bench --repeats 5 --variants both --end-to-end --json evals/speed.json

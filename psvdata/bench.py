@@ -1,16 +1,20 @@
 """``psvdata bench``: time the geometry hot paths on this machine, against naive baselines.
 
-Measured (median of ``repeats`` runs each):
+Measured (median of ``repeats`` runs each; a baseline is called alternately with ours, after one
+warm-up call of each, so that a change in machine load hits both alike):
 
-- ``sne_1242x375`` / ``sne_1280x720``: :func:`psvdata.geometry.sne_normals` on a KITTI ``depth_u16`` frame
-  and an ORFD ``dense_depth`` frame (synthetic road scenes of those sizes without the real files).
-  Baseline: a direct port of the published estimator (``F.conv2d`` for every difference), which gives
-  bit-identical normals.
+- ``sne_1242x375`` / ``sne_1280x720`` / ``sne_2048x1024``: :func:`psvdata.geometry.sne_normals` on a
+  KITTI ``depth_u16`` frame, an ORFD ``dense_depth`` frame (synthetic road scenes of those sizes without
+  the real files) and a synthetic road with Cityscapes intrinsics. Baseline: a direct port of the
+  published estimator (``F.conv2d`` for every difference), which gives bit-identical normals.
 - ``projection``: :func:`psvdata.geometry.lidar_to_depth` of a real HDL-64E scan (a synthetic 120k-point
   scan without the real files). Baseline: a per-point loop, timed on a subset and scaled to the scan.
 - ``densify_linear`` / ``densify_nearest``: :func:`psvdata.geometry.densify_depth` of that sparse map.
   Baseline for linear: ``scipy.interpolate.LinearNDInterpolator`` evaluated on the whole image.
-- ``kitti_frame``: the compute path of one KITTI frame conversion: project + densify (linear) + SNE.
+- ``kitti_frame`` / ``cityscapes_frame``: one frame as the conversion reads, computes and writes it, on
+  one core (KITTI: scan -> project -> linear densify -> SNE; Cityscapes 2048x1024: disparity -> depth ->
+  SNE; each writes the depth PNG and the normals).
+- ``synth_kitti_frame``: ``psvdata synth kitti`` rendering and writing one frame.
 """
 
 from __future__ import annotations
@@ -26,9 +30,15 @@ from typing import Any
 
 import numpy as np
 
+from psvdata.errors import ConfigError
+
 DEFAULT_REAL_ROOT = Path(__file__).resolve().parents[2] / "shared" / "data" / "real"
 SYNTHETIC_POINTS = 120_000
-TARGETS_MS = {"sne_1242x375": 50.0, "projection": 10.0, "kitti_frame": 500.0, "synth_kitti_frame": 1000.0}
+TARGETS_MS = {"sne_1242x375": 20.0, "sne_1280x720": 40.0, "sne_2048x1024": 80.0, "projection": 3.0,
+              "densify_linear": 40.0, "kitti_frame": 150.0, "cityscapes_frame": 300.0, "synth_kitti_frame": 1000.0}
+# A typical Cityscapes camera (camera/*.json): intrinsics (px) and stereo baseline (m)
+CITYSCAPES_K = np.array([[2262.52, 0, 1096.98], [0, 2265.30, 513.137], [0, 0, 1]])
+CITYSCAPES_BASELINE = 0.209313
 
 
 @dataclass(frozen=True)
@@ -36,7 +46,7 @@ class BenchConfig:
     """Benchmark settings.
 
     Attributes:
-        repeats: timed runs per measurement (the median is reported); baselines run at most 3 times.
+        repeats: timed runs per measurement and per baseline (the medians are reported).
         threads: torch threads; 0 = all cores of this machine.
         real_root: folder of the real sample files (``None``: the project's ``../shared/data/real``);
             missing files are replaced by synthetic inputs of the same size.
@@ -50,9 +60,9 @@ class BenchConfig:
 
     def __post_init__(self) -> None:
         if self.repeats < 1:
-            raise ValueError(f"bench.repeats: expected an integer >= 1, got {self.repeats}")
+            raise ConfigError(f"bench.repeats: expected an integer >= 1, got {self.repeats}")
         if self.threads < 0:
-            raise ValueError(f"bench.threads: expected 0 (all cores) or a positive integer, got {self.threads}")
+            raise ConfigError(f"bench.threads: expected 0 (all cores) or a positive integer, got {self.threads}")
 
 
 @dataclass(frozen=True)
@@ -227,6 +237,8 @@ def _inputs(real: Path) -> dict[str, Any]:
         real_calib = read_kitti_calib(scan / "calib" / "000001.txt")
         calib = {"P2": real_calib.P2, "R0_rect": real_calib.R0_rect, "Tr_velo_to_cam": real_calib.Tr_velo_to_cam}
         out["points"] = read_velodyne(scan / "velodyne" / "000001.bin")
+        out["scan_files"] = (scan / "velodyne" / "000001.bin", scan / "calib" / "000001.txt",
+                             scan / "image_2" / "000001.png")
         out["scan_src"] = "real HDL-64E scan kitti_object 000001"
     else:
         calib = _kitti_calib()
@@ -265,7 +277,6 @@ def _run(config: BenchConfig, progress: bool) -> list[Timing]:
 
     data = _inputs(Path(config.real_root) if config.real_root else DEFAULT_REAL_ROOT)
     n = config.repeats
-    nb = min(n, 3)
     points, (p2, r0, tr) = data["points"], data["calib"]
     h, w = 375, 1242
     sparse = lidar_to_depth(points, p2, r0, tr, h, w)
@@ -280,11 +291,6 @@ def _run(config: BenchConfig, progress: bool) -> list[Timing]:
 
     subset = points[:: max(1, len(points) // 10_000)]
     matrix = velo_to_image_matrix(p2, r0, tr)
-
-    def kitti_frame() -> np.ndarray:
-        depth = densify_depth(lidar_to_depth(points, p2, r0, tr, h, w), "linear")
-        return sne_normals(depth, p2[:, :3], horizon_mask=True)
-
     synth_config, synth_count = KittiSynthConfig(), iter(range(10**6))
 
     def synth_frame() -> None:
@@ -294,41 +300,155 @@ def _run(config: BenchConfig, progress: bool) -> list[Timing]:
             write_kitti_frame(frame, Path(tmp), None, "training")
 
     kd, kk, od, ok = data["kitti_depth"], data["kitti_K"], data["orfd_depth"], data["orfd_K"]
-    jobs: list[tuple[str, str, str, Callable[[], Any], str | None, Callable[[], float] | None]] = [
-        ("sne_1242x375", f"{kd.shape[1]}x{kd.shape[0]}", data["kitti_src"],
-         lambda: sne_normals(kd, kk, horizon_mask=True), "published conv2d SNE",
-         lambda: median_ms(lambda: sne_conv2d_reference(kd, kk), nb)),
-        ("sne_1280x720", f"{od.shape[1]}x{od.shape[0]}", data["orfd_src"],
-         lambda: sne_normals(od, ok), "published conv2d SNE",
-         lambda: median_ms(lambda: sne_conv2d_reference(od, ok, horizon_mask=False), nb)),
-        ("projection", f"{len(points)} points", data["scan_src"],
-         lambda: lidar_to_depth(points, p2, r0, tr, h, w), "per-point loop (scaled)",
-         lambda: median_ms(lambda: _loop_projection(subset, matrix, h, w), 1) * len(points) / len(subset)),
-        ("densify_linear", f"{w}x{h}, {int((sparse > 0).sum())} samples", data["scan_src"],
-         lambda: densify_depth(sparse, "linear"), "scipy LinearNDInterpolator", lambda: median_ms(griddata_linear, 1)),
-        ("densify_nearest", f"{w}x{h}", data["scan_src"], lambda: densify_depth(sparse, "nearest"), None, None),
-        ("kitti_frame", f"{w}x{h}", data["scan_src"] + ": project + linear + SNE", kitti_frame, None, None),
-        ("synth_kitti_frame", f"{w}x{h} + 64-beam scan", "psvdata synth kitti: render + write",
-         synth_frame, None, None),
-    ]
-    rows: list[Timing] = []
-    for name, size, source, fn, base_name, base_fn in tqdm(jobs, desc="bench", unit="test", disable=not progress):
-        ours = median_ms(fn, n)
-        base = base_fn() if (config.baselines and base_fn is not None) else None
-        rows.append(Timing(name, size, source, ours, TARGETS_MS.get(name), base_name if base else None, base))
+    cd = _synthetic_road_depth(1024, 2048, CITYSCAPES_K)
+    with tempfile.TemporaryDirectory() as folder:
+        kitti_frame, kitti_src = _kitti_frame(data, Path(folder))
+        cityscapes_frame = _cityscapes_frame(Path(folder))
+        jobs: list[tuple[str, str, str, Callable[[], Any], str | None, Callable[[], Any] | None]] = [
+            ("sne_1242x375", f"{kd.shape[1]}x{kd.shape[0]}", data["kitti_src"],
+             lambda: sne_normals(kd, kk, horizon_mask=True), "published conv2d SNE",
+             lambda: sne_conv2d_reference(kd, kk)),
+            ("sne_1280x720", f"{od.shape[1]}x{od.shape[0]}", data["orfd_src"],
+             lambda: sne_normals(od, ok), "published conv2d SNE",
+             lambda: sne_conv2d_reference(od, ok, horizon_mask=False)),
+            ("sne_2048x1024", "2048x1024", "synthetic road, Cityscapes intrinsics",
+             lambda: sne_normals(cd, CITYSCAPES_K), "published conv2d SNE",
+             lambda: sne_conv2d_reference(cd, CITYSCAPES_K, horizon_mask=False)),
+            ("projection", f"{len(points)} points", data["scan_src"],
+             lambda: lidar_to_depth(points, p2, r0, tr, h, w), f"per-point loop (on {len(subset)} points, scaled)",
+             lambda: _loop_projection(subset, matrix, h, w)),
+            ("densify_linear", f"{w}x{h}, {int((sparse > 0).sum())} samples", data["scan_src"],
+             lambda: densify_depth(sparse, "linear"), "scipy LinearNDInterpolator", griddata_linear),
+            ("densify_nearest", f"{w}x{h}", data["scan_src"], lambda: densify_depth(sparse, "nearest"), None, None),
+            ("kitti_frame", f"{w}x{h}, 1 core", kitti_src, _one_core(kitti_frame), None, None),
+            ("cityscapes_frame", "2048x1024, 1 core", "synthetic road disparity: read + depth + SNE + write",
+             _one_core(cityscapes_frame), None, None),
+            ("synth_kitti_frame", f"{w}x{h} + 64-beam scan", "psvdata synth kitti: render + write",
+             synth_frame, None, None),
+        ]
+        rows: list[Timing] = []
+        for name, size, source, fn, base_name, base_fn in tqdm(jobs, desc="bench", unit="test", disable=not progress):
+            ours, base = paired_medians_ms(fn, base_fn if config.baselines else None, n)
+            if base is not None and name == "projection":
+                base *= len(points) / len(subset)
+            rows.append(Timing(name, size, source, ours, TARGETS_MS.get(name), base_name if base else None, base))
     return rows
 
 
-def machine_info(config: BenchConfig) -> dict[str, Any]:
-    """Where the numbers come from: cores, torch threads, load average, library versions."""
+def paired_medians_ms(fn: Callable[[], Any], baseline: Callable[[], Any] | None, repeats: int
+                      ) -> tuple[float, float | None]:
+    """Medians (ms) of ``repeats`` calls of ``fn`` and of ``baseline``, called alternately after one warm-up
+    each, so that a change in machine load hits both alike. Without a baseline: ``(median, None)``."""
+    if baseline is None:
+        return median_ms(fn, repeats), None
+    fn()
+    baseline()
+    times: tuple[list[float], list[float]] = ([], [])
+    for _ in range(repeats):
+        for f, record in zip((fn, baseline), times, strict=True):
+            start = time.perf_counter()
+            f()
+            record.append(time.perf_counter() - start)
+    return 1000.0 * statistics.median(times[0]), 1000.0 * statistics.median(times[1])
+
+
+def _one_core(fn: Callable[[], Any]) -> Callable[[], Any]:
+    """``fn`` run with one torch thread (SNE's bands then run in the calling thread)."""
     import torch
 
+    def run() -> Any:
+        previous = torch.get_num_threads()
+        torch.set_num_threads(1)
+        try:
+            return fn()
+        finally:
+            torch.set_num_threads(previous)
+
+    return run
+
+
+def _kitti_frame(data: dict[str, Any], folder: Path) -> tuple[Callable[[], None], str]:
+    """One KITTI frame as ``psvdata convert kitti`` computes and writes it: read the scan (and calibration),
+    project, densify (linear), SNE with the horizon mask, write the depth PNG, the normals and the RGB
+    bytes into ``folder``. Returns the function and a description of its input."""
+    from psvdata.convert import depth_to_png
+    from psvdata.geometry import densify_depth, lidar_to_depth, sne_normals
+    from psvdata.io import write_bytes, write_npy, write_png
+    from psvdata.readers.kitti import read_kitti_calib, read_velodyne
+
+    files = data.get("scan_files")
+    if files is None:  # synthetic scan: read back from a .bin, the calibration from memory
+        scan_path = folder / "scan.bin"
+        data["points"].astype("<f4").tofile(scan_path)
+
+        def read() -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
+            return read_velodyne(scan_path), data["calib"]
+    else:
+        def read() -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
+            calib = read_kitti_calib(files[1])
+            return read_velodyne(files[0]), (calib.P2, calib.R0_rect, calib.Tr_velo_to_cam)
+    image = files[2] if files is not None and files[2].is_file() else None
+
+    def run() -> None:
+        points, (p2, r0, tr) = read()
+        depth = densify_depth(lidar_to_depth(points, p2, r0, tr, 375, 1242), "linear")
+        normals = sne_normals(depth, p2[:, :3], horizon_mask=True)
+        write_png(folder / "kitti_depth.png", depth_to_png(depth))
+        write_npy(folder / "kitti_normals.npy", normals)
+        if image is not None:
+            write_bytes(folder / "kitti_rgb.png", image.read_bytes())
+
+    source = data["scan_src"] + ": read + project + linear + SNE + write" + ("" if image is not None else " (no RGB)")
+    return run, source
+
+
+def _cityscapes_frame(folder: Path) -> Callable[[], None]:
+    """One Cityscapes frame as ``psvdata convert cityscapes`` computes and writes it, at 2048x1024: read the
+    disparity PNG, depth (``disparity_to_depth``), SNE, write the depth PNG and the normals (synthetic road
+    disparity; the RGB, a byte copy in the conversion, is left out)."""
+    from psvdata.convert import depth_to_png
+    from psvdata.geometry import disparity_to_depth, sne_normals
+    from psvdata.io import read_png_u16, write_npy, write_png
+
+    depth = _synthetic_road_depth(1024, 2048, CITYSCAPES_K).astype(np.float64)
+    fx = float(CITYSCAPES_K[0, 0])
+    with np.errstate(divide="ignore"):
+        raw = np.where(depth > 0, np.rint(CITYSCAPES_BASELINE * fx / depth * 256.0) + 1, 0)
+    write_png(folder / "disparity.png", np.clip(raw, 0, 65535).astype(np.uint16))
+
+    def run() -> None:
+        d = disparity_to_depth(read_png_u16(folder / "disparity.png"), CITYSCAPES_BASELINE, fx)
+        normals = sne_normals(d, CITYSCAPES_K)
+        write_png(folder / "cityscapes_depth.png", depth_to_png(d))
+        write_npy(folder / "cityscapes_normals.npy", normals)
+
+    return run
+
+
+def machine_info(config: BenchConfig) -> dict[str, Any]:
+    """Where the numbers come from: date, CPU, cores, torch threads, load average, library versions."""
+    import datetime
+    import platform
+
+    import numba
+    import scipy
+    import torch
+
+    cpu = platform.processor() or platform.machine()
+    if Path("/proc/cpuinfo").is_file():
+        names = [line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
+                 if line.startswith("model name")]
+        cpu = names[0] if names else cpu
     return {
+        "date_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        "cpu": cpu,
         "cpu_count": os.cpu_count(),
         "torch_threads": _threads(config),
         "load_average_1min": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
         "torch": torch.__version__,
         "numpy": np.__version__,
+        "scipy": scipy.__version__,
+        "numba": numba.__version__,
         "repeats": config.repeats,
     }
 

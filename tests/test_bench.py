@@ -12,8 +12,8 @@ from psvdata.bench import BenchConfig, _loop_projection, _synthetic_scan, format
 from psvdata.cli import main
 from psvdata.geometry import lidar_to_depth, velo_to_image_matrix
 
-NAMES = ["sne_1242x375", "sne_1280x720", "projection", "densify_linear", "densify_nearest", "kitti_frame",
-         "synth_kitti_frame"]
+NAMES = ["sne_1242x375", "sne_1280x720", "sne_2048x1024", "projection", "densify_linear", "densify_nearest",
+         "kitti_frame", "cityscapes_frame", "synth_kitti_frame"]
 
 
 def test_run_bench_synthetic_inputs(tmp_path):
@@ -21,7 +21,8 @@ def test_run_bench_synthetic_inputs(tmp_path):
     assert [r.name for r in rows] == NAMES
     assert all(r.median_ms > 0 and r.baseline_ms is None for r in rows)
     assert rows[0].size == "1242x375" and rows[1].size == "1280x720"
-    assert rows[2].size == "120000 points" and "synthetic" in rows[2].source
+    assert rows[3].size == "120000 points" and "synthetic" in rows[3].source
+    assert rows[6].size == "1242x375, 1 core" and "(no RGB)" in rows[6].source
     table = format_table(rows)
     assert "sne_1242x375" in table and "median ms" in table
 
@@ -41,7 +42,7 @@ def test_cli_bench_writes_json(tmp_path, real_data):
     result = CliRunner().invoke(main, ["bench", "-n", "1", "--threads", "1", "--no-baselines", "--real",
                                        str(real_data), "--json", str(out), "--params", str(tmp_path / "none.yaml")])
     assert result.exit_code == 0, result.output
-    assert "bench: 7 measurements" in result.output and "targets met" in result.output
+    assert "bench: 9 measurements" in result.output and "targets met" in result.output
     data = json.loads(out.read_text())
     assert [r["name"] for r in data["results"]] == NAMES
     assert data["config"]["repeats"] == 1 and data["machine"]["torch_threads"] == 1
@@ -52,10 +53,10 @@ def test_cli_bench_reads_params_and_rejects_bad_values(tmp_path):
     params = tmp_path / "params.yaml"
     params.write_text("bench:\n  repeats: 0\n")
     result = CliRunner().invoke(main, ["bench", "--params", str(params), "--real", str(tmp_path)])
-    assert result.exit_code != 0 and "repeats" in str(result.exception)
+    assert result.exit_code == 2 and "bench.repeats: expected an integer >= 1, got 0" in result.output
     params.write_text("bench:\n  repeatz: 2\n")
     result = CliRunner().invoke(main, ["bench", "--params", str(params)])
-    assert result.exit_code != 0 and "unknown keys" in str(result.exception)
+    assert result.exit_code == 2 and "unknown keys ['repeatz']" in result.output
 
 
 def test_config_validation():
