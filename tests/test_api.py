@@ -159,3 +159,13 @@ def test_usage_example_runs(tmp_path: Path, checkpoint: Path, capsys) -> None:
                .replace("data/prepared/kitti", str(prepared)))
     exec(compile(example, "docs/usage.md", "exec"), {})
     assert capsys.readouterr().out.split()[1] in ("True", "False")
+
+
+def test_own_camera_check_names_an_unregistered_depth(tmp_path: Path) -> None:
+    raw = _write_tum_sequence(tmp_path / "raw")
+    depth = raw / "fr1_floor" / "depth" / "1305031102.160407.png"
+    cv2.imwrite(str(depth), np.full((240, 320), 5000, np.uint16))  # not registered to the 640x480 colour image
+    report = check_raw("indoor", raw, progress=False)
+    assert not report.ok
+    assert any("1305031102.160407.png" in p.path + p.message and "480" in p.message for p in report.problems), \
+        report.format()
