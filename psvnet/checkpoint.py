@@ -146,8 +146,7 @@ def _evaluations(path: Path, evals: Path | None) -> list[dict[str, Any]]:
             continue
         if not isinstance(m, dict) or not m.get("checkpoint"):
             continue
-        scored = Path(m["checkpoint"])
-        if scored.resolve() != target and (Path.cwd() / scored).resolve() != target:
+        if Path(m["checkpoint"]).resolve() != target:  # relative paths from the current folder (the repo root)
             continue
         per_image, pooled, kitti = m.get("per_image") or {}, m.get("pooled") or {}, m.get("kitti") or {}
         out.append({
@@ -190,7 +189,7 @@ def info(path: str | Path, evals: str | Path | None = None) -> dict[str, Any]:
     Returns:
         ``file``, ``format``, ``psvnet_version``, ``torch_version``, ``git_rev``, ``saved_at``, ``method``,
         ``method_params``, ``input_size``, ``prior`` ({shape, mean} or None), ``dataset``,
-        ``label_fraction``, ``epoch``, ``data``, ``train_config``, ``parameters`` (number of weights),
+        ``label_fraction``, ``epoch``, ``data``, ``train_config``, ``parameters`` (values in the state dict),
         ``training`` (last training row: loss, train IoU ...; from the checkpoint or the run
         directory's history.csv) and ``evaluations`` (one summary per metrics.json found).
     """
@@ -218,7 +217,8 @@ def format_info(record: dict[str, Any]) -> str:
     data = record.get("data") or {}
     lines = [
         f"checkpoint {record['file']}",
-        f"  method        {record['method']} ({record['parameters']:,} weights), input {record['input_size']}, "
+        f"  method        {record['method']} ({record['parameters']:,} weights and buffers), input "
+        f"{record['input_size']}, "
         f"epoch {record['epoch']}",
         f"  trained on    {record['dataset']}, label fraction {fmt(record['label_fraction'])}",
         f"  data          prepared {data.get('prepared', 'unknown')}"

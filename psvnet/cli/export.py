@@ -33,7 +33,7 @@ def export() -> None:
 @user_errors
 def kitti_benchmark(checkpoint: Path, root: Path, out: Path, split: str, categories: str, depth_source: str | None,
                     densify: str | None, head: str | None, fit: str, device: str, make_zip: bool) -> None:
-    """bev/<cat>_road_<idx>.png (the submission), perspective/ maps and kitti_road_bev.zip for every frame."""
+    """KITTI road benchmark submission: bev/<cat>_road_<idx>.png, perspective/ maps, kitti_road_bev.zip."""
     from psvnet.export.kitti import KittiBenchmarkConfig, export_kitti_benchmark
 
     config = KittiBenchmarkConfig(split=split, categories=tuple(c.strip() for c in categories.split(",") if c),
