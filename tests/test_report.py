@@ -194,6 +194,7 @@ def test_full_report(runs, tmp_path, monkeypatch):
     psv_panel = curves_fig.axes[2]  # row KITTI, column PSV-Net
     assert [ln.get_label() for ln in psv_panel.lines] == ["0%", "1%", "30%", "100%"]
     assert list(psv_panel.lines[0].get_xdata()) == [100, 300]  # epoch 2 was not monitored
+    assert list(psv_panel.lines[0].get_ydata()) == pytest.approx([0.5, 0.7])  # validation IoU
     assert "0%: untrained" in psv_panel.figure.axes[0].texts[0].get_text()  # SNE-RoadSeg panel
     readme = (out / "README.md").read_text()
     assert "| Prior alone | 0.700 ± 0.100 | 0.700 ± 0.100 | 0.700 ± 0.100 | 0.700 ± 0.100 |" in readme
@@ -318,6 +319,8 @@ def test_collapsed_and_unconverged_runs_are_marked_and_hold_no_claim(runs, tmp_p
     assert "unconverged" in labelled(figs["label_efficiency_kitti.png"], 0)
     assert "1% (collapsed)" in labelled(figs["training_curves.png"], 4)  # row Cityscapes, column OFF-Net
     assert "30% (unconverged)" in labelled(figs["training_curves.png"], 0)
+    titles = [ax.get_title() for ax in figs["qualitative_cityscapes.png"].axes]
+    assert "O-1 (collapsed)" in titles and "O-30" in titles
 
 
 def test_old_style_metrics_without_the_new_keys(runs, tmp_path):

@@ -226,7 +226,8 @@ def _frames(folder: Path) -> list[str]:
 
 def qualitative_grid(evals: dict[RunKey, dict], dataset: str, methods: tuple[str, ...],
                      fractions: tuple[float, ...], n_frames: int, path: str | Path, dpi: int) -> list[str]:
-    """Grid: one column per example frame; rows RGB, GT, then each method (S/O/P) at each fraction.
+    """Grid: one column per example frame; rows RGB, GT, then each method (S/O/P) at each fraction
+    (a collapsed or unconverged run's panels say so in their title).
 
     Frames are the first ``n_frames`` (sorted) that every available run saved as an example. Returns
     notes on what was missing.
@@ -260,6 +261,8 @@ def qualitative_grid(evals: dict[RunKey, dict], dataset: str, methods: tuple[str
             tag = f"{METHOD_LETTERS.get(method, method)}-{percent_text(percent(fraction))}"
             if method != "psv" and fraction == 0.0:
                 tag += " (untrained)"
+            run = evals.get(key_for(method, dataset, dataset, fraction))
+            tag = marked(tag, [] if run is None else list(run_flags(run)))
             ex = _example(folders[(method, fraction)], frame) if (method, fraction) in folders else None
             _show(axes[r, c], None if ex is None else overlay(rgb, ex["prob"]), tag,
                   polyline=None if ex is None else ex.get("polyline"))
