@@ -10,7 +10,7 @@ predictor's device), batched or single. One call runs the whole inference path o
    RGB by area averaging);
 3. the method's forward pass (PSV-Net: only E2);
 4. PSV-Net's polyline mapped to the image's pixels and rendered there as the hard mask (other methods:
-   the probability upsampled bilinearly and thresholded, ``prob > 0.5``).
+   the probability upsampled bilinearly and thresholded by :func:`psvnet.metrics.navigable`, ``p > 0.5``).
 
 Example::
 
@@ -31,6 +31,7 @@ from psvdata.geometry.normals import sne_normals
 from psvnet.checkpoint import load_method
 from psvnet.data import crop_box
 from psvnet.methods.base import Method
+from psvnet.metrics import navigable
 
 Fit = Literal["resize", "bottom_crop"]
 HORIZON_MASK_DATASETS = ("kitti",)  # psvdata convert's default: the SNE horizon mask is on for KITTI only
@@ -115,7 +116,7 @@ class Predictor:
         if self.needs_rgb and image is None:
             raise ValueError(f"this {self.method.name} checkpoint reads the RGB image (head {self.head}); pass rgb=")
         prob, polyline = self.predict_normals(self.normals(z, K), image)
-        mask = prob > 0.5  # the decision rule of psvnet predict / evaluate (ties are not navigable)
+        mask = navigable(prob)  # the one decision rule of psvnet predict / evaluate
         if single:
             mask = mask[0]
             polyline = None if polyline is None else polyline[0]
@@ -154,7 +155,7 @@ class Predictor:
             poly = polyline.double()
             poly = torch.stack([(poly[..., 0] + 0.5) * sx - 0.5, (poly[..., 1] + 0.5) * sy - 0.5], -1)
             region = self.method.render(poly, hard=True, size=(bottom - top, right - left))
-            prob[:, top:bottom, left:right] = (region > 0.5).float()
+            prob[:, top:bottom, left:right] = navigable(region).float()
             return prob, (poly + poly.new_tensor([left, top])).float()
         box = (bottom - top, right - left)
         prob[:, top:bottom, left:right] = F.interpolate(pred["prob"].float()[:, None], size=box, mode="bilinear",
