@@ -85,7 +85,8 @@ def categorical_kl(q: torch.Tensor, prior: torch.Tensor) -> torch.Tensor:
 
 
 def neti_loss(x: torch.Tensor, recons: torch.Tensor, q: torch.Tensor, prior: torch.Tensor, sigma: float,
-              kl_weight: float = 1.0, observed: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+              kl_weight: float = 1.0, observed: torch.Tensor | None = None, kl_per_pixel: bool = True
+              ) -> dict[str, torch.Tensor]:
     """Net-I loss per image, normalised per pixel (the negative ELBO divided by J)::
 
         kl_weight * KL(q || p) / J + 1 / (2 K J sigma^2) * sum_k ( ||x - R1_k||^2 + (J / 2) log sigma^2 )
@@ -99,6 +100,8 @@ def neti_loss(x: torch.Tensor, recons: torch.Tensor, q: torch.Tensor, prior: tor
         q: (B, 2, H, W) encoder probabilities.
         prior: (H, W) navigable prior pi.
         sigma: standard deviation of the Gaussian likelihood (normal units).
+        kl_per_pixel: divide the KL by J (True, the ELBO's balance) or keep the spec's literal sum
+            over the pixels beside the per-pixel reconstruction (False).
         observed: optional (B, 1, H, W) mask of pixels whose normal was measured; the likelihood
             covers only those (no data, no likelihood: there q is held by the KL to the prior).
 
@@ -108,6 +111,7 @@ def neti_loss(x: torch.Tensor, recons: torch.Tensor, q: torch.Tensor, prior: tor
     k = recons.shape[0]
     j = x.shape[-1] * x.shape[-2]
     kl = categorical_kl(q, prior).flatten(1).mean(1)
+    kl_term = kl if kl_per_pixel else kl * j
     err = (recons - x[None]) ** 2
     if observed is None:
         n = torch.full((x.shape[0],), float(j), device=x.device)
@@ -116,4 +120,4 @@ def neti_loss(x: torch.Tensor, recons: torch.Tensor, q: torch.Tensor, prior: tor
         n = observed.flatten(1).sum(1)
     sq = err.flatten(2).sum(2)  # (K, B)
     recon = (sq + n / 2 * math.log(sigma ** 2)).sum(0) / (2 * k * j * sigma ** 2)
-    return {"loss": kl_weight * kl + recon, "kl": kl, "recon": recon}
+    return {"loss": kl_weight * kl_term + recon, "kl": kl, "recon": recon}

@@ -17,6 +17,7 @@ COMMANDS = {
     "bench": "psvnet.cli.bench:bench",
     "export": "psvnet.cli.export:export",
     "info": "psvnet.cli.info:info",
+    "departures": "psvnet.cli.departures:departures",
 }
 
 

@@ -21,7 +21,7 @@ from psvdata.readers import DATASETS
               help="Sub-network (PSV-Net only: net2 default, net1 for the ablation, prior for the prior alone).")
 @click.option("--fit", type=click.Choice(["resize", "bottom_crop"]), default=None,
               help="How frames meet the input size [evaluate.fit: resize]; bottom_crop for ORFD on KITTI models.")
-@click.option("--threshold", type=float, default=None, help="Navigable when probability >= this [0.5].")
+@click.option("--threshold", type=float, default=None, help="Navigable when probability > this [0.5] (ties are not).")
 @click.option("--batch-size", type=int, default=None, help="Frames per forward pass.")
 @click.option("--examples", type=int, default=None, help="Save prediction examples for the first N frames.")
 @click.option("--examples-dir", type=click.Path(path_type=Path), default=None,

@@ -85,6 +85,10 @@ class PSVConfig:
         ce_weight: weight of Net-I's cross-entropy on labelled pixels.
         lambda_ssim, lambda_mse: weights of Net-II's loss.
         render_mode, render_tau, render_band, render_margin: renderer settings (pixels).
+        prior_offset, kl_per_pixel, masked_likelihood: our departures from the paper's literal Net-I
+            (the prior's log-odds added to the logits, the KL divided by J like the reconstruction,
+            the likelihood over measured normals only); False restores the literal form, for the
+            measurement of each departure (README, "Departures").
     """
 
     vertices: int = 30
@@ -113,6 +117,9 @@ class PSVConfig:
     render_tau: float = 1.0
     render_band: float = 8.0
     render_margin: float = 3.0
+    prior_offset: bool = True
+    kl_per_pixel: bool = True
+    masked_likelihood: bool = True
 
 
 def observed_normals(normals: torch.Tensor, tol: float = 1e-3) -> torch.Tensor:
@@ -148,7 +155,8 @@ class PSVMethod(Method):
         if config.vertices < 2 or config.n_aux < 2:
             raise ConfigError(f"psv: need vertices >= 2 and n_aux >= 2, got {config.vertices}, {config.n_aux}")
         self.register_buffer("prior", torch.from_numpy(prior.copy()))
-        self.net1 = NetI(self.prior, config.net1_base, config.net1_levels, config.decoder_kernel)
+        self.net1 = NetI(self.prior, config.net1_base, config.net1_levels, config.decoder_kernel,
+                         config.prior_offset)
         channels = 6 if config.net2_input == "both" else 3
         init = initial_polyline(config.vertices, self.input_size, prior, config.render_margin)
         self.net2 = NetII(channels, self.input_size, init, config.net2_base, config.gcn_hidden, config.gcn_blocks,
@@ -222,7 +230,8 @@ class PSVMethod(Method):
             loss1 = x.new_zeros(())
         else:
             logits, q, recons = self.net1(x, self.gumbel_temperature, c.mc_samples)
-            terms = neti_loss(x, recons, q, self.prior, c.sigma, c.kl_weight, observed_normals(x))
+            terms = neti_loss(x, recons, q, self.prior, c.sigma, c.kl_weight,
+                              observed_normals(x) if c.masked_likelihood else None, c.kl_per_pixel)
             loss1 = terms["loss"].mean()
             out["kl"], out["recon"] = terms["kl"].mean().detach(), terms["recon"].mean().detach()
             if valid.any():

@@ -24,16 +24,20 @@ class NetI(nn.Module):
         prior: (H, W) navigable prior pi in (0, 1) at the input size.
         base, levels: U-Net width and depth.
         decoder_kernel: kernel size of the one-layer decoder D1 (2 -> 3 channels).
+        prior_offset: add the prior's log-odds to the logits (False: plain U-Net logits, the paper's
+            literal reading; measured in the README's departures table).
     """
 
-    def __init__(self, prior: torch.Tensor, base: int = 16, levels: int = 4, decoder_kernel: int = 1) -> None:
+    def __init__(self, prior: torch.Tensor, base: int = 16, levels: int = 4, decoder_kernel: int = 1,
+                 prior_offset: bool = True) -> None:
         super().__init__()
         self.encoder = UNet(3, 2, base, levels)
         self.decoder = nn.Conv2d(2, 3, decoder_kernel, padding=decoder_kernel // 2)
         nn.init.zeros_(self.decoder.weight)  # R1 starts at 0, not at a random colour far from any normal
         nn.init.zeros_(self.decoder.bias)
         prior = prior.float().clamp(1e-4, 1 - 1e-4)
-        self.register_buffer("prior_logits", torch.stack([torch.log1p(-prior), torch.log(prior)])[None])
+        logits = torch.stack([torch.log1p(-prior), torch.log(prior)])[None]
+        self.register_buffer("prior_logits", logits if prior_offset else torch.zeros_like(logits))
 
     def encode(self, x: torch.Tensor) -> torch.Tensor:
         """(B, 3, H, W) normals -> (B, 2, H, W) logits (channel 1 = navigable)."""

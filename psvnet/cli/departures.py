@@ -1,0 +1,32 @@
+"""``psvnet departures``: thin CLI over :func:`psvnet.departures.run_departures`."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from psvdata.cli.common import user_errors
+
+
+@click.command()
+@click.option("--dataset", required=True, help="dataset of params.yaml `datasets` (kitti, cityscapes)")
+@click.option("--out", type=click.Path(dir_okay=False, path_type=Path), required=True,
+              help="JSON of the table (a .md beside it)")
+@click.option("--runs", type=click.Path(file_okay=False, path_type=Path), default=Path("runs/departures"),
+              show_default=True, help="where the runs go")
+@click.option("--seeds", default="0", show_default=True, help="comma-separated seeds")
+@click.option("--only", multiple=True, help="run only the departures whose name contains this (repeatable)")
+@click.option("--params", "params_path", type=click.Path(dir_okay=False, exists=True, path_type=Path),
+              default="params.yaml", show_default=True, help="parameters file (train, datasets)")
+@user_errors
+def departures(dataset: str, out: Path, runs: Path, seeds: str, only: tuple[str, ...], params_path: Path) -> None:
+    """Train PSV-Net at 0 % labels with each departure from the paper undone, one at a time, and score it."""
+    from psvnet.departures import run_departures
+
+    try:
+        seed_list = tuple(int(s) for s in seeds.split(","))
+    except ValueError as exc:
+        raise click.BadParameter(f"expected comma-separated integers, got {seeds!r}", param_hint="--seeds") from exc
+    result = run_departures(params_path, dataset, out, runs / dataset, seed_list, only)
+    click.echo(f"departures: {len(result['rows'])} settings on {dataset} -> {out} and {out.with_suffix('.md')}")

@@ -1,0 +1,34 @@
+"""``psvnet departures``: each departure from the paper undone, one at a time, trained and scored."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from click.testing import CliRunner
+from prepared_fixture import write_tiny_prepared, write_tiny_prior
+
+from psvnet.cli import main
+from psvnet.departures import DEPARTURES
+
+
+def test_departures_train_each_setting_and_write_the_table(tmp_path: Path) -> None:
+    prepared = write_tiny_prepared(tmp_path / "prepared", n_train=4, n_test=2, size=(48, 160))
+    prior = write_tiny_prior(prepared, tmp_path / "prior.npy")
+    params = tmp_path / "params.yaml"
+    params.write_text(
+        "train:\n  common: {steps: 2, batch_size: 2, val_fraction: 0.0, monitor_frames: 0}\n"
+        "  psv: {vertices: 8, net1_base: 4, net1_levels: 2, net2_base: 2, gcn_hidden: 8, gcn_blocks: 1}\n"
+        f"datasets:\n  kitti: {{prepared: {prepared}, prior: {prior}, input_size: [24, 80]}}\n")
+    out = tmp_path / "departures" / "kitti.json"
+    result = CliRunner().invoke(main, ["departures", "--dataset", "kitti", "--out", str(out), "--runs",
+                                       str(tmp_path / "runs"), "--params", str(params), "--only", "ours",
+                                       "--only", "prior log-odds"])
+    assert result.exit_code == 0, result.output
+    table = json.loads(out.read_text())
+    assert [r["departure"] for r in table["rows"]] == [n for n in DEPARTURES if "ours" in n or "log-odds" in n]
+    assert 0.0 <= table["prior_miou"] <= 1.0 and all(0.0 <= r["net2"] <= 1.0 for r in table["rows"])
+    assert abs(table["rows"][0]["net1_gain"] - (table["rows"][0]["net1"] - table["prior_miou"])) < 1e-12
+    undone = json.loads((tmp_path / "runs" / "kitti" / "1" / "seed0" / "config.json").read_text())
+    assert undone["method_params"]["prior_offset"] is False
+    assert "| setting |" in out.with_suffix(".md").read_text()
