@@ -330,6 +330,12 @@ stages:
           cache: false
       - reports/speed.csv:
           cache: false
+      - reports/training_runs.md:
+          cache: false
+      - reports/training_runs.csv:
+          cache: false
+      - reports/training_curves.png:
+          cache: false
 
 plots:                        # `dvc plots show`: label-efficiency curves (mIoU against % labels)
   - label_efficiency:
