@@ -169,3 +169,22 @@ def test_own_camera_check_names_an_unregistered_depth(tmp_path: Path) -> None:
     assert not report.ok
     assert any("1305031102.160407.png" in p.path + p.message and "480" in p.message for p in report.problems), \
         report.format()
+
+
+def test_predictor_upsamples_probability_maps_of_other_methods(tmp_path: Path, monkeypatch) -> None:
+    from test_evaluate_fixture import register_fake, write_checkpoint
+
+    from psvnet.metrics import navigable
+    from psvnet.predict import to_label_size
+
+    register_fake(monkeypatch)
+    predictor = psvnet.Predictor.from_checkpoint(write_checkpoint(tmp_path / "fake.pt", input_size=SIZE))
+    depth = ground_depth(FRAME, K, height=1.0, far=12.0)
+    rgb = np.zeros((*FRAME, 3), np.uint8)
+    mask, polyline = predictor(depth, K, rgb)
+    assert polyline is None  # no renderer: the probability map is the prediction
+    normals = sne_normals(depth, K, horizon_mask=True)
+    small = cv2.resize(np.ascontiguousarray(normals.transpose(1, 2, 0)), SIZE[::-1], interpolation=cv2.INTER_LINEAR)
+    prob = (-np.clip(small[..., 1], -1, 1)).clip(0, 1)  # FakeMethod: p = -n_y
+    expected = navigable(to_label_size(prob, FRAME, SIZE, "resize"))
+    assert mask.any() and (mask != expected).mean() < 1e-3
