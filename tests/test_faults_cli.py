@@ -147,6 +147,9 @@ def test_plan_bad_mask_and_calib(tmp_path: Path) -> None:
     calib.write_text('{"K": [[30, 0, 20], [0, 30, 10], [0, 0, 1]], "camera_height_m": Infinity}')
     result = CliRunner().invoke(psvnet_main, [*base, "--mask", str(mask), "--calib", str(calib)])
     assert_clean(result, str(calib), "camera_height_m")
+    calib.write_text('{"K": [[30, 0, 20], [0, 30, 10], [0, 0, 1]], "camera_height_m": -1.0}')
+    result = CliRunner().invoke(psvnet_main, [*base, "--mask", str(mask), "--calib", str(calib)])
+    assert_clean(result, "camera height must be > 0")
     assert not out.exists()
 
 
@@ -187,6 +190,9 @@ def test_report_and_synth_outputs(tmp_path: Path) -> None:
     result = CliRunner().invoke(psvnet_main, ["report", "--runs", str(tmp_path / "nowhere"), "--out",
                                               str(tmp_path / "o"), "--params", str(_empty(tmp_path))])
     assert_clean(result, str(tmp_path / "nowhere"), "no such path")
+    result = CliRunner().invoke(psvnet_main, ["report", "--runs", str(tmp_path), "--out", str(tmp_path / "o"),
+                                              "--dataflow-prepared", str(tmp_path)])
+    assert_clean(result, "needs both --dataflow-checkpoint and --dataflow-prepared")
     blocker = tmp_path / "file"
     blocker.write_text("x")
     result = CliRunner().invoke(psvdata_main, ["synth", "indoor", "--out", str(blocker), "--frames", "1",

@@ -8,7 +8,7 @@ from pathlib import Path
 import click
 import numpy as np
 
-from psvdata.cli.common import load_params, params_option, user_errors
+from psvdata.cli.common import UserError, load_params, params_option, user_errors
 from psvdata.config import build_config
 from psvdata.errors import DataError
 
@@ -91,7 +91,10 @@ def plan(mask_path: Path | None, image_path: Path | None, calib_path: Path | Non
         item = PlanInput(mask, image, calib, size,
                          {"mask": str(mask_path), "image": None if image_path is None else str(image_path),
                           "calib": None if calib_path is None else str(calib_path)})
-    planner, result = plan_input(config, item, target)
+    try:
+        planner, result = plan_input(config, item, target)
+    except ValueError as exc:  # the mask, --calib and --calib-size disagree (sizes, camera height)
+        raise UserError(str(exc)) from exc
     write_plan(out, config, item, target, planner, result)
     if result.feasible:
         click.echo(f"primitive {result.index} (curvature {result.chosen_curvature:+.4f} 1/m, "

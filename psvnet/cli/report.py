@@ -30,6 +30,8 @@ def report(runs: tuple[Path, ...], out: Path, speed: Path | None, dataflow_check
     from psvnet.report import ReportConfig
     from psvnet.report import report as run_report
 
+    if (dataflow_checkpoint is None) != (dataflow_prepared is None):
+        raise click.UsageError("the data-flow figure needs both --dataflow-checkpoint and --dataflow-prepared")
     values = merge(load_params(params_path, "report"), {"data_source": data_source})
     config = build_config(ReportConfig, values, where=f"{params_path or 'defaults'}:report")
     summary = run_report(list(runs), out, config, speed=speed, dataflow_checkpoint=dataflow_checkpoint,
