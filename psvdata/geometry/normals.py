@@ -119,7 +119,8 @@ def _sne_banded(
         nx, ny, sx, sy, sz = (np.empty((n, w), np.float32) for _ in range(5))
         nz, sq = np.empty((8, n, w), np.float32), np.empty((8, n, w), np.float32)
         _kernels.sne_candidates(z[i, 0], k[0][i], k[1][i], k[2][i], k[3][i], horizon_mask, r0, nx, ny, nz, sq)
-        torch.sqrt(torch.from_numpy(sq), out=torch.from_numpy(sq))
+        for q in torch.from_numpy(sq):  # one neighbour at a time: below the grain size, no nested OpenMP
+            torch.sqrt(q, out=q)
         _kernels.sne_sums(nx, ny, nz, sq, sx, sy, sz)
         ratio = torch.from_numpy(ny).div_(torch.from_numpy(nx))
         phi = torch.atan(ratio).add_(_PI32)
