@@ -41,6 +41,14 @@ def _as_tensor(x: Any, device: torch.device) -> torch.Tensor:
     return (x if torch.is_tensor(x) else torch.from_numpy(np.ascontiguousarray(x))).to(device)
 
 
+def training_horizon_mask(ckpt: dict[str, Any]) -> bool:
+    """Whether the checkpoint's training normals used SNE's horizon mask: the ``horizon_mask`` of the
+    conversion recorded in its data record, else True for KITTI-trained checkpoints (psvdata convert's
+    default), False otherwise."""
+    convert = (ckpt.get("data") or {}).get("convert") or {}
+    return bool(convert.get("horizon_mask", ckpt.get("dataset") in HORIZON_MASK_DATASETS))
+
+
 class Predictor:
     """Inference with a trained method (see the module docstring).
 
@@ -78,8 +86,7 @@ class Predictor:
         """
         method, ckpt = load_method(path, map_location=torch.device(device))
         if horizon_mask is None:
-            convert = (ckpt.get("data") or {}).get("convert") or {}
-            horizon_mask = bool(convert.get("horizon_mask", ckpt.get("dataset") in HORIZON_MASK_DATASETS))
+            horizon_mask = training_horizon_mask(ckpt)
         metadata = {k: v for k, v in ckpt.items() if k not in ("state_dict", "optimizers", "schedulers", "rng")}
         return cls(method, device, head=head, fit=fit, horizon_mask=horizon_mask, metadata=metadata)
 

@@ -51,9 +51,11 @@ def test_onnx_vertices_match_pytorch(tmp_path: Path, checkpoint: Path) -> None:
 def test_onnx_at_the_camera_size_matches_the_predictor(tmp_path: Path, checkpoint: Path) -> None:
     frame = (75, 250)
     result = CliRunner().invoke(main, ["export", "onnx", "--checkpoint", str(checkpoint), "--size", "75x250",
-                                       "--out", str(tmp_path / "cam.onnx")])
+                                       "--out", str(tmp_path / "cam.onnx"), "--sne-out", str(tmp_path / "sne.onnx")])
     assert result.exit_code == 0, result.output
     assert "image (B, 3, 75, 250) -> polyline (B, 12, 2)" in result.output and "max vertex error" in result.output
+    error = float(result.output.split("onnxruntime vs sne_normals max difference ")[1].split()[0])
+    assert error < 1e-4
     predictor = psvnet.Predictor.from_checkpoint(checkpoint)
     depth = np.stack([ground_depth(frame, K), ground_depth(frame, K, height=1.0, far=12.0)])
     normals = predictor.normals(torch.from_numpy(depth)[:, None], K)
@@ -76,3 +78,33 @@ def test_bench_reports_onnxruntime_beside_pytorch() -> None:
                                     variants=(("psv", "PSV-Net E2", TINY), ("sne", "SNE", {}))))
     assert row["size"] == "32x96" and row["torch_fps"] > 0 and row["onnxruntime_fps"] > 0
     assert row["max_error_px"] < 1e-3
+
+
+def test_sne_graph_matches_sne_normals_on_real_kitti_depth(tmp_path: Path, real_data: Path, checkpoint: Path) -> None:
+    import cv2
+
+    from psvdata.geometry.normals import sne_normals
+    from psvdata.readers.kitti import read_kitti_calib
+    from psvnet.export.onnx import SNEGraph, onnx_session
+
+    testing = real_data / "kitti_road" / "testing"
+    depth = cv2.imread(str(testing / "depth_u16" / "um_000000.png"), cv2.IMREAD_UNCHANGED).astype(np.float32) / 1000
+    K_real = read_kitti_calib(testing / "calib" / "um_000000.txt").K
+    depth = np.ascontiguousarray(depth[150:342, 300:924])  # a 192x624 window across the horizon (keeps it fast)
+    K_real[0, 2] -= 300
+    K_real[1, 2] -= 150
+    intrinsics = np.array([[K_real[0, 0], K_real[1, 1], K_real[0, 2], K_real[1, 2]]], np.float32)
+    reference = sne_normals(depth, K_real, horizon_mask=True)
+    with torch.no_grad():
+        traced = SNEGraph(True)(torch.from_numpy(depth)[None, None], torch.from_numpy(intrinsics))[0].numpy()
+    assert np.array_equal(traced, reference)  # the out-of-place transcription gives the same bits
+
+    export_onnx(checkpoint, tmp_path / "e2.onnx", depth.shape, sne_out=tmp_path / "sne.onnx", check=False)
+    normals = onnx_session(tmp_path / "sne.onnx").run(["normals"], {"depth": depth[None, None],
+                                                                   "intrinsics": intrinsics})[0]
+    invalid = (reference == np.array([0, 0, -1], np.float32)[:, None, None]).all(0)
+    assert invalid.any() and np.array_equal((normals[0] == np.array([0, 0, -1])[:, None, None]).all(0), invalid)
+    assert np.abs(normals[0] - reference).max() < 1e-4
+    polyline = run_onnx(tmp_path / "e2.onnx", normals)[0]  # depth -> normals -> polyline, all in onnxruntime
+    _, expected = psvnet.Predictor.from_checkpoint(checkpoint)(depth, K_real)
+    assert np.abs(polyline - expected).max() < 1e-3

@@ -50,13 +50,19 @@ def kitti_benchmark(checkpoint: Path, root: Path, out: Path, split: str, categor
 @click.option("--size", default=None, help="HxW of the images the graph takes [the checkpoint's input size].")
 @click.option("--check/--no-check", default=True, show_default=True,
               help="Run the graph with onnxruntime and report the max vertex difference against PyTorch.")
+@click.option("--sne-out", type=click.Path(path_type=Path), default=None,
+              help="Also write the SNE normal step (depth + intrinsics -> normals at --size) as a graph here.")
 @user_errors
-def onnx(checkpoint: Path, out: Path, size: str | None, check: bool) -> None:
-    """PSV-Net's E2 (image -> polyline) as an ONNX graph with a dynamic batch axis."""
+def onnx(checkpoint: Path, out: Path, size: str | None, check: bool, sne_out: Path | None) -> None:
+    """PSV-Net's E2 (image -> polyline) as an ONNX graph with a dynamic batch axis (+ the SNE step)."""
     from psvnet.export.onnx import export_onnx
 
-    result = export_onnx(checkpoint, out, parse_size(size), check=check)
+    result = export_onnx(checkpoint, out, parse_size(size), check=check, sne_out=sne_out)
     h, w = result.size
     click.echo(f"E2 -> {result.path}: image (B, {result.channels}, {h}, {w}) -> polyline (B, {result.vertices}, 2)"
                + ("" if result.max_error_px is None else
                   f"; onnxruntime vs PyTorch max vertex error {result.max_error_px:.2e} px"))
+    if result.sne_path is not None:
+        click.echo(f"SNE -> {result.sne_path}: depth (B, 1, {h}, {w}) + intrinsics (B, 4) -> normals (B, 3, {h}, {w})"
+                   + ("" if result.sne_max_error is None else
+                      f"; onnxruntime vs sne_normals max difference {result.sne_max_error:.2e}"))

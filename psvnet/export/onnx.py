@@ -10,8 +10,14 @@ frames (or their SNE normals) can be fed as they are.
 
 The navigable mask is the polygon of the polyline closed by the auxiliary bottom points
 (:func:`psvnet.render.auxiliary_points`), e.g. ``cv2.fillPoly``; the renderer itself is not part of
-the graph. The SNE normal step is not exported: its in-place tensor arithmetic (``out=`` arguments)
-does not trace to ONNX; compute normals with :func:`psvdata.geometry.normals.sne_normals`.
+the graph.
+
+The SNE normal step is a second graph (:class:`SNEGraph`, ``save_sne``): ``depth`` (B, 1, H, W) float32
+metres (0 = none) and ``intrinsics`` (B, 4) = fx, fy, cx, cy -> ``normals`` (B, 3, H, W), with the
+checkpoint's horizon mask built in. :func:`psvdata.geometry.normals.sne_normals` itself does not trace
+(its torch path computes in place with ``out=`` arguments, its CPU path is a numba kernel), so the graph
+is an out-of-place transcription of the same steps in the same operation order; the tests compare it
+with ``sne_normals`` on real KITTI depth (same invalid pixels, max difference below 1e-4).
 
 Decision: the legacy TorchScript exporter (``dynamo=False``, opset 17: LayerNorm and GridSample are
 native ops), which needs no extra dependency; the graph's metadata records the method, input size,
@@ -58,17 +64,89 @@ class E2Graph(nn.Module):
         return (poly + 0.5) * scale - 0.5
 
 
+class SNEGraph(nn.Module):
+    """SNE normals (data-spec section 5) in out-of-place torch ops that trace to ONNX.
+
+    Args:
+        horizon_mask: the KITTI horizon mask (Y <= 0 invalid), as the training data was converted.
+    """
+
+    NEIGHBOURS = ((0, 0), (0, 1), (0, 2), (1, 0), (1, 2), (2, 0), (2, 1), (2, 2))  # sne_normals' order
+
+    def __init__(self, horizon_mask: bool) -> None:
+        super().__init__()
+        self.horizon_mask = bool(horizon_mask)
+
+    def forward(self, depth: torch.Tensor, intrinsics: torch.Tensor) -> torch.Tensor:
+        """(B, 1, H, W) metres and (B, 4) fx, fy, cx, cy -> (B, 3, H, W) unit normals ((0, 0, -1) invalid)."""
+        _, _, h, w = depth.shape
+        fx, fy, cx, cy = (intrinsics[:, i].reshape(-1, 1, 1, 1) for i in range(4))
+        v = torch.arange(h, dtype=torch.float32).view(1, 1, h, 1)
+        u = torch.arange(w, dtype=torch.float32).view(1, 1, 1, w)
+        Z = depth
+        Y = Z * (v - cy) / fx
+        X = Z * (u - cx) / fx
+        if self.horizon_mask:
+            above = Y <= 0
+            Z = torch.where(above, torch.zeros_like(Z), Z)
+            Y = torch.where(above, torch.zeros_like(Y), Y)
+        Z = torch.where(torch.isnan(Z), torch.zeros_like(Z), Z)
+        D = torch.reciprocal(Z)
+        poisoned = F.max_pool2d(torch.isinf(D).float(), 3, stride=1, padding=1) > 0
+        Dp = F.pad(D, (1, 1, 1, 1))
+        nan = torch.full_like(Z, float("nan"))
+        nx = torch.where(poisoned, nan, (Dp[:, :, 1:-1, 2:] - Dp[:, :, 1:-1, :-2]) * fx)
+        ny = torch.where(poisoned, nan, (Dp[:, :, 2:, 1:-1] - Dp[:, :, :-2, 1:-1]) * fy)
+        phi = torch.atan(ny / nx) + float(np.float32(np.pi))
+        nxy2 = nx * nx + ny * ny
+        Xp, Yp, Zp = (F.pad(t, (1, 1, 1, 1)) for t in (X, Y, Z))
+        sums = [torch.zeros_like(Z) for _ in range(3)]
+        for dy, dx in self.NEIGHBOURS:
+            nz = (nx * (X - Xp[:, :, dy:dy + h, dx:dx + w]) + (Y - Yp[:, :, dy:dy + h, dx:dx + w]) * ny) / (
+                Z - Zp[:, :, dy:dy + h, dx:dx + w])
+            norm = torch.sqrt(nz * nz + nxy2)
+            for k, comp in enumerate((nx, ny, nz)):
+                unit = comp / norm
+                sums[k] = sums[k] + torch.where(torch.isnan(unit), torch.zeros_like(unit), unit)
+        a, s = torch.cos(phi), torch.sin(phi)
+        theta = -torch.atan((sums[0] * a + sums[1] * s) / sums[2])
+        sin_t = torch.sin(theta)
+        n = [sin_t * a, sin_t * s, torch.cos(theta)]
+        invalid = torch.isnan(n[2])
+        n = [torch.where(invalid, torch.full_like(c, fill), c) for c, fill in zip(n, (0.0, 0.0, -1.0), strict=True)]
+        sign = torch.where(n[1] > 0, -torch.ones_like(n[1]), torch.ones_like(n[1]))
+        return torch.cat([c * sign for c in n], dim=1)
+
+
+def save_sne(out: str | Path, size: tuple[int, int], horizon_mask: bool) -> SNEGraph:
+    """Write the SNE graph for (H, W) = ``size`` depth maps to ``out`` (atomic; dynamic batch axis)."""
+    graph = SNEGraph(horizon_mask).eval()
+    depth = torch.rand(2, 1, *size, generator=torch.Generator().manual_seed(0)) * 20 + 1
+    intrinsics = torch.tensor([[size[1], size[1], size[1] / 2, size[0] / 2]] * 2, dtype=torch.float32)
+    with atomic_path(out, suffix=".onnx.tmp") as tmp, warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        axes = {"depth": {0: "batch"}, "intrinsics": {0: "batch"}, "normals": {0: "batch"}}
+        torch.onnx.export(graph, (depth, intrinsics), str(tmp), input_names=["depth", "intrinsics"],
+                          output_names=["normals"], dynamic_axes=axes, opset_version=OPSET, dynamo=False)
+        _add_metadata(tmp, {"graph": "sne_normals", "image_size": f"{size[0]}x{size[1]}",
+                            "horizon_mask": str(bool(horizon_mask))})
+    return graph
+
+
 @dataclass(frozen=True)
 class OnnxExport:
     """What :func:`export_onnx` wrote: the file, the graph's image size (H, W), channels and vertices,
-    and the max |onnxruntime - PyTorch| vertex difference in pixels on a seeded random batch (None when
-    not checked)."""
+    the max |onnxruntime - PyTorch| vertex difference in pixels on a seeded random batch (None when not
+    checked), and the SNE graph with its max normal difference against ``sne_normals`` (None when not
+    written / checked)."""
 
     path: Path
     size: tuple[int, int]
     channels: int
     vertices: int
     max_error_px: float | None
+    sne_path: Path | None = None
+    sne_max_error: float | None = None
 
 
 def e2_graph(method: Any, size: tuple[int, int] | None = None) -> tuple[E2Graph, int]:
@@ -106,27 +184,51 @@ def save_e2(method: Any, out: str | Path, size: tuple[int, int] | None = None,
 
 
 def export_onnx(checkpoint: str | Path, out: str | Path, size: tuple[int, int] | None = None, *,
-                check: bool = True) -> OnnxExport:
+                check: bool = True, sne_out: str | Path | None = None) -> OnnxExport:
     """Export E2 of a PSV-Net checkpoint to ``out`` (atomic write) and check it with onnxruntime.
 
     Args:
         checkpoint: ``model.pt`` of ``psvnet train`` (method ``psv``).
         out: the ``.onnx`` file.
         size: (H, W) of the images the graph takes (default the checkpoint's input size).
-        check: run the graph with onnxruntime on a seeded random batch of 2 and record the max vertex
-            difference against PyTorch.
+        check: run the graph(s) with onnxruntime on seeded random inputs (batch 2) and record the max
+            difference against PyTorch (vertices) and ``sne_normals`` (normals).
+        sne_out: also write the SNE graph for depth maps of that size (horizon mask as the training data).
     """
+    from psvnet.api import training_horizon_mask
+
     method, ckpt = load_method(checkpoint)
     out = Path(out)
     graph, channels = save_e2(method, out, size, {"method": ckpt["method"], "git_rev": str(ckpt.get("git_rev")),
                                                   "checkpoint": str(checkpoint)})
-    error = None
+    error = sne_error = None
     if check:
         example = _example(channels, graph.size)
         with torch.no_grad():
             reference = graph(example).numpy()
         error = float(np.abs(run_onnx(out, example.numpy()) - reference).max())
-    return OnnxExport(out, graph.size, channels, method.config.vertices, error)
+    if sne_out is not None:
+        sne = save_sne(sne_out, graph.size, training_horizon_mask(ckpt))
+        if check:
+            sne_error = _sne_error(Path(sne_out), graph.size, sne.horizon_mask)
+    return OnnxExport(out, graph.size, channels, method.config.vertices, error,
+                      None if sne_out is None else Path(sne_out), sne_error)
+
+
+def _sne_error(path: Path, size: tuple[int, int], horizon_mask: bool) -> float:
+    """Max |onnxruntime - sne_normals| of the SNE graph on a seeded depth (ground plane, 5 % holes)."""
+    from psvdata.geometry.normals import sne_normals
+
+    h, w = size
+    rng = np.random.default_rng(0)
+    K = np.array([[w, 0.0, w / 2], [0.0, w, h / 3], [0.0, 0.0, 1.0]], np.float32)
+    rows = np.arange(h, dtype=np.float32)[:, None] - K[1, 2]
+    depth = np.broadcast_to(np.where(rows > 0, 1.5 * K[1, 1] / np.maximum(rows, 1e-3), 40.0).clip(0, 40),
+                            (h, w)).astype(np.float32) * rng.uniform(0.98, 1.02, (h, w)).astype(np.float32)
+    depth[rng.random((h, w)) < 0.05] = 0.0
+    intrinsics = np.array([[K[0, 0], K[1, 1], K[0, 2], K[1, 2]]], np.float32)
+    got = onnx_session(path).run(["normals"], {"depth": depth[None, None], "intrinsics": intrinsics})[0][0]
+    return float(np.abs(got - sne_normals(depth, K, horizon_mask=horizon_mask)).max())
 
 
 def _add_metadata(path: Path, values: dict[str, str]) -> None:
