@@ -38,13 +38,13 @@ train:                        # psvnet train (psvnet/train.py: the budget rule, 
   # (rounded up to whole epochs of the set a run trains on: a 1 % run of one frame gets as many
   # updates as a 100 % run). No method section departs from it in the demo. A seeded 20 % of the
   # labelled training frames is held out for validation (curves, model selection) for every run.
-  common: {steps: 300, batch_size: 2, seed: 0, label_seed: 0, device: cpu, num_workers: 0, monitor_frames: 8,
+  common: {steps: 200, batch_size: 2, seed: 0, label_seed: 0, device: cpu, num_workers: 0, monitor_frames: 8,
            val_fraction: 0.2, val_every: 25, bn_frames: 16, select: last}
-  # PSV-Net: Net-I trains the first half of the run, then freezes (paper: 3 of 15 epochs; the demo's
+  # PSV-Net: Net-I trains the first 60 % of the run, then freezes (paper: 3 of 15 epochs; the demo's
   # short runs need ~100 Net-I steps to leave the prior). The paper states no model selection: last.
   psv: {n_aux: 3, net1_base: 8, net1_levels: 3, decoder_kernel: 1, net2_base: 8, gcn_hidden: 64,
         gcn_blocks: 2, net2_input: normals, lr1: 0.003, decoder_lr: 0.03, lr2: 0.0005, edge_weight: 0.02,
-        freeze_net1_at: 0.5,
+        freeze_net1_at: 0.6,
         gumbel_start: 1.0, gumbel_end: 0.5, sigma: 0.5, mc_samples: 2, kl_weight: 1.0, ce_weight: 1.0,
         lambda_ssim: 0.8, lambda_mse: 0.2, render_mode: polygon, render_tau: 1.0, render_band: 8.0,
         render_margin: 3.0}

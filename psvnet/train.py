@@ -112,7 +112,7 @@ class TrainConfig:
     method: str = "psv"
     dataset: str = "kitti"
     labels: float = 0.0
-    steps: int | None = 300
+    steps: int | None = 200
     epochs: int | None = None
     batch_size: int = 2
     input_size: tuple[int, int] = (96, 320)

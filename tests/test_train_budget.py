@@ -184,3 +184,20 @@ def test_resume_refuses_another_run(prepared: Path, tmp_path: Path, bn_method: s
         train(_config(prepared, tmp_path / "run", steps=6, seed=1, batch_size=1, resume=True))
     result = train(_config(prepared, tmp_path / "run", steps=6, resume=True))  # a longer budget trains on
     assert [r["step"] for r in result.history] == [3, 6]
+
+
+def test_training_defaults_equal_the_demo_profile() -> None:
+    """A command run outside the repository trains with params.yaml's values (issue 16 item 6)."""
+    import yaml
+
+    from psvdata.config import to_dict
+    from psvnet.methods import method_class
+    from psvnet.train import METHOD_SCHEDULE_KEYS
+
+    section = yaml.safe_load((Path(__file__).resolve().parents[1] / "params.yaml").read_text())["train"]
+    defaults = to_dict(TrainConfig(prepared="p", out="o"))
+    assert {k: (defaults.get(k), v) for k, v in section["common"].items() if defaults.get(k) != v} == {}
+    for name in ("psv", "sne", "off"):
+        params = to_dict(method_class(name).Config())
+        own = {k: v for k, v in section[name].items() if k not in METHOD_SCHEDULE_KEYS}
+        assert {k: (params.get(k), v) for k, v in own.items() if params.get(k) != v} == {}, name

@@ -104,7 +104,7 @@ class PSVConfig:
     decoder_lr: float | None = 0.03
     lr2: float = 5e-4
     edge_weight: float = 0.02
-    freeze_net1_at: float = 0.5
+    freeze_net1_at: float = 0.6
     gumbel_start: float = 1.0
     gumbel_end: float = 0.5
     sigma: float = 0.5
