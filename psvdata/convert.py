@@ -47,6 +47,7 @@ import hashlib
 import json
 import os
 import signal
+import sys
 import threading
 import zlib
 from collections import deque
@@ -502,6 +503,20 @@ def _pool_context() -> Any:
     return ctx
 
 
+class _OrphanQuiet:
+    """A worker's stderr that goes quiet once the parent is gone: after a kill -9 nobody reads it, and the
+    worker's last words would be the traceback of sending its result into the closed pipe."""
+
+    def __init__(self, stream: Any, parent_alive: Connection) -> None:
+        self._stream, self._parent_alive = stream, parent_alive
+
+    def write(self, text: str) -> int:
+        return len(text) if self._parent_alive.poll() else self._stream.write(text)  # readable = EOF
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._stream, name)
+
+
 def _init_worker(parent_alive: Connection) -> None:
     """One torch thread; SIGINT left to the parent (it stops the pool); exit as soon as the parent is gone
     (``parent_alive`` reads EOF when the parent dies, even by kill -9), so no worker outlives it."""
@@ -509,6 +524,7 @@ def _init_worker(parent_alive: Connection) -> None:
 
     torch.set_num_threads(1)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    sys.stderr = _OrphanQuiet(sys.stderr, parent_alive)
 
     def watch() -> None:
         try:
@@ -637,18 +653,21 @@ def convert(dataset: str, root: str | Path, out: str | Path, config: Any = None,
     (out / INDEX_FILE).unlink(missing_ok=True)
 
     rows: dict[tuple[str, str], dict[str, Any]] = {}
+    hashes: dict[tuple[str, str], dict[str, str] | None] = {}  # raw contents as this run found them
     todo: list[FrameJob] = []
     skipped: list[dict[str, str]] = []
     failures: list[DataError] = []
     with _interruptible():
         try:
             for job in jobs:
+                key = (job.split, job.frame.frame)
                 try:
-                    row = _record_row(out, job, fp, source_hashes(job.frame, root))
+                    hashes[key] = source_hashes(job.frame, root)
                 except DataError:
-                    row = None  # an unreadable source: the conversion reports it
+                    hashes[key] = None  # an unreadable source: the conversion reports it
+                row = None if hashes[key] is None else _record_row(out, job, fp, hashes[key])
                 if row is not None:
-                    rows[(job.split, job.frame.frame)] = row
+                    rows[key] = row
                 else:
                     todo.append(job)
             up_to_date = len(rows)
@@ -666,28 +685,40 @@ def convert(dataset: str, root: str | Path, out: str | Path, config: Any = None,
                             failures.append(DataError(*value))
                         bar.update(1)
         except ConvertInterrupted as exc:
-            _finish(out, manifest | {"status": "interrupted", "error": str(exc)}, rows, skipped, todo)
+            _finish(out, manifest | {"status": "interrupted", "error": str(exc)}, rows, skipped, todo, hashes)
             raise
     if failures:
-        _finish(out, manifest | {"status": "failed", "error": str(failures[0])}, rows, skipped, todo)
+        _finish(out, manifest | {"status": "failed", "error": str(failures[0])}, rows, skipped, todo, hashes)
         raise failures[0]
-    counts = _finish(out, manifest | {"status": "complete"}, rows, skipped, todo)
+    counts = _finish(out, manifest | {"status": "complete"}, rows, skipped, todo, hashes)
     _remove_stale(out, rows)
     return ConvertResult(dataset, out, len(rows) - up_to_date, up_to_date, skipped, counts)
 
 
 def _finish(out: Path, manifest: dict[str, Any], rows: dict[tuple[str, str], dict[str, Any]],
-            skipped: list[dict[str, str]], todo: list[FrameJob]) -> dict[str, int]:
+            skipped: list[dict[str, str]], todo: list[FrameJob],
+            hashes: dict[tuple[str, str], dict[str, str] | None]) -> dict[str, int]:
     """Write the index (``index.csv`` when complete, else ``index.partial.csv``) from the frames of this
     run's parameters, then the manifest; returns the counts per split. A run that did not complete first
-    removes the outputs of the frames it was to redo and did not finish (none is half-written or stale)."""
+    adds the frames a worker finished (record written) whose result had not arrived, and removes the
+    outputs of the frames it was to redo and did not finish (none is half-written or stale)."""
     complete = manifest["status"] == "complete"
     if not complete:
         for job in todo:
-            if (job.split, job.frame.frame) not in rows:
-                for rel in _output_paths(job).values():
-                    (out / rel).unlink(missing_ok=True)
-                _record_path(out, job).unlink(missing_ok=True)
+            key = (job.split, job.frame.frame)
+            if key in rows:
+                continue
+            sources = hashes.get(key)
+            row = None if sources is None else _record_row(out, job, manifest["fingerprint"], sources)
+            if row is not None:
+                rows[key] = row
+                continue
+            for rel in _output_paths(job).values():
+                (out / rel).unlink(missing_ok=True)
+            _record_path(out, job).unlink(missing_ok=True)
+        for folder in _output_folders(out):  # temporary files of workers stopped mid-write
+            for path in folder.glob(".*.tmp"):
+                path.unlink(missing_ok=True)
     index = pd.DataFrame(sorted(rows.values(), key=lambda r: (r["split"], r["frame"])), columns=list(INDEX_COLUMNS))
     counts = {str(k): int(v) for k, v in index["split"].value_counts().sort_index().items()}
     labelled_splits = index.loc[index["has_label"].astype(bool), "split"]
@@ -704,9 +735,13 @@ def _remove_stale(out: Path, rows: dict[tuple[str, str], dict]) -> None:
     """Delete the files under ``<split>/<modality>/`` and ``records/<split>/`` that no row of the new index lists."""
     keep = {row[m] for row in rows.values() for m in MODALITIES if row[m]}
     keep |= {f"{RECORDS_DIR}/{split}/{frame}.json" for split, frame in rows}
-    for split in PREPARED_SPLITS:
-        for folder in [out / split / m for m in MODALITIES] + [out / RECORDS_DIR / split]:
-            if folder.is_dir():
-                for path in folder.iterdir():
-                    if path.is_file() and path.relative_to(out).as_posix() not in keep:
-                        os.remove(path)
+    for folder in _output_folders(out):
+        for path in folder.iterdir():
+            if path.is_file() and path.relative_to(out).as_posix() not in keep:
+                os.remove(path)
+
+
+def _output_folders(out: Path) -> list[Path]:
+    """The existing folders this converter writes frames and records into."""
+    folders = [out / split / m for split in PREPARED_SPLITS for m in MODALITIES]
+    return [f for f in folders + [out / RECORDS_DIR / split for split in PREPARED_SPLITS] if f.is_dir()]
