@@ -25,7 +25,7 @@ from tinytrees import write_tiny_cityscapes, write_tiny_indoor, write_tiny_kitti
 
 from psvdata.cli import main
 from psvdata.convert import RECORDS_DIR, convert, make_config, make_reader, plan
-from psvdata.layout import INDEX_FILE, MANIFEST_FILE, PARTIAL_INDEX_FILE, load_index, load_manifest
+from psvdata.layout import INDEX_FILE, MANIFEST_FILE, MODALITIES, PARTIAL_INDEX_FILE, load_index, load_manifest
 
 PROJECT = Path(__file__).resolve().parents[1]
 
@@ -255,7 +255,7 @@ def _session(pid: int) -> list[str]:
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL], ids=["SIGTERM", "SIGKILL"])
 def test_jobs_2_stopped_by_a_signal_leaves_no_process(tmp_path: Path, sig: signal.Signals) -> None:
-    root = write_tiny_kitti(tmp_path / "raw", n_per_cat=12, n_testing=0)
+    root = write_tiny_kitti(tmp_path / "raw", n_per_cat=8, n_testing=0)
     out = tmp_path / "p"
     args = [str(Path(sys.executable).parent / "psvdata"), "convert", "kitti", "--root", str(root), "--out", str(out),
             "--jobs", "2", "--densify", "nearest", "--quiet", "--params", str(_params(tmp_path))]
@@ -279,7 +279,10 @@ def test_jobs_2_stopped_by_a_signal_leaves_no_process(tmp_path: Path, sig: signa
         assert proc.returncode == 128 + signal.SIGTERM and b"interrupted by SIGTERM" in err
         assert load_manifest(out)["status"] == "interrupted" and not (out / INDEX_FILE).exists()
         kept = pd.read_csv(out / PARTIAL_INDEX_FILE, dtype=str)
-        assert 0 < len(kept) < 24
+        assert 0 < len(kept) < 16
+        assert not [p for p in out.rglob("*") if p.name.endswith(".tmp")]  # nothing half-written
+        written = {p.relative_to(out).as_posix() for p in out.glob("*/*/*") if not p.is_relative_to(out / RECORDS_DIR)}
+        assert written == {row[m] for row in kept.to_dict("records") for m in MODALITIES if isinstance(row[m], str)}
     rerun = convert("kitti", root, out, make_config("kitti", {"densify": "nearest"}), progress=False)
-    assert rerun.written + rerun.up_to_date == 24 and rerun.up_to_date > 0
+    assert rerun.written + rerun.up_to_date == 16 and rerun.up_to_date > 0
     assert json.loads((out / MANIFEST_FILE).read_text())["status"] == "complete"
