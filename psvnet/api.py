@@ -5,9 +5,10 @@ predictor's device), batched or single. One call runs the whole inference path o
 
 1. SNE surface normals from the depth at the image's own resolution (:func:`psvdata.geometry.normals.sne_normals`,
    with the KITTI horizon mask when the training data used it);
-2. the fed box (``fit``: whole image, or the bottom band) resized to the network input size
-   (normals bilinear with half-pixel centres, as ``cv2.INTER_LINEAR`` in :class:`psvnet.data.PreparedDataset`;
-   RGB by area averaging);
+2. the fed box (``fit``: whole image, or the bottom band) resized to the network input size as
+   :class:`psvnet.data.PreparedDataset` resizes the training frames: normals bilinear with half-pixel
+   centres (``cv2.INTER_LINEAR``), RGB by exact area weights rounded to 8-bit levels (``cv2.INTER_AREA``
+   on the 8-bit image; bilinear along an axis that is enlarged), on the predictor's device;
 3. the method's forward pass (PSV-Net: only E2);
 4. PSV-Net's polyline mapped to the image's pixels and rendered there as the hard mask (other methods:
    the probability upsampled bilinearly and thresholded by :func:`psvnet.metrics.navigable`, ``p > 0.5``).
@@ -47,6 +48,34 @@ def training_horizon_mask(ckpt: dict[str, Any]) -> bool:
     default), False otherwise."""
     convert = (ckpt.get("data") or {}).get("convert") or {}
     return bool(convert.get("horizon_mask", ckpt.get("dataset") in HORIZON_MASK_DATASETS))
+
+
+def _area_weights(n_in: int, n_out: int, device: torch.device) -> torch.Tensor:
+    """(n_out, n_in) float64 weights of ``cv2.INTER_AREA`` shrinking n_in pixels to n_out: the overlap of
+    output cell [i s, (i + 1) s) with input pixel [j, j + 1), over s = n_in / n_out."""
+    scale = n_in / n_out
+    edges = torch.arange(n_out + 1, dtype=torch.float64, device=device) * scale
+    j = torch.arange(n_in, dtype=torch.float64, device=device)[None]
+    overlap = torch.minimum(edges[1:, None], j + 1) - torch.maximum(edges[:-1, None], j)
+    return overlap.clamp_(min=0.0) / scale
+
+
+def area_resize(image: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
+    """(B, C, H, W) float in [0, 1] -> (B, C, h, w) as ``cv2.resize(uint8, INTER_AREA) / 255``.
+
+    Exact area weights along each shrunk axis (matches OpenCV to the 8-bit level; measured on the real
+    KITTI frame: identical at 96x320), bilinear along an enlarged one; rounded to multiples of 1/255 like
+    the 8-bit images the networks were trained on.
+    """
+    (h_in, w_in), (h, w) = image.shape[-2:], size
+    x = image.double()
+    if h <= h_in:
+        x = torch.einsum("oh,bchw->bcow", _area_weights(h_in, h, x.device), x)
+    if w <= w_in:
+        x = torch.einsum("pw,bchw->bchp", _area_weights(w_in, w, x.device), x)
+    if x.shape[-2:] != (h, w):
+        x = F.interpolate(x, size=(h, w), mode="bilinear", align_corners=False)
+    return (torch.round(x.clamp(0.0, 1.0) * 255.0) / 255.0).float()
 
 
 class Predictor:
@@ -150,8 +179,7 @@ class Predictor:
         batch = {"normals": F.interpolate(normals[:, :, top:bottom, left:right].float().to(self.device), size=size,
                                           mode="bilinear", align_corners=False).clamp_(-1.0, 1.0)}
         if rgb is not None:
-            batch["rgb"] = F.interpolate(rgb[:, :, top:bottom, left:right].float().to(self.device), size=size,
-                                         mode="area")
+            batch["rgb"] = area_resize(rgb[:, :, top:bottom, left:right].float().to(self.device), size)
         else:
             batch["rgb"] = batch["normals"].new_zeros((b, 3, *size))
         pred = self.method.predict(batch, self.head)

@@ -188,3 +188,22 @@ def test_predictor_upsamples_probability_maps_of_other_methods(tmp_path: Path, m
     prob = (-np.clip(small[..., 1], -1, 1)).clip(0, 1)  # FakeMethod: p = -n_y
     expected = navigable(to_label_size(prob, FRAME, SIZE, "resize"))
     assert mask.any() and (mask != expected).mean() < 1e-3
+
+
+def test_predictor_resizes_rgb_as_the_training_frames(tmp_path: Path, real_data: Path) -> None:
+    """RGB-input E2: the Predictor's on-device area resize equals PreparedDataset's cv2.INTER_AREA."""
+    from psvnet.api import area_resize
+
+    rgb = np.ascontiguousarray(cv2.imread(str(real_data / "kitti_road" / "testing" / "image_2" / "um_000000.png"))
+                               [..., ::-1])
+    expected = cv2.resize(rgb, SIZE[::-1], interpolation=cv2.INTER_AREA).astype(np.float32) / 255
+    got = area_resize(torch.from_numpy(rgb.transpose(2, 0, 1).copy())[None].float() / 255, SIZE)[0]
+    assert np.abs(got.numpy().transpose(1, 2, 0) - expected).max() < 1e-6
+    path = write_tiny_psv(tmp_path / "rgb.pt", SIZE, params={"net2_input": "rgb"})
+    method, _ = load_method(path)
+    batch = {"rgb": torch.from_numpy(expected.transpose(2, 0, 1).copy())[None], "normals": torch.zeros(1, 3, *SIZE)}
+    ref_mask, ref_poly = render_original(method, method.predict(batch)["polyline"][0].numpy(), rgb.shape[:2], SIZE,
+                                         "resize")
+    depth = np.ones(rgb.shape[:2], np.float32)
+    mask, polyline = psvnet.Predictor.from_checkpoint(path)(depth, K, rgb)
+    assert np.abs(polyline - ref_poly).max() < 1e-4 and (mask != ref_mask).sum() == 0
