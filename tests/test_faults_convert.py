@@ -208,6 +208,31 @@ def test_permission_denied_raw_file(tmp_path: Path) -> None:
     assert_clean(result, 2, "000000.png", "Permission denied")
 
 
+@pytest.mark.parametrize("where", ["raw file", "output folder"])
+def test_permission_denied_simulated(tmp_path: Path, monkeypatch, where: str) -> None:
+    """The same faults as above for root, who may read and write anything: the OS error is simulated."""
+    import psvdata.convert
+    import psvdata.io
+
+    root = write_tiny_indoor(tmp_path / "raw", sequences=("lab",), n_per_seq=1)
+    denied = root / "lab/depth/000000.png" if where == "raw file" else tmp_path / "p"
+
+    def refuse(*args, **kwargs):
+        raise PermissionError(13, "Permission denied", str(denied))
+
+    if where == "raw file":
+        real_read, real_open = Path.read_bytes, open
+        monkeypatch.setattr(Path, "read_bytes", lambda p: refuse() if p == denied else real_read(p))
+        monkeypatch.setattr(psvdata.convert, "open", lambda p, *a, **k: refuse() if Path(p) == denied
+                            else real_open(p, *a, **k), raising=False)
+    else:
+        monkeypatch.setattr(psvdata.io.tempfile, "mkstemp", refuse)
+    result = invoke(["convert", "indoor", "--root", str(root), "--out", str(tmp_path / "p"),
+                     "--params", str(_params(tmp_path))])
+    assert_clean(result, 2, "Permission denied", str(denied))
+    assert not list((tmp_path / "p").rglob("*.png"))
+
+
 def test_restored_old_mtime_is_not_up_to_date(tmp_path: Path) -> None:
     root = write_tiny_kitti(tmp_path / "raw", n_per_cat=1, n_testing=0, categories=("um",))
     cfg = make_config("kitti", {"densify": "nearest"})
