@@ -28,8 +28,8 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     root = tmp_path_factory.mktemp("predict")
     prepared = write_tiny_prepared(root / "prepared", n_train=4, n_test=3, size=(48, 160))
     prior = write_tiny_prior(prepared, root / "prior.npy")
-    train(TrainConfig(steps=None, prepared=str(prepared), out=str(root / "run"), prior=str(prior), epochs=1, batch_size=4,
-                      input_size=(24, 80), params=TINY_PSV, monitor_frames=0))
+    train(TrainConfig(prepared=str(prepared), out=str(root / "run"), prior=str(prior),
+                      steps=None, epochs=1, batch_size=4, input_size=(24, 80), params=TINY_PSV, monitor_frames=0))
     return prepared, root / "run" / "model.pt"
 
 
@@ -85,8 +85,9 @@ def test_image_folders_need_normals_unless_e2_reads_rgb(run: tuple[Path, Path], 
 def test_rgb_input_psv_accepts_plain_images(run: tuple[Path, Path], tmp_path: Path) -> None:
     prepared, _ = run
     prior = write_tiny_prior(prepared, tmp_path / "prior.npy")
-    train(TrainConfig(steps=None, prepared=str(prepared), out=str(tmp_path / "rgb"), prior=str(prior), epochs=1, batch_size=4,
-                      input_size=(24, 80), params={**TINY_PSV, "net2_input": "rgb"}, monitor_frames=0))
+    train(TrainConfig(prepared=str(prepared), out=str(tmp_path / "rgb"), prior=str(prior),
+                      steps=None, epochs=1, batch_size=4, input_size=(24, 80),
+                      params={**TINY_PSV, "net2_input": "rgb"}, monitor_frames=0))
     images = tmp_path / "images"
     images.mkdir()
     write_png(images / "a.png", read_png(prepared / "test/rgb/um_000000.png"))
@@ -132,8 +133,8 @@ def test_baselines_predict_masks_without_polylines(run: tuple[Path, Path], tmp_p
     except ImportError as exc:  # written in parallel; skip until it imports
         pytest.skip(f"{name} does not import yet: {exc}")
     prepared, _ = run
-    train(TrainConfig(steps=None, prepared=str(prepared), out=str(tmp_path / "run"), method=name, epochs=1, batch_size=4,
-                      input_size=(32, 96), labels=0.0, monitor_frames=0))
+    train(TrainConfig(prepared=str(prepared), out=str(tmp_path / "run"), method=name,
+                      steps=None, epochs=1, batch_size=4, input_size=(32, 96), labels=0.0, monitor_frames=0))
     written = predict(PredictConfig(checkpoint=str(tmp_path / "run" / "model.pt"), input=str(prepared),
                                     out=str(tmp_path / "out"), split="test", method=name))
     assert len(written) == 3 and read_png(written[0], mode="gray").shape == (48, 160)

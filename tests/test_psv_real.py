@@ -18,7 +18,7 @@ import pytest
 from psvdata.convert import convert, make_config
 from psvdata.io import read_png
 from psvdata.labels import NAVIGABLE, decode_kitti_road_gt
-from psvnet.metrics import confusion_counts, metrics_from_counts
+from psvnet.metrics import confusion_counts, metrics_from_counts, navigable
 from psvnet.predict import PredictConfig, predict
 from psvnet.train import TrainConfig, train
 
@@ -43,14 +43,16 @@ def test_psv_trains_and_predicts_on_real_kitti(real_data: Path, tmp_path: Path) 
 
     labels = [decode_kitti_road_gt(read_png(road / "training" / "gt_image_2" / f"um_road_00000{i}.png", mode="rgb"))
               for i in range(2)]
-    counts = sum(cv2.resize((lab == NAVIGABLE).astype(np.float32), SIZE[::-1], interpolation=cv2.INTER_AREA)
-                 for lab in labels)
-    prior = ((counts + 1.0) / (len(labels) + 2.0)).astype(np.float32)  # the prior's smoothing, a = 1
+    # the prior excludes the scored frame's label (um_000000): it is made from um_000001's GT alone
+    counts = cv2.resize((labels[1] == NAVIGABLE).astype(np.float32), SIZE[::-1], interpolation=cv2.INTER_AREA)
+    prior = ((counts + 1.0) / (1 + 2.0)).astype(np.float32)  # the prior's smoothing, a = 1
     np.save(tmp_path / "prior.npy", prior)
+    prior_mask = navigable(cv2.resize(prior, labels[0].shape[::-1], interpolation=cv2.INTER_LINEAR))
+    prior_iou = float(metrics_from_counts(confusion_counts(prior_mask, labels[0]))["iou"])
 
     run = tmp_path / "run"
-    history = train(TrainConfig(steps=None, prepared=str(tmp_path / "prepared"), out=str(run), prior=str(tmp_path / "prior.npy"),
-                                split="benchmark", epochs=3, batch_size=3, input_size=SIZE, labels=0.0,
+    history = train(TrainConfig(prepared=str(tmp_path / "prepared"), out=str(run), prior=str(tmp_path / "prior.npy"),
+                                split="benchmark", steps=None, epochs=3, batch_size=3, input_size=SIZE, labels=0.0,
                                 params=TINY_PSV, monitor_frames=0)).history
     assert len(history) == 3 and all(np.isfinite(row["loss"]) for row in history)
     assert history[0]["kl"] >= 0 and np.isfinite(history[0]["recon"])
@@ -62,8 +64,7 @@ def test_psv_trains_and_predicts_on_real_kitti(real_data: Path, tmp_path: Path) 
     mask = read_png(written[0], mode="gray") > 0
     assert mask.shape == labels[0].shape
     iou = float(metrics_from_counts(confusion_counts(mask, labels[0]))["iou"])
-    # the prior comes from this GT and one more, and the polyline starts on its 0.5 line: a prediction
-    # on the wrong place, of the wrong size or upside down scores far lower
-    print(f"real um_000000: IoU {iou:.3f} against its GT")
-    assert iou > 0.5, iou
+    # the prior alone is the trivial reference a prediction must beat (issue 11 item 8)
+    print(f"real um_000000: IoU {iou:.3f} against its GT; the prior alone {prior_iou:.3f}")
+    assert iou > prior_iou, (iou, prior_iou)
     assert not mask[: mask.shape[0] // 3].any()  # nothing navigable in the sky band
