@@ -231,6 +231,9 @@ def test_permission_denied_simulated(tmp_path: Path, monkeypatch, where: str) ->
                      "--params", str(_params(tmp_path))])
     assert_clean(result, 2, "Permission denied", str(denied))
     assert not list((tmp_path / "p").rglob("*.png"))
+    if where == "raw file":  # check reads without hashing: the reader names the file too
+        checked = invoke(["check", "indoor", str(root), "--quiet", "--params", str(_params(tmp_path))])
+        assert_clean(checked, 1, "Permission denied", str(denied))
 
 
 def test_restored_old_mtime_is_not_up_to_date(tmp_path: Path) -> None:
