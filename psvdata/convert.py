@@ -39,6 +39,15 @@ that does not complete removes the outputs of the frames it was to redo and did 
 
 Paths in ``index.csv``: prepared files relative to the prepared folder, ``src_*`` relative to the raw
 root (recorded in the manifest), ``""`` where a frame has no such file.
+
+Many machines (decision): ``shard=(I, N)`` converts every N-th planned frame starting at the I-th (the
+plan is sorted, so the shards are disjoint, cover the dataset and do not depend on where they run) into
+its own complete prepared folder ``OUT/shards/IIII-of-NNNN`` (manifest, index, records: everything above
+holds per shard, resume included). ``merge=True`` then hard-links (copies across file systems) the frames
+and records of all N shards into ``OUT`` and finishes as a run in which every frame must already be up to
+date: a missing shard, one that did not complete, or frames converted with other parameters or another
+raw root are an error, so the merged index is exactly that of one run on one machine. Every shard must
+see the raw tree under the same path (it is part of the fingerprint).
 """
 
 from __future__ import annotations
@@ -46,6 +55,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import shutil
 import signal
 import sys
 import threading
@@ -85,6 +95,7 @@ OnError = Literal["fail", "skip"]
 RUN_KEYS = ("jobs", "on_error")  # run options: recorded in the manifest, do not affect outputs
 PREPARED_SPLITS = ("train", "val", "test", "benchmark")
 RECORDS_DIR = "records"  # <prepared>/records/<split>/<frame>.json: fingerprint, source hashes, index row
+SHARDS_DIR = "shards"  # <prepared>/shards/IIII-of-NNNN/: the prepared folder of one shard (``--shard I/N``)
 
 
 def _check_run(config: Any) -> None:
@@ -252,6 +263,65 @@ def plan(dataset: str, reader: Any, config: Any) -> list[FrameJob]:
     else:
         raise ValueError(f"unknown dataset {dataset!r}; expected one of {list(DATASETS)}")
     return sorted(jobs, key=lambda j: (j.split, j.frame.frame))
+
+
+def check_shard(shard: tuple[int, int]) -> tuple[int, int]:
+    """``(I, N)`` as ints with ``1 <= I <= N``, else a ConfigError."""
+    index, count = (int(v) for v in shard)
+    if not 1 <= index <= count:
+        raise ConfigError(f"shard: expected I/N with 1 <= I <= N, got {index}/{count}")
+    return index, count
+
+
+def shard_folder(out: Path, shard: tuple[int, int]) -> Path:
+    """``OUT/shards/IIII-of-NNNN``: where shard I of N writes its prepared folder."""
+    index, count = check_shard(shard)
+    return out / SHARDS_DIR / f"{index:04d}-of-{count:04d}"
+
+
+def link_shards(out: Path) -> int:
+    """Hard-link (copy where linking fails) every file of the shard folders under ``out / SHARDS_DIR`` that
+    belongs to a frame (``<split>/<modality>/`` and ``records/``) into ``out``; returns N.
+
+    Raises:
+        DataError: no shard folders, shards of different N, a shard of 1..N missing, or a shard whose
+            manifest is not ``complete``.
+    """
+    root = out / SHARDS_DIR
+    found = sorted(p.name for p in root.glob("*-of-*") if p.is_dir()) if root.is_dir() else []
+    if not found:
+        raise DataError(root, "the shard folders written by convert --shard I/N", "none",
+                        "run every shard with the same --out first")
+    counts = {int(name.split("-of-")[1]) for name in found}
+    count = max(counts)
+    expected = [shard_folder(out, (i, count)).name for i in range(1, count + 1)]
+    if len(counts) != 1 or found != expected:
+        missing = sorted(set(expected) - set(found))
+        raise DataError(root, f"shards 1..{count} of {count}", str(found) + (f", missing {missing}" if missing else ""),
+                        "run the missing shards (or remove the folders of another shard count)")
+    for name in found:
+        folder = root / name
+        try:
+            status = json.loads((folder / MANIFEST_FILE).read_text()).get("status")
+        except (OSError, ValueError):
+            status = "no readable manifest"
+        if status != "complete":
+            raise DataError(folder / MANIFEST_FILE, 'a shard with status "complete"', str(status),
+                            "rerun that shard (it resumes) before merging")
+        for path in sorted(folder.rglob("*")):
+            if path.is_file() and path.parent != folder and not path.name.endswith(".tmp"):
+                target = out / path.relative_to(folder)
+                if target.is_file() and os.path.samefile(path, target):
+                    continue  # linked by an earlier merge
+                ensure_dir(target.parent)
+                tmp = target.with_name(f".{target.name}.{os.getpid()}.link.tmp")
+                tmp.unlink(missing_ok=True)
+                try:
+                    os.link(path, tmp)
+                except OSError:
+                    shutil.copyfile(path, tmp)
+                os.replace(tmp, target)
+    return count
 
 
 @dataclass
@@ -614,7 +684,7 @@ class ConvertResult:
 
 
 def convert(dataset: str, root: str | Path, out: str | Path, config: Any = None, *,
-            progress: bool = True) -> ConvertResult:
+            progress: bool = True, shard: tuple[int, int] | None = None, merge: bool = False) -> ConvertResult:
     """Convert the raw tree ``root`` of ``dataset`` into the prepared folder ``out``.
 
     Args:
@@ -623,6 +693,8 @@ def convert(dataset: str, root: str | Path, out: str | Path, config: Any = None,
         out: prepared folder (created; layout in :mod:`psvdata.layout`).
         config: the dataset's ``*ConvertConfig`` (None: defaults).
         progress: show a tqdm bar.
+        shard: ``(I, N)``: convert only shard I of N, into ``out/shards/IIII-of-NNNN`` (module docstring).
+        merge: gather the N shards of ``out/shards`` into ``out`` (every frame must come from a shard).
     Returns:
         A :class:`ConvertResult`.
     Raises:
@@ -635,19 +707,27 @@ def convert(dataset: str, root: str | Path, out: str | Path, config: Any = None,
     config = make_config(dataset) if config is None else config
     if not isinstance(config, CONFIGS[dataset]):
         raise TypeError(f"config for {dataset} must be a {CONFIGS[dataset].__name__}, got {type(config).__name__}")
+    if shard is not None and merge:
+        raise ConfigError("convert: shard and merge exclude each other (run the shards, then merge)")
     root, out = Path(root).resolve(), Path(out).resolve()
     reader = make_reader(dataset, root, config)
     jobs = plan(dataset, reader, config)
     if not jobs:
         raise DataError(root, f"at least one {dataset} frame to convert", "no frames",
                         "check the layout and the category / city filters")
+    run: dict[str, Any] = {}
+    if shard is not None:
+        out, run["shard"] = shard_folder(out, shard), list(check_shard(shard))
+        jobs = jobs[run["shard"][0] - 1 :: run["shard"][1]]
+    elif merge:
+        run["merged_shards"] = link_shards(out)
     ensure_dir(out)
     full = to_dict(config)
     params = {k: v for k, v in full.items() if k not in RUN_KEYS}
     fp = fingerprint(dataset, root, params)
     manifest: dict[str, Any] = {
         "dataset": dataset, "root": str(root), "psvdata_version": __version__, "parameters": params,
-        "fingerprint": fp, "run": {k: full[k] for k in RUN_KEYS},
+        "fingerprint": fp, "run": {k: full[k] for k in RUN_KEYS} | run,
     }
     write_json(out / MANIFEST_FILE, manifest | {"status": "running"})  # first: nothing reads the folder as complete
     (out / INDEX_FILE).unlink(missing_ok=True)
@@ -671,6 +751,12 @@ def convert(dataset: str, root: str | Path, out: str | Path, config: Any = None,
                 else:
                     todo.append(job)
             up_to_date = len(rows)
+            if merge and todo:
+                failures.append(DataError(out, "an up-to-date frame from a shard for every planned frame",
+                                          f"{len(todo)} of {len(jobs)} frames missing or converted with other "
+                                          f"parameters or raw root (first: {todo[0].split}/{todo[0].frame.frame})",
+                                          "run the shards with the same parameters and --root, then merge again"))
+                todo = []
             with tqdm(total=len(jobs), initial=up_to_date, desc=f"convert {dataset}", unit="frame",
                       disable=not progress) as bar:
                 work = partial(_process, dataset, config=config, root=root, out=out, fp=fp)

@@ -27,15 +27,21 @@ from psvdata.readers import DATASETS
               help="ORFD: every frame must have its gt_image (--no-gt: frames without one are converted unlabelled)")
 @click.option("--unknown-labels", type=click.Choice(["error", "ignore"]),
               help="GT colours / ids outside the dataset's table: an error, or ignored (255)")
+@click.option("--shard", "shard_spec", metavar="I/N",
+              help="convert only shard I of N (every N-th frame) into OUT/shards/IIII-of-NNNN, e.g. one array task")
+@click.option("--merge", "merge_shards", is_flag=True,
+              help="gather the N shards of OUT/shards into OUT (its index and manifest)")
 @click.option("--quiet", is_flag=True, help="no progress bar")
 @user_errors
 def convert(dataset: str, root: Path, out: Path, jobs: int | None, on_error: str | None, params_path: Path | None,
             categories: str | None, depth_source: str | None, densify: str | None, test_fraction: float | None,
             split_seed: int | None, include_testing: bool | None, require_gt: bool | None,
-            unknown_labels: str | None, quiet: bool) -> None:
+            unknown_labels: str | None, shard_spec: str | None, merge_shards: bool, quiet: bool) -> None:
     """Convert a raw DATASET tree into the prepared layout (RGB, depth, SNE normals, labels, index).
 
     SIGINT / SIGTERM stop the workers and keep the finished frames (index.partial.csv); a rerun resumes.
+    On many machines: run --shard I/N for I = 1..N with the same options (e.g. a SLURM array with
+    I = $SLURM_ARRAY_TASK_ID + 1), then the same command with --merge instead of --shard.
     """
     from psvdata.config import merge
     from psvdata.convert import ConvertInterrupted, make_config
@@ -49,9 +55,16 @@ def convert(dataset: str, root: Path, out: Path, jobs: int | None, on_error: str
         raise click.UsageError("--gt/--no-gt applies to orfd only")
     if dataset == "indoor" and unknown_labels is not None:
         raise click.UsageError("--unknown-labels does not apply to indoor (no ground truth)")
+    shard = None
+    if shard_spec is not None:
+        parts = shard_spec.split("/")
+        if len(parts) != 2 or not all(p.strip().isdigit() for p in parts):
+            raise click.BadParameter(f"expected I/N with 1 <= I <= N, e.g. 3/10, got {shard_spec!r}",
+                                     param_hint="--shard")
+        shard = (int(parts[0]), int(parts[1]))
     config = make_config(dataset, merge(load_params(params_path, "convert", dataset), flags))
     try:
-        result = run(dataset, root, out, config, progress=not quiet)
+        result = run(dataset, root, out, config, progress=not quiet, shard=shard, merge=merge_shards)
     except ConvertInterrupted as exc:
         click.echo(f"convert {dataset}: {exc}; the finished frames are listed in {out}/index.partial.csv, "
                    "rerun the same command to resume", err=True)
