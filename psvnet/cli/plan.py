@@ -45,7 +45,6 @@ def plan(mask_path: Path | None, image_path: Path | None, calib_path: Path | Non
         PlanInput,
         input_from_checkpoint,
         plan_input,
-        read_calib,
         read_mask,
         route_predictor,
         write_plan,
@@ -87,7 +86,7 @@ def plan(mask_path: Path | None, image_path: Path | None, calib_path: Path | Non
         if image is not None and image.shape[:2] != mask.shape:
             raise DataError(image_path, f"an image of the mask's size {mask.shape}", f"size {image.shape[:2]}")
         size = None if calib_size is None else _size(calib_size)
-        calib = None if calib_path is None else _checked(calib_path, read_calib(calib_path))
+        calib = None if calib_path is None else _read_calib(calib_path)
         item = PlanInput(mask, image, calib, size,
                          {"mask": str(mask_path), "image": None if image_path is None else str(image_path),
                           "calib": None if calib_path is None else str(calib_path)})
@@ -103,10 +102,18 @@ def plan(mask_path: Path | None, image_path: Path | None, calib_path: Path | Non
         click.echo(f"{result.reason} -> {out}")
 
 
-def _checked(path: Path, calib: dict) -> dict:
-    """``calib`` when its ``K`` is a valid pinhole matrix and every number in it is finite, else a DataError."""
+def _read_calib(path: Path) -> dict:
+    """The calibration of ``--calib`` when its ``K`` is a valid pinhole matrix and every number in it is
+    finite, else a DataError naming the file."""
     from psvdata.readers.base import check_finite, check_intrinsics
+    from psvnet.planner.files import read_calib
 
+    try:
+        calib = read_calib(path)
+    except DataError:
+        raise
+    except (ValueError, TypeError) as exc:  # a JSON value that is not a number or a matrix of numbers
+        raise DataError(path, "numbers (or matrices of numbers) as calibration values", str(exc)) from exc
     if "K" not in calib:
         raise DataError(path, "a calibration with 'K' (3x3)", f"keys {sorted(calib)}")
     for key, value in calib.items():
