@@ -6,9 +6,10 @@ predictor's device), batched or single. One call runs the whole inference path o
 1. SNE surface normals from the depth at the image's own resolution (:func:`psvdata.geometry.normals.sne_normals`,
    with the KITTI horizon mask when the training data used it);
 2. the fed box (``fit``: whole image, or the bottom band) resized to the network input size as
-   :class:`psvnet.data.PreparedDataset` resizes the training frames: normals bilinear with half-pixel
-   centres (``cv2.INTER_LINEAR``), RGB by exact area weights rounded to 8-bit levels (``cv2.INTER_AREA``
-   on the 8-bit image; bilinear along an axis that is enlarged), on the predictor's device;
+   :class:`psvnet.data.PreparedDataset` resizes the training frames: normals as the area mean of the
+   measured normals (:func:`psvnet.data.resize_normals_batch`), RGB by exact area weights rounded to
+   8-bit levels (``cv2.INTER_AREA`` on the 8-bit image; bilinear along an axis that is enlarged), on the
+   predictor's device;
 3. the method's forward pass (PSV-Net: only E2);
 4. PSV-Net's polyline mapped to the image's pixels and rendered there as the hard mask (other methods:
    the probability upsampled bilinearly and thresholded by :func:`psvnet.metrics.navigable`, ``p > 0.5``).
@@ -30,7 +31,7 @@ import torch.nn.functional as F
 
 from psvdata.geometry.normals import sne_normals
 from psvnet.checkpoint import load_method
-from psvnet.data import crop_box
+from psvnet.data import crop_box, resize_normals_batch
 from psvnet.methods.base import Method
 from psvnet.metrics import navigable
 
@@ -176,8 +177,8 @@ class Predictor:
         b, _, h, w = normals.shape
         top, bottom, left, right = crop_box(h, w, self.input_size, self.fit)
         size = self.input_size
-        batch = {"normals": F.interpolate(normals[:, :, top:bottom, left:right].float().to(self.device), size=size,
-                                          mode="bilinear", align_corners=False).clamp_(-1.0, 1.0)}
+        batch = {"normals": resize_normals_batch(normals[:, :, top:bottom, left:right].to(self.device),
+                                                 size).clamp_(-1.0, 1.0)}
         if rgb is not None:
             batch["rgb"] = area_resize(rgb[:, :, top:bottom, left:right].float().to(self.device), size)
         else:

@@ -70,6 +70,24 @@ def resize_normals(normals: np.ndarray, size: tuple[int, int], min_share: float 
     return out.astype(np.float32)
 
 
+def resize_normals_batch(normals: torch.Tensor, size: tuple[int, int],
+                         min_share: float = MIN_MEASURED_SHARE) -> torch.Tensor:
+    """:func:`resize_normals` for a batch on any device: (B, 3, H, W) -> (B, 3, h, w) float32 (the same
+    area weights, the same measured-normals rule)."""
+    if normals.ndim != 4 or normals.shape[1] != 3:
+        raise ValueError(f"resize_normals_batch: expected (B, 3, H, W) normals, got shape {tuple(normals.shape)}")
+    x = normals.float()
+    sentinel = x.new_tensor(MISSING_NORMAL).view(1, 3, 1, 1)
+    measured = ((x - sentinel).abs().amax(1, keepdim=True) > 1e-3).float()
+    wh = torch.from_numpy(area_weights(x.shape[2], size[0]).astype(np.float32)).to(x.device)
+    ww = torch.from_numpy(area_weights(x.shape[3], size[1]).astype(np.float32)).to(x.device)
+    pooled = wh @ torch.cat([x * measured, measured], 1) @ ww.T  # (B, 4, h, w)
+    mean, share = pooled[:, :3], pooled[:, 3:]
+    norm = mean.norm(dim=1, keepdim=True)
+    valid = (share >= min_share) & (norm > 1e-6)
+    return torch.where(valid, mean / norm.clamp(min=1e-6), sentinel)
+
+
 def labelled_subset(n_frames: int, fraction: float, seed: int) -> np.ndarray:
     """Indices (sorted) of the labelled training frames for a label fraction.
 

@@ -18,6 +18,7 @@ from psvdata.convert import convert
 from psvdata.geometry.normals import sne_normals
 from psvdata.io import read_png_u16
 from psvnet.checkpoint import load_method
+from psvnet.data import resize_normals
 from psvnet.planner import Goal, GroundCamera, Planner, PlannerConfig, plan
 from psvnet.predict import render_original
 
@@ -36,11 +37,11 @@ def checkpoint(tmp_path_factory) -> Path:
 
 
 def _reference(path: Path, depth: np.ndarray, horizon_mask: bool) -> tuple[np.ndarray, np.ndarray]:
-    """What psvnet predict does for one frame: SNE at full size, cv2 resize, E2, render at full size."""
+    """What psvnet predict does for one frame: SNE at full size, measured-normals resize, E2, render at full size."""
     method, _ = load_method(path)
     normals = sne_normals(depth, K, horizon_mask=horizon_mask)
-    small = cv2.resize(np.ascontiguousarray(normals.transpose(1, 2, 0)), SIZE[::-1], interpolation=cv2.INTER_LINEAR)
-    batch = {"normals": torch.from_numpy(np.clip(small, -1, 1).transpose(2, 0, 1).copy())[None],
+    small = resize_normals(normals, SIZE)
+    batch = {"normals": torch.from_numpy(np.clip(small, -1, 1))[None],
              "rgb": torch.zeros(1, 3, *SIZE)}
     polyline = method.predict(batch)["polyline"][0].numpy()
     return render_original(method, polyline, depth.shape, SIZE, "resize")

@@ -46,3 +46,17 @@ def test_too_few_measured_pixels_make_a_missing_cell() -> None:
     assert np.allclose(resize_normals(normals, (1, 1), min_share=0.3)[:, 0, 0], [0, -1, 0])
     with pytest.raises(ValueError, match=r"\(3, H, W\)"):
         resize_normals(normals[0], (1, 1))
+
+
+def test_batch_version_equals_the_numpy_one() -> None:
+    import torch
+
+    from psvnet.data import resize_normals_batch
+
+    rng = np.random.default_rng(2)
+    normals = rng.normal(size=(2, 3, 50, 90)).astype(np.float32)
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    normals[0, :, :20] = np.array([0, 0, -1], np.float32)[:, None, None]
+    batch = resize_normals_batch(torch.from_numpy(normals), (7, 13)).numpy()
+    for i in range(2):
+        assert np.abs(batch[i] - resize_normals(normals[i], (7, 13))).max() < 1e-5
