@@ -24,7 +24,7 @@ from click.testing import CliRunner
 from tinytrees import write_tiny_cityscapes, write_tiny_indoor, write_tiny_kitti, write_tiny_orfd
 
 from psvdata.cli import main
-from psvdata.convert import RECORDS_DIR, convert, make_config, make_reader, plan
+from psvdata.convert import RECORDS_DIR, ConvertInterrupted, convert, make_config, make_reader, plan
 from psvdata.layout import INDEX_FILE, MANIFEST_FILE, MODALITIES, PARTIAL_INDEX_FILE, load_index, load_manifest
 
 PROJECT = Path(__file__).resolve().parents[1]
@@ -274,6 +274,33 @@ def test_changed_parameters_failing_half_way_never_mix(tmp_path: Path) -> None:
     for row in load_index(out).itertuples():
         record = json.loads((out / RECORDS_DIR / row.split / f"{row.frame}.json").read_text())
         assert record["fingerprint"] == manifest["fingerprint"]
+
+
+def test_jobs_1_interrupted_keeps_the_finished_frames(tmp_path: Path, monkeypatch) -> None:
+    import psvdata.convert
+
+    root = write_tiny_indoor(tmp_path / "raw", sequences=("lab",), n_per_seq=3)
+    real = psvdata.convert.write_npy
+    calls = []
+
+    def signal_mid_frame(*args, **kwargs):  # the second frame's RGB and depth are written, its normals not
+        calls.append(1)
+        if len(calls) == 2:
+            os.kill(os.getpid(), signal.SIGTERM)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(psvdata.convert, "write_npy", signal_mid_frame)
+    with pytest.raises(ConvertInterrupted, match="SIGTERM"):
+        convert("indoor", root, tmp_path / "p", progress=False)
+    assert signal.getsignal(signal.SIGTERM) == signal.SIG_DFL  # the handler is restored
+    assert list(pd.read_csv(tmp_path / "p" / PARTIAL_INDEX_FILE, dtype=str).frame) == ["lab_000000"]
+    assert load_manifest(tmp_path / "p")["status"] == "interrupted"
+    assert sorted(p.name for p in (tmp_path / "p").rglob("*.*") if p.is_file()) == [
+        "index.partial.csv", "lab_000000.json", "lab_000000.json", "lab_000000.npy", "lab_000000.png",
+        "lab_000000.png", "manifest.json"]  # calib + record, normals, rgb + depth: nothing of frame 2
+    monkeypatch.setattr(psvdata.convert, "write_npy", real)
+    again = convert("indoor", root, tmp_path / "p", progress=False)
+    assert (again.written, again.up_to_date) == (2, 1)
 
 
 def _session(pid: int) -> list[str]:
