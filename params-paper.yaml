@@ -57,7 +57,7 @@ train:                        # psvnet/train.py: budget rule, validation split, 
           weight_decay: 0.0005, lr_step_epochs: 25, lr_gamma: 0.9}
 
 evaluate: {split: test, head: null, fit: resize, threshold: 0.5, batch_size: 4, examples: 3, kitti_bev: true,
-           device: cuda, data_source: real}
+           device: cuda, data_source: real, diagnose: true}
 
 report: {methods: [sne, "off", psv], fractions: [0.0, 0.01, 0.3, 1.0], curve_datasets: [kitti, cityscapes],
          domain_train: kitti, domain_test: orfd, ablation_datasets: [kitti, cityscapes], ablation_fraction: 0.0,

@@ -55,7 +55,7 @@ train:                        # psvnet train (psvnet/train.py: the budget rule, 
         weight_decay: 0.0005, lr_step_epochs: 25, lr_gamma: 0.9}
 
 evaluate: {split: test, head: null, fit: resize, threshold: 0.5, batch_size: 4, examples: 3, kitti_bev: true,
-           device: cpu, data_source: synthetic}     # data_source: synthetic | real (stated in the reports)
+           device: cpu, data_source: synthetic, diagnose: true}   # data_source: synthetic | real (stated in the reports)
 
 report: {methods: [sne, "off", psv], fractions: [0.0, 0.01, 0.3, 1.0], curve_datasets: [kitti, cityscapes],
          domain_train: kitti, domain_test: orfd, ablation_datasets: [kitti, cityscapes], ablation_fraction: 0.0,

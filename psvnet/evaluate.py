@@ -41,6 +41,7 @@ from psvdata.labels import IGNORE
 from psvdata.layout import INDEX_FILE, PreparedFrame
 from psvnet.checkpoint import load_method
 from psvnet.data import PreparedDataset, crop_box
+from psvnet.diagnose import Diagnostics
 from psvnet.export.bev import devkit_pixel_map
 from psvnet.metrics import (
     COUNT_NAMES,
@@ -76,6 +77,7 @@ class EvaluateConfig:
         kitti_bev: also score in the bird's-eye view when the calib allows.
         device: torch device for inference.
         data_source: ``synthetic``, ``real`` or ``unknown``: which data produced the numbers (reports).
+        diagnose: add :mod:`psvnet.diagnose`'s figures (does the prediction follow the scene?).
     """
 
     split: str = "test"
@@ -87,6 +89,7 @@ class EvaluateConfig:
     kitti_bev: bool = True
     device: str = "cpu"
     data_source: Literal["synthetic", "real", "unknown"] = "unknown"
+    diagnose: bool = True
 
 
 def side_paths(out: str | Path) -> dict[str, Path]:
@@ -185,7 +188,7 @@ def evaluate(checkpoint: str | Path, prepared: str | Path, dataset: str, out: st
         ``examples_dir`` (relative to ``out``'s folder), ``predicted_positive_share``, ``collapsed`` and
         ``collapse_reason`` (:func:`psvnet.metrics.collapse_reason`), ``training`` (the run's summary
         from the checkpoint, :func:`psvnet.train.training_summary`; None for the prior head) and the
-        resolved ``config``. A split
+        resolved ``config``, ``diagnostics`` (:class:`psvnet.diagnose.Diagnostics`, with ``diagnose``). A split
         without any label yields None metrics (only examples are useful then, e.g. INDOOR).
     """
     out = Path(out)
@@ -206,12 +209,15 @@ def evaluate(checkpoint: str | Path, prepared: str | Path, dataset: str, out: st
     bev_curve = np.zeros((N_THRESHOLDS, 4), np.int64)
     loader = DataLoader(data, batch_size=config.batch_size, shuffle=False)
     n_unlabelled = 0
+    diagnostics = Diagnostics(method) if config.diagnose else None
     with tqdm(total=len(data), desc=f"evaluate {ckpt['method']} on {dataset}/{config.split}", unit="frame") as bar:
         for batch in loader:
             batch = {k: v.to(config.device) for k, v in batch.items()}
             pred = method.predict(batch, head=config.head)
             probs = pred["prob"].detach().float().cpu().numpy()
             polylines = pred.get("polyline")
+            if diagnostics is not None:
+                diagnostics.add(batch, pred["prob"])
             for j, i in enumerate(batch["index"].tolist()):
                 frame: PreparedFrame = data.frames[i]
                 shape = (int(frame.row["height"]), int(frame.row["width"]))
@@ -266,6 +272,7 @@ def evaluate(checkpoint: str | Path, prepared: str | Path, dataset: str, out: st
         "collapsed": collapse is not None,
         "collapse_reason": collapse,
         "training": None if head == "prior" else ckpt.get("training"),
+        "diagnostics": None if diagnostics is None else diagnostics.result(),
         "config": to_dict(config),
     }
     per_image = pd.DataFrame(rows, columns=["frame", *COUNT_NAMES])

@@ -29,12 +29,15 @@ from psvdata.readers import DATASETS
 @click.option("--kitti-bev/--no-kitti-bev", default=None, help="Also score in the bird's-eye view when calib allows.")
 @click.option("--data-source", type=click.Choice(["synthetic", "real", "unknown"]), default=None,
               help="Which data produced the numbers (recorded for the report).")
+@click.option("--diagnose/--no-diagnose", default=None,
+              help="Add whether the prediction follows the scene (psvnet.diagnose) [evaluate.diagnose: true].")
 @click.option("--device", default=None, help="torch device [cpu].")
 @params_option("evaluate")
 @user_errors
 def evaluate(checkpoint: Path, prepared: Path, dataset: str, out: Path, split: str | None, head: str | None,
              fit: str | None, threshold: float | None, batch_size: int | None, examples: int | None,
-             examples_dir: Path | None, kitti_bev: bool | None, data_source: str | None, device: str | None,
+             examples_dir: Path | None, kitti_bev: bool | None, data_source: str | None, diagnose: bool | None,
+             device: str | None,
              params_path: Path | None) -> None:
     """Score a checkpoint: metrics.json (+ per-image CSV, P/R CSV, prediction examples)."""
     from psvdata.config import build_config, merge
@@ -43,7 +46,8 @@ def evaluate(checkpoint: Path, prepared: Path, dataset: str, out: Path, split: s
 
     values = merge(load_params(params_path, "evaluate"), {
         "split": split, "head": head, "fit": fit, "threshold": threshold, "batch_size": batch_size,
-        "examples": examples, "kitti_bev": kitti_bev, "data_source": data_source, "device": device,
+        "examples": examples, "kitti_bev": kitti_bev, "data_source": data_source, "diagnose": diagnose,
+        "device": device,
     })
     config = build_config(EvaluateConfig, values, where=f"{params_path or 'defaults'}:evaluate")
     check_device(config.device)
