@@ -114,6 +114,7 @@ stages:
       - psvnet/metrics.py
       - psvnet/predict.py
       - psvnet/data.py
+      - psvnet/diagnose.py
       - psvnet/checkpoint.py
       - psvnet/methods
       - psvnet/models
@@ -148,6 +149,7 @@ stages:
       - psvnet/metrics.py
       - psvnet/predict.py
       - psvnet/data.py
+      - psvnet/diagnose.py
       - psvnet/checkpoint.py
       - psvnet/methods
       - psvnet/models
@@ -179,6 +181,13 @@ stages:
         - data/prepared/${item}
         - psvnet/evaluate.py
         - psvnet/metrics.py
+        - psvnet/predict.py
+        - psvnet/data.py
+        - psvnet/diagnose.py
+        - psvnet/checkpoint.py
+        - psvnet/methods
+        - psvnet/models
+        - psvnet/render.py
       params:
         - evaluate
       metrics:
@@ -191,6 +200,36 @@ stages:
         - evals/${item}/psv_net1/labels_0/metrics_per_image.csv
         - evals/${item}/psv_net1/labels_0/metrics_pr.csv
         - evals/${item}/psv_net1/labels_0/metrics_examples
+
+  evaluate-init:              # where Net-II starts: its initial polyline (the prior's 0.5 level line) rendered
+    foreach: [kitti, cityscapes]
+    do:
+      cmd: >-
+        psvnet evaluate --checkpoint runs/${item}/psv/labels_0/model.pt --head init
+        --prepared data/prepared/${item} --dataset ${item}
+        --out evals/${item}/psv_init/labels_0/metrics.json
+      deps:
+        - runs/${item}/psv/labels_0
+        - data/prepared/${item}
+        - psvnet/evaluate.py
+        - psvnet/metrics.py
+        - psvnet/predict.py
+        - psvnet/data.py
+        - psvnet/diagnose.py
+        - psvnet/checkpoint.py
+        - psvnet/methods
+        - psvnet/models
+        - psvnet/render.py
+      params:
+        - evaluate
+      metrics:
+        - evals/${item}/psv_init/labels_0/metrics.json:
+            cache: false
+      outs:
+        - evals/${item}/psv_init/labels_0/metrics_per_image.csv
+        - evals/${item}/psv_init/labels_0/metrics_pr.csv
+        - evals/${item}/psv_init/labels_0/metrics_history.csv
+        - evals/${item}/psv_init/labels_0/metrics_examples
 
   evaluate-prior:             # the trivial reference: the Net-I prior thresholded at 0.5 (no network)
     foreach:
@@ -209,6 +248,7 @@ stages:
         - psvnet/metrics.py
         - psvnet/predict.py
         - psvnet/data.py
+        - psvnet/diagnose.py
         - psvnet/checkpoint.py
         - psvnet/methods
         - psvnet/models
@@ -235,6 +275,7 @@ stages:
       - psvnet/metrics.py
       - psvnet/predict.py
       - psvnet/data.py
+      - psvnet/diagnose.py
       - psvnet/checkpoint.py
       - psvnet/methods
       - psvnet/models

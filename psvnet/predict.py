@@ -35,7 +35,7 @@ from psvnet.data import PreparedDataset, crop_box, resize_normals
 from psvnet.metrics import navigable
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
-HEADS = {"psv": ("net2", "net1", "prior"), "sne": (), "off": ()}  # the heads each method's predict() has
+HEADS = {"psv": ("net2", "net1", "prior", "init"), "sne": (), "off": ()}  # the heads each method's predict() has
 
 
 def check_head(ckpt: dict, head: str | None, path: str | Path) -> None:

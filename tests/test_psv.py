@@ -215,3 +215,11 @@ def test_triangle_mode_trains() -> None:
     method(_batch(), 0)["loss"].backward()
     grads = [p.grad for p in method.net2.parameters() if p.grad is not None]
     assert grads and all(torch.isfinite(g).all() for g in grads)
+
+
+def test_init_head_renders_the_initial_polyline_for_every_frame() -> None:
+    method = _method().eval()
+    out = method.predict(_batch(), head="init")
+    assert torch.equal(out["polyline"][0], method.net2.init) and torch.equal(out["polyline"][0], out["polyline"][1])
+    assert torch.equal(out["prob"], method.render(out["polyline"], hard=True))
+    assert method.required_inputs("init") == ("normals",)

@@ -170,7 +170,7 @@ class PSVMethod(Method):
 
     def required_inputs(self, head: str | None = None) -> tuple[str, ...]:
         """Batch keys :meth:`predict` reads for ``head`` (image folders must provide them)."""
-        if head in ("net1", "prior"):
+        if head in ("net1", "prior", "init"):
             return ("normals",)
         return {"normals": ("normals",), "rgb": ("rgb",), "both": ("rgb", "normals")}[self.config.net2_input]
 
@@ -264,7 +264,9 @@ class PSVMethod(Method):
     def predict(self, batch: dict[str, torch.Tensor], head: str | None = None) -> dict[str, Any]:
         """``head="net2"`` (default): only E2 runs; ``prob`` is the hard rendered mask (B, H, W) and
         ``polyline`` (B, T, 2) the vertices in input pixels. ``head="net1"``: ``prob`` = q(navigable).
-        ``head="prior"``: ``prob`` = the Net-I prior itself (the floor every pseudo label starts from)."""
+        ``head="prior"``: ``prob`` = the Net-I prior itself (the floor every pseudo label starts from).
+        ``head="init"``: Net-II's initial polyline (the prior's 0.5 level line) rendered, the same for every
+        frame: where Net-II starts, which the trained E2 must not end below."""
         if head in (None, "net2"):
             polyline = self.net2(self.net2_image(batch))[-1]
             return {"prob": self.render(polyline, hard=True).float(), "polyline": polyline}
@@ -272,4 +274,7 @@ class PSVMethod(Method):
             return {"prob": self.net1.encode(batch["normals"].float()).softmax(1)[:, 1]}
         if head == "prior":
             return {"prob": self.prior.expand(batch["normals"].shape[0], *self.prior.shape).clone()}
-        raise ValueError(f"psv: unknown head {head!r}; choose 'net2', 'net1' or 'prior'")
+        if head == "init":
+            polyline = self.net2.init.expand(batch["normals"].shape[0], *self.net2.init.shape).clone()
+            return {"prob": self.render(polyline, hard=True).float(), "polyline": polyline}
+        raise ValueError(f"psv: unknown head {head!r}; choose 'net2', 'net1', 'prior' or 'init'")
