@@ -15,6 +15,8 @@ warm-up call of each, so that a change in machine load hits both alike):
   one core (KITTI: scan -> project -> linear densify -> SNE; Cityscapes 2048x1024: disparity -> depth ->
   SNE; each writes the depth PNG and the normals).
 - ``synth_kitti_frame``: ``psvdata synth kitti`` rendering and writing one frame.
+- ``convert_kitti_jobs2``: ``psvdata convert kitti`` of a synthetic tree with 2 worker processes, in ms
+  per frame; baseline: the same with ``--jobs 1`` (the speed-up is the throughput scaling).
 """
 
 from __future__ import annotations
@@ -51,18 +53,23 @@ class BenchConfig:
         real_root: folder of the real sample files (``None``: the project's ``../shared/data/real``);
             missing files are replaced by synthetic inputs of the same size.
         baselines: also time the naive baselines (slow: seconds).
+        convert_frames: frames of the synthetic KITTI tree converted with ``--jobs 2`` against ``--jobs 1``
+            (``convert_kitti_jobs2``; 0 = skip).
     """
 
     repeats: int = 5
     threads: int = 0
     real_root: str | None = None
     baselines: bool = True
+    convert_frames: int = 12
 
     def __post_init__(self) -> None:
         if self.repeats < 1:
             raise ConfigError(f"bench.repeats: expected an integer >= 1, got {self.repeats}")
         if self.threads < 0:
             raise ConfigError(f"bench.threads: expected 0 (all cores) or a positive integer, got {self.threads}")
+        if self.convert_frames < 0:
+            raise ConfigError(f"bench.convert_frames: expected an integer >= 0, got {self.convert_frames}")
 
 
 @dataclass(frozen=True)
@@ -304,34 +311,43 @@ def _run(config: BenchConfig, progress: bool) -> list[Timing]:
     with tempfile.TemporaryDirectory() as folder:
         kitti_frame, kitti_src = _kitti_frame(data, Path(folder))
         cityscapes_frame = _cityscapes_frame(Path(folder))
-        jobs: list[tuple[str, str, str, Callable[[], Any], str | None, Callable[[], Any] | None]] = [
+        Job = tuple[str, str, str, Callable[[], Any], str | None, Callable[[], Any] | None, float, float]
+        jobs: list[Job] = [
             ("sne_1242x375", f"{kd.shape[1]}x{kd.shape[0]}", data["kitti_src"],
              lambda: sne_normals(kd, kk, horizon_mask=True), "published conv2d SNE",
-             lambda: sne_conv2d_reference(kd, kk)),
+             lambda: sne_conv2d_reference(kd, kk), 1.0, 1.0),
             ("sne_1280x720", f"{od.shape[1]}x{od.shape[0]}", data["orfd_src"],
              lambda: sne_normals(od, ok), "published conv2d SNE",
-             lambda: sne_conv2d_reference(od, ok, horizon_mask=False)),
+             lambda: sne_conv2d_reference(od, ok, horizon_mask=False), 1.0, 1.0),
             ("sne_2048x1024", "2048x1024", "synthetic road, Cityscapes intrinsics",
              lambda: sne_normals(cd, CITYSCAPES_K), "published conv2d SNE",
-             lambda: sne_conv2d_reference(cd, CITYSCAPES_K, horizon_mask=False)),
+             lambda: sne_conv2d_reference(cd, CITYSCAPES_K, horizon_mask=False), 1.0, 1.0),
             ("projection", f"{len(points)} points", data["scan_src"],
              lambda: lidar_to_depth(points, p2, r0, tr, h, w), f"per-point loop (on {len(subset)} points, scaled)",
-             lambda: _loop_projection(subset, matrix, h, w)),
+             lambda: _loop_projection(subset, matrix, h, w), 1.0, len(points) / len(subset)),
             ("densify_linear", f"{w}x{h}, {int((sparse > 0).sum())} samples", data["scan_src"],
-             lambda: densify_depth(sparse, "linear"), "scipy LinearNDInterpolator", griddata_linear),
-            ("densify_nearest", f"{w}x{h}", data["scan_src"], lambda: densify_depth(sparse, "nearest"), None, None),
-            ("kitti_frame", f"{w}x{h}, 1 core", kitti_src, _one_core(kitti_frame), None, None),
+             lambda: densify_depth(sparse, "linear"), "scipy LinearNDInterpolator", griddata_linear, 1.0, 1.0),
+            ("densify_nearest", f"{w}x{h}", data["scan_src"], lambda: densify_depth(sparse, "nearest"), None, None,
+             1.0, 1.0),
+            ("kitti_frame", f"{w}x{h}, 1 core", kitti_src, _one_core(kitti_frame), None, None, 1.0, 1.0),
             ("cityscapes_frame", "2048x1024, 1 core", "synthetic road disparity: read + depth + SNE + write",
-             _one_core(cityscapes_frame), None, None),
+             _one_core(cityscapes_frame), None, None, 1.0, 1.0),
             ("synth_kitti_frame", f"{w}x{h} + 64-beam scan", "psvdata synth kitti: render + write",
-             synth_frame, None, None),
+             synth_frame, None, None, 1.0, 1.0),
         ]
+        if config.convert_frames:
+            frames = config.convert_frames
+            jobs2, jobs1 = _convert_runs(Path(folder), frames)
+            jobs.append(("convert_kitti_jobs2", f"{frames} frames {w}x{h}, ms per frame",
+                         "psvdata convert kitti of a synthetic tree, --jobs 2 (whole runs, pool start included)",
+                         jobs2, "--jobs 1", jobs1 if config.baselines else None, 1 / frames, 1 / frames))
         rows: list[Timing] = []
-        for name, size, source, fn, base_name, base_fn in tqdm(jobs, desc="bench", unit="test", disable=not progress):
+        for name, size, source, fn, base_name, base_fn, scale, base_scale in tqdm(jobs, desc="bench", unit="test",
+                                                                                   disable=not progress):
             ours, base = paired_medians_ms(fn, base_fn if config.baselines else None, n)
-            if base is not None and name == "projection":
-                base *= len(points) / len(subset)
-            rows.append(Timing(name, size, source, ours, TARGETS_MS.get(name), base_name if base else None, base))
+            base = None if base is None else base * base_scale
+            rows.append(Timing(name, size, source, ours * scale, TARGETS_MS.get(name), base_name if base else None,
+                               base))
     return rows
 
 
@@ -350,6 +366,27 @@ def paired_medians_ms(fn: Callable[[], Any], baseline: Callable[[], Any] | None,
             f()
             record.append(time.perf_counter() - start)
     return 1000.0 * statistics.median(times[0]), 1000.0 * statistics.median(times[1])
+
+
+def _convert_runs(folder: Path, frames: int) -> tuple[Callable[[], None], Callable[[], None]]:
+    """Write a synthetic KITTI raw tree of ``frames`` training frames (um, umm) into ``folder``; return two
+    functions that convert all of it into a fresh prepared folder, with ``--jobs 2`` and with ``--jobs 1``."""
+    import shutil
+
+    from psvdata.convert import convert, make_config
+    from psvdata.synth.kitti import KittiSynthConfig, make_kitti_frame, write_kitti_frame
+
+    raw, prepared, synth = folder / "raw_kitti", folder / "prepared_kitti", KittiSynthConfig()
+    for i in range(frames):
+        write_kitti_frame(make_kitti_frame(synth, "training", ("um", "umm")[i % 2], i // 2), raw, None, "training")
+
+    def runner(jobs: int) -> Callable[[], None]:
+        def run() -> None:
+            shutil.rmtree(prepared, ignore_errors=True)  # every frame converted, none up to date
+            convert("kitti", raw, prepared, make_config("kitti", {"jobs": jobs}), progress=False)
+        return run
+
+    return runner(2), runner(1)
 
 
 def _one_core(fn: Callable[[], Any]) -> Callable[[], Any]:

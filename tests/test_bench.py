@@ -8,16 +8,17 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from psvdata.bench import BenchConfig, _loop_projection, _synthetic_scan, format_table, run_bench
+from psvdata.bench import BenchConfig, _convert_runs, _loop_projection, _synthetic_scan, format_table, run_bench
 from psvdata.cli import main
 from psvdata.geometry import lidar_to_depth, velo_to_image_matrix
+from psvdata.layout import load_index, load_manifest
 
 NAMES = ["sne_1242x375", "sne_1280x720", "sne_2048x1024", "projection", "densify_linear", "densify_nearest",
          "kitti_frame", "cityscapes_frame", "synth_kitti_frame"]
 
 
 def test_run_bench_synthetic_inputs(tmp_path):
-    rows = run_bench(BenchConfig(repeats=1, threads=1, real_root=str(tmp_path), baselines=False))
+    rows = run_bench(BenchConfig(repeats=1, threads=1, real_root=str(tmp_path), baselines=False, convert_frames=0))
     assert [r.name for r in rows] == NAMES
     assert all(r.median_ms > 0 and r.baseline_ms is None for r in rows)
     assert rows[0].size == "1242x375" and rows[1].size == "1280x720"
@@ -38,7 +39,7 @@ def test_loop_baseline_agrees_with_vectorised_projection():
 
 def test_cli_bench_writes_json(tmp_path, real_data):
     out = tmp_path / "bench.json"
-    (tmp_path / "none.yaml").write_text("")  # an empty parameters file: the built-in defaults
+    (tmp_path / "none.yaml").write_text("bench:\n  convert_frames: 0\n")  # built-in defaults, no conversion runs
     result = CliRunner().invoke(main, ["bench", "-n", "1", "--threads", "1", "--no-baselines", "--real",
                                        str(real_data), "--json", str(out), "--params", str(tmp_path / "none.yaml")])
     assert result.exit_code == 0, result.output
@@ -46,6 +47,7 @@ def test_cli_bench_writes_json(tmp_path, real_data):
     data = json.loads(out.read_text())
     assert [r["name"] for r in data["results"]] == NAMES
     assert data["config"]["repeats"] == 1 and data["machine"]["torch_threads"] == 1
+    assert data["machine"]["date_utc"].endswith("+00:00") and data["machine"]["numba"]
     assert "real depth_u16" in data["results"][0]["source"]
 
 
@@ -62,3 +64,12 @@ def test_cli_bench_reads_params_and_rejects_bad_values(tmp_path):
 def test_config_validation():
     with pytest.raises(ValueError, match="threads"):
         BenchConfig(threads=-1)
+
+
+def test_convert_runs_convert_the_whole_synthetic_tree(tmp_path):
+    _, jobs1 = _convert_runs(tmp_path, 1)
+    for _ in range(2):  # a fresh prepared folder each time: the frame is written again
+        jobs1()
+        assert list(load_index(tmp_path / "prepared_kitti")["frame"]) == ["um_000000"]
+        manifest = load_manifest(tmp_path / "prepared_kitti")
+        assert manifest["run"]["jobs"] == 1 and manifest["status"] == "complete"
