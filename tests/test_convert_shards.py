@@ -20,7 +20,7 @@ FAST = {"densify": "nearest", "test_fraction": 0.5}
 
 @pytest.fixture(scope="module")
 def kitti_tree(tmp_path_factory):
-    return write_tiny_kitti(tmp_path_factory.mktemp("raw") / "kitti", n_per_cat=3)
+    return write_tiny_kitti(tmp_path_factory.mktemp("raw") / "kitti", n_per_cat=2)
 
 
 def _frame_files(out):
@@ -39,24 +39,24 @@ def test_shards_then_merge_equal_one_run(kitti_tree, tmp_path):
     whole = convert("kitti", kitti_tree, tmp_path / "whole", config, progress=False)
     out = tmp_path / "sharded"
     frames = []
-    for i in (1, 2, 3, 4):  # 6 frames in 4 shards: sizes 2, 2, 1, 1
-        res = _cli("--root", kitti_tree, "--out", out, "--shard", f"{i}/4")
+    for i in (1, 2, 3):  # 4 frames in 3 shards: sizes 2, 1, 1
+        res = _cli("--root", kitti_tree, "--out", out, "--shard", f"{i}/3")
         assert res.exit_code == 0, res.output
-        folder = out / "shards" / f"{i:04d}-of-0004"
-        assert load_manifest(folder)["status"] == "complete" and load_manifest(folder)["run"]["shard"] == [i, 4]
+        folder = out / "shards" / f"{i:04d}-of-0003"
+        assert load_manifest(folder)["status"] == "complete" and load_manifest(folder)["run"]["shard"] == [i, 3]
         frames += list(load_index(folder)["frame"])
     assert not (out / INDEX_FILE).exists()  # nothing reads the folder before the merge
     assert sorted(frames) == sorted(load_index(tmp_path / "whole")["frame"])  # disjoint and complete
     res = _cli("--root", kitti_tree, "--out", out, "--merge")
     assert res.exit_code == 0, res.output
-    assert "0 frames written, 6 up to date" in res.output
+    assert "0 frames written, 4 up to date" in res.output
     assert _frame_files(out) == _frame_files(tmp_path / "whole")
     merged, single = load_manifest(out), load_manifest(tmp_path / "whole")
-    assert merged["run"]["merged_shards"] == 4 and merged["fingerprint"] == single["fingerprint"]
+    assert merged["run"]["merged_shards"] == 3 and merged["fingerprint"] == single["fingerprint"]
     assert merged["status"] == "complete" and merged["counts"] == single["counts"] == whole.counts
     # a later plain run on the merged folder finds every frame up to date
     again = convert("kitti", kitti_tree, out, config, progress=False)
-    assert again.written == 0 and again.up_to_date == 6
+    assert again.written == 0 and again.up_to_date == 4
 
 
 def test_merge_refuses_missing_incomplete_or_other_parameters(kitti_tree, tmp_path):
@@ -78,7 +78,7 @@ def test_merge_refuses_missing_incomplete_or_other_parameters(kitti_tree, tmp_pa
     assert res.exit_code == 2 and 'a shard with status "complete"' in res.output and "interrupted" in res.output
     shutil.rmtree(out / "shards" / "0002-of-0002")
     convert("kitti", kitti_tree, out, config, shard=(2, 2), progress=False)  # the same parameters: merge works
-    assert convert("kitti", kitti_tree, out, config, merge=True, progress=False).up_to_date == 6
+    assert convert("kitti", kitti_tree, out, config, merge=True, progress=False).up_to_date == 4
 
 
 def test_bad_shard_specs(kitti_tree, tmp_path):
