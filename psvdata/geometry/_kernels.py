@@ -1,11 +1,14 @@
 """Fused numba kernels of the geometry hot paths (compiled on first use, cached on disk).
 
-Every kernel repeats the float operations of the numpy/torch code it replaces in the same order and
-precision (float32 where that code is float32, no fast-math, no fused multiply-add), so results are
-bit-identical; the tests compare them. Square roots and angles are left to torch: on CPU torch takes
-them from MKL's vector math library, whose float32 results are not always the correctly rounded ones
-that numba would give. ``cache=True`` writes the machine code next to this file (or to numba's user
-cache where that is read-only), so only the first process on a machine pays the compile (seconds).
+The SNE and densification kernels repeat the float operations of the torch / numpy code they replace
+in the same order and precision (float32 where that code is float32, no fast-math, no fused
+multiply-add), so results are bit-identical; the tests compare them. Square roots and angles are left
+to torch: on CPU torch takes them from MKL's vector math library, whose float32 results are not always
+the correctly rounded ones that numba would give. The projection kernel applies data-spec section 1's
+rule point by point in float64 (tested against a per-point reference on real scans).
+
+``cache=True`` writes the machine code next to this file (or to numba's user cache where that is
+read-only), so only the first process on a machine pays the compile (seconds).
 """
 
 from __future__ import annotations
