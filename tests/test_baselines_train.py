@@ -80,7 +80,10 @@ def test_cli_train_then_predict_writes_masks_and_overlays(prepared: str, tmp_pat
 
     runner = CliRunner()
     run = tmp_path / "off"
-    result = runner.invoke(main, ["train", "--params", str(tmp_path / "absent.yaml"), "--prepared", prepared,
+    absent = runner.invoke(main, ["train", "--params", str(tmp_path / "absent.yaml"), "--prepared", prepared])
+    assert absent.exit_code == 2 and "absent.yaml: expected an existing parameters file" in absent.output
+    (tmp_path / "empty.yaml").write_text("{}\n")  # the built-in defaults
+    result = runner.invoke(main, ["train", "--params", str(tmp_path / "empty.yaml"), "--prepared", prepared,
                                   "--method", "off", "--labels", "0.3", "--epochs", "1", "--batch-size", "2",
                                   "--input-size", "48x160", "--out", str(run), "--set", "variant=b0"])
     assert result.exit_code == 0, result.output

@@ -7,6 +7,8 @@ from pathlib import Path
 import click
 import yaml
 
+from psvdata.cli.common import DEFAULT_PARAMS, UserError, check_device, load_params, params_option, user_errors
+
 
 def parse_size(value: str | None) -> tuple[int, int] | None:
     """``"96x320"`` -> (96, 320) (H x W); None passes through."""
@@ -42,8 +44,6 @@ def parse_labels(value: str | None) -> float | None:
 
 
 @click.command()
-@click.option("--params", "params_path", type=click.Path(path_type=Path), default="params.yaml", show_default=True,
-              help="parameters file (section train, method params under train.<method>)")
 @click.option("--prepared", help="prepared folder (psvdata convert --out)")
 @click.option("--dataset", help="dataset name recorded with the run (kitti, cityscapes, ...)")
 @click.option("--method", help="registered method: psv, sne, off")
@@ -61,16 +61,17 @@ def parse_labels(value: str | None) -> float | None:
 @click.option("--select", type=click.Choice(["last", "best_val"]), help="weights kept: last or best validation IoU")
 @click.option("--resume/--no-resume", default=None, help="continue an interrupted run from OUT/last.pt")
 @click.option("--set", "sets", multiple=True, help="method parameter override key=value (repeatable)")
-def train(params_path: Path, prepared: str | None, dataset: str | None, method: str | None, labels: str | None,
+@params_option("train (and datasets.<dataset>)")
+@user_errors
+def train(prepared: str | None, dataset: str | None, method: str | None, labels: str | None,
           prior: str | None, out: str | None, steps: int | None, epochs: int | None, batch_size: int | None,
           input_size: str | None, seed: int | None, label_seed: int | None, device: str | None, num_workers: int | None,
-          select: str | None, resume: bool | None, sets: tuple[str, ...]) -> None:
+          select: str | None, resume: bool | None, sets: tuple[str, ...], params_path: Path | None) -> None:
     """Train a method on a prepared folder; writes OUT/{model.pt,last.pt,history.csv,config.json,live/}.
 
     Multi-process / multi-GPU: ``torchrun --nproc_per_node N $(which psvnet) train ...`` (DDP; gloo on
     CPU, nccl on CUDA; only rank 0 writes).
     """
-    from psvdata.errors import ConfigError, DataError
     from psvnet.train import load_train_config
     from psvnet.train import train as run_train
 
@@ -79,9 +80,12 @@ def train(params_path: Path, prepared: str | None, dataset: str | None, method: 
                  "batch_size": batch_size, "input_size": parse_size(input_size),
                  "seed": seed, "label_seed": label_seed, "device": device, "num_workers": num_workers,
                  "resume": resume}
+    load_params(params_path, "train")  # a missing --params is an error; says which file is used
+    path = params_path if params_path is not None else DEFAULT_PARAMS if DEFAULT_PARAMS.is_file() else None
+    config = load_train_config(path, overrides, parse_sets(sets))
+    check_device(config.device)
     try:
-        config = load_train_config(params_path, overrides, parse_sets(sets))
         result = run_train(config)
-    except (ConfigError, DataError, FloatingPointError) as exc:
-        raise click.ClickException(str(exc)) from exc
+    except FloatingPointError as exc:
+        raise UserError(str(exc)) from exc
     click.echo(f"run written to {result.out} (trained: {result.trained})")
