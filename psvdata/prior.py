@@ -109,7 +109,9 @@ def label_prior(prepared: str | Path, config: PriorConfig = PriorConfig()) -> tu
     frames = [f for f in prepared_frames(prepared, config.split) if f.has_label]
     if len(frames) < config.n:
         raise DataError(Path(prepared) / INDEX_FILE, f"at least n={config.n} labelled frames in split {config.split!r}",
-                        f"{len(frames)}", "lower --n or convert more frames")
+                        f"{len(frames)}",
+                        "lower --n or convert more frames" if frames else
+                        "a split without labels (e.g. INDOOR) needs the parametric prior: psvdata prior --parametric")
     order = np.random.default_rng(config.seed).permutation(len(frames))
     chosen = [frames[i] for i in np.sort(order[: config.n])]
     size = config.size or _common_size(list(zip(index["height"].astype(int), index["width"].astype(int),
