@@ -103,7 +103,8 @@ class TrainConfig:
         select: ``best_val`` (weights of the best validation IoU) or ``last``.
         monitor_frames: training frames with GT used for ``train_iou`` (0 = off).
         bn_frames: training frames used to re-estimate batch-norm statistics before monitoring (0 = off).
-        split: split of ``prepared`` to train on.
+        split: split of ``prepared`` to train on, or several comma-separated (``train,benchmark``: the frames
+            of each in order); the labelled and validation subsets draw from their labelled frames only.
         params: the method's parameters (validated against its ``Config``).
     """
 
@@ -320,7 +321,8 @@ def training_summary(config: TrainConfig, history: list[dict[str, Any]], frames:
     Keys: ``budget`` (e.g. ``300 steps``), ``steps``, ``epochs``, ``batch_size``, ``frames`` (trained
     on), ``labelled_frames``, ``val_frames``, ``wall_s``, ``final_train_loss``, ``best_val_iou``,
     ``selected_epoch``, ``selected_step``, ``select``, ``initialisation``, ``converged`` (None without a
-    validation curve) and ``convergence`` (why).
+    validation curve) and ``convergence`` (why). ``selected_*`` name the weights kept: the best
+    validation point with ``select: best_val``, else the last epoch.
     """
     val = [(row["step"], row["val_iou"]) for row in history if isinstance(row.get("val_iou"), float)]
     converged, why = None, "no validation frames"
@@ -331,6 +333,9 @@ def training_summary(config: TrainConfig, history: list[dict[str, Any]], frames:
         why = (f"validation IoU rose {rise:+.3f} over the last quarter of the run"
                + ("" if converged else f" (> {RISING_TOLERANCE}: still rising)"))
     last = history[-1] if history else {}
+    select = config.select if val else "last"
+    if select == "last" and history:
+        selected = {"epoch": int(last["epoch"]), "step": int(last["step"])}
     return {
         "budget": f"{config.steps} steps" if config.steps is not None else f"{config.epochs} epochs",
         "steps": int(last.get("step", 0)), "epochs": int(last.get("epoch", 0)), "batch_size": config.batch_size,
@@ -340,7 +345,7 @@ def training_summary(config: TrainConfig, history: list[dict[str, Any]], frames:
         "best_val_iou": max((v for _, v in val), default=None),
         "selected_epoch": None if selected is None else selected["epoch"],
         "selected_step": None if selected is None else selected["step"],
-        "select": config.select if val else "last", "initialisation": initialisation,
+        "select": select, "initialisation": initialisation,
         "converged": converged, "convergence": why,
     }
 
@@ -507,8 +512,8 @@ class _Run:
             save_checkpoint(out / "model.pt", self.payload(self.epochs))
             summary = self.payload(self.epochs)["training"]
             print(f"{config.method}: trained {summary['steps']} steps / {self.epochs} epochs on {len(self.frames)} "
-                  f"frames ({len(self.labelled)} labelled); kept epoch {summary['selected_epoch']} (val IoU "
-                  f"{summary['best_val_iou']}) -> {out / 'model.pt'}")
+                  f"frames ({len(self.labelled)} labelled); kept epoch {summary['selected_epoch']} "
+                  f"({summary['select']}; best val IoU {summary['best_val_iou']}) -> {out / 'model.pt'}")
         if self.world > 1:
             dist.barrier()
         return TrainResult(out, out / "model.pt", self.history, True)

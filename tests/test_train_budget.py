@@ -120,8 +120,8 @@ def test_best_validation_checkpoint_is_kept(prepared: Path, tmp_path: Path, bn_m
     batch = {k: torch.stack([data[i][k] for i in idx]) for k in data[0]}
     assert mean_iou(method, batch) == pytest.approx(max(vals), abs=1e-9)
     last = train(_config(prepared, tmp_path / "last", steps=12, batch_size=1, select="last", params={"lr": 0.5}))
-    assert torch.load(tmp_path / "last" / "model.pt", weights_only=False)["training"]["selected_epoch"] == \
-        last.history[-1]["epoch"] or vals[-1] != max(vals)
+    kept = torch.load(tmp_path / "last" / "model.pt", weights_only=False)["training"]
+    assert kept["selected_epoch"] == last.history[-1]["epoch"] and kept["select"] == "last"
 
 
 def test_batchnorm_recalibration_makes_eval_mode_agree_with_train_mode(prepared: Path, tmp_path: Path,
