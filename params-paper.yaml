@@ -16,7 +16,7 @@ synth:                        # unused by `dvc repro report`; kept small in case
 
 convert:
   kitti: {categories: [um, umm], test_fraction: 0.25, split_seed: 0, depth_source: velodyne, densify: linear,
-          horizon_mask: true, include_testing: false, jobs: 8, on_error: skip}
+          horizon_mask: true, include_testing: false, require_gt: true, jobs: 8, on_error: skip}
   cityscapes: {cities: [], max_depth: 80.0, ignore_void: true, horizon_mask: false, jobs: 8, on_error: skip}
   orfd: {ignore_sky: false, require_gt: true, horizon_mask: false, jobs: 8, on_error: skip}
   indoor: {horizon_mask: false, jobs: 8, on_error: skip}

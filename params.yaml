@@ -15,7 +15,7 @@ synth:                        # psvdata synth <dataset>: procedural scenes in th
 
 convert:                      # psvdata convert <dataset>: raw tree -> prepared layout
   kitti: {categories: [um, umm], test_fraction: 0.25, split_seed: 0, depth_source: velodyne, densify: linear,
-          horizon_mask: true, include_testing: false, jobs: 2, on_error: fail}
+          horizon_mask: true, include_testing: false, require_gt: true, jobs: 2, on_error: fail}
   cityscapes: {cities: [], max_depth: 80.0, ignore_void: true, horizon_mask: false, jobs: 2, on_error: fail}
   orfd: {ignore_sky: false, require_gt: true, horizon_mask: false, jobs: 2, on_error: fail}
   indoor: {horizon_mask: false, jobs: 2, on_error: fail}

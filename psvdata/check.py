@@ -67,8 +67,8 @@ def _required(dataset: str, job: FrameJob, config: Any) -> dict[str, Path]:
     f = job.frame
     if dataset == "kitti":
         need = {"calib": f.calib_path}
-        need |= {"velodyne scan": f.velodyne_path} if config.depth_source == "velodyne" else {
-            "depth_u16": f.depth_u16_path}
+        need |= {"velodyne scan": f.velodyne_path} if f.depth_source(config.depth_source) == "velodyne" else {
+            "depth_u16" + (" (or a velodyne scan)" if config.depth_source == "auto" else ""): f.depth_u16_path}
         return need | ({"road GT": f.gt_path} if job.labelled else {})
     if dataset == "cityscapes":
         return {"disparity": f.disparity_path, "camera json": f.camera_path} | (

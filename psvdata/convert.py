@@ -10,7 +10,9 @@ Splits (prepared <- raw):
     each category the frames (sorted by name) are permuted by ``np.random.default_rng([split_seed,
     crc32(category)])`` and the first ``floor(test_fraction * n_category + 0.5)`` go to ``test``. A
     category's split thus depends only on its own frames and the seed, not on the other categories
-    kept. ``benchmark`` <- ``testing`` (no GT) when ``include_testing``.
+    kept. ``benchmark`` <- ``testing`` (no GT) when ``include_testing``. With ``require_gt: false`` a
+    ``training`` frame without its road GT is converted unlabelled into ``train`` (**decision**: ``test``
+    is drawn from the labelled frames only, so unlabelled frames never change which frames are scored).
     Cityscapes: ``train`` <- train, ``test`` <- val (raw test has no usable GT and is not converted).
     ORFD: ``train`` <- training, ``val`` <- validation, ``test`` <- testing (a flat folder -> ``test``).
     INDOOR: ``train`` <- all sequences, unlabelled.
@@ -90,6 +92,7 @@ from psvdata.layout import (
 )
 from psvdata.readers import DATASETS, get_reader
 from psvdata.readers.base import RawFrame, check_same_size
+from psvdata.readers.kitti import DEPTH_SOURCES, depth_source_of
 
 OnError = Literal["fail", "skip"]
 RUN_KEYS = ("jobs", "on_error")  # run options: recorded in the manifest, do not affect outputs
@@ -111,10 +114,15 @@ class KittiConvertConfig:
         categories: categories converted (paper: um, umm).
         test_fraction: share of each category's training frames put in ``test`` (see module docstring).
         split_seed: seed of the train/test split.
-        depth_source: ``velodyne`` (scan projected + densified) or ``depth_u16`` (metres = v / 1000, used as is).
+        depth_source: ``velodyne`` (scan projected + densified), ``depth_u16`` (metres = v / 1000, used as is)
+            or ``auto``: per frame ``velodyne`` where its scan exists, else ``depth_u16``. Each frame's source
+            is in its calib JSON (``depth_source``) and ``src_depth``; the manifest counts them
+            (``depth_sources``).
         densify: densification of the projected scan (``linear`` | ``nearest`` | ``none``); velodyne only.
         horizon_mask: SNE's KITTI horizon mask (Y <= 0 -> invalid).
         include_testing: also convert ``testing`` (no GT) as split ``benchmark``.
+        require_gt: a ``training`` frame without road GT is an error (default, as before); when False it is
+            converted unlabelled into ``train`` (CLI ``--no-gt``; module docstring).
         unknown_labels: a GT colour outside the KITTI table is an ``error``, or ``ignore`` (255).
         jobs: worker processes. on_error: ``fail`` or ``skip`` a bad frame.
     """
@@ -122,10 +130,11 @@ class KittiConvertConfig:
     categories: tuple[str, ...] = ("um", "umm")
     test_fraction: float = 0.25
     split_seed: int = 0
-    depth_source: Literal["velodyne", "depth_u16"] = "velodyne"
+    depth_source: Literal["velodyne", "depth_u16", "auto"] = "velodyne"
     densify: Literal["linear", "nearest", "none"] = "linear"
     horizon_mask: bool = True
     include_testing: bool = False
+    require_gt: bool = True
     unknown_labels: UnknownLabels = "error"
     jobs: int = 1
     on_error: OnError = "fail"
@@ -145,14 +154,17 @@ class CityscapesConvertConfig:
     Attributes:
         cities: cities converted (empty: all).
         max_depth: depths beyond this (metres; tiny disparities) are dropped to 0 = invalid.
-        ignore_void: label ids 0-3 (unlabeled, ego vehicle, rectification border, out of roi) -> 255.
+        ignore_void: label ids 0-3 (unlabeled, ego vehicle, rectification border, out of roi) -> 255
+            (default on, **decision**: the official Cityscapes evaluation ignores them, and the ego
+            vehicle's hood, which the polyline's bottom anchors must cover, would otherwise count as
+            non-navigable).
         horizon_mask: SNE horizon mask (off: it is KITTI-specific).
         unknown_labels: a label id outside the Cityscapes table is an ``error``, or ``ignore`` (255).
     """
 
     cities: tuple[str, ...] = ()
     max_depth: float = 80.0
-    ignore_void: bool = False
+    ignore_void: bool = True
     horizon_mask: bool = False
     unknown_labels: UnknownLabels = "error"
     jobs: int = 1
@@ -245,8 +257,9 @@ def plan(dataset: str, reader: Any, config: Any) -> list[FrameJob]:
     jobs: list[FrameJob] = []
     if dataset == "kitti":
         training = reader.frames("training")
-        test = _kitti_test_members(training, config.test_fraction, config.split_seed)
-        jobs += [FrameJob(f, "test" if f.frame in test else "train", True) for f in training]
+        has_gt = {f.frame: config.require_gt or f.has_gt for f in training}
+        test = _kitti_test_members([f for f in training if has_gt[f.frame]], config.test_fraction, config.split_seed)
+        jobs += [FrameJob(f, "test" if f.frame in test else "train", has_gt[f.frame]) for f in training]
         if config.include_testing:
             jobs += [FrameJob(f, "benchmark", False) for f in reader.frames("testing")]
     elif dataset == "cityscapes":
@@ -365,7 +378,8 @@ def _compute_kitti(job: FrameJob, cfg: KittiConvertConfig, with_normals: bool) -
     rgb = f.image()
     h, w = rgb.shape[:2]
     calib = f.calib(rgb.shape)
-    if cfg.depth_source == "velodyne":
+    source = f.depth_source(cfg.depth_source)
+    if source == "velodyne":
         from psvdata.geometry.densify import densify_depth
         from psvdata.geometry.projection import lidar_to_depth
 
@@ -379,10 +393,14 @@ def _compute_kitti(job: FrameJob, cfg: KittiConvertConfig, with_normals: bool) -
         depth, src_depth = f.depth_u16(), f.depth_u16_path
         check_same_size(src_depth, depth.shape, rgb.shape, "depth_u16 map")
     check_depth(depth, src_depth)
+    if job.labelled and not f.has_gt:
+        raise DataError(f.gt_path, "the frame's road GT (convert.kitti.require_gt: true)", missing_reason(f.gt_path),
+                        "training frames without GT: convert with --no-gt (require_gt: false) to keep them "
+                        "unlabelled in train")
     label = f.label(rgb.shape, unknown=cfg.unknown_labels) if job.labelled else None
     K = calib.K
     out = {"K": _matrix(K), "P2": _matrix(calib.P2), "R0_rect": _matrix(calib.R0_rect),
-           "Tr_velo_to_cam": _matrix(calib.Tr_velo_to_cam)}
+           "Tr_velo_to_cam": _matrix(calib.Tr_velo_to_cam), "depth_source": source}
     pose = calib.camera_height_pitch()
     if pose is not None:
         out |= {"Tr_cam_to_road": _matrix(calib.Tr_cam_to_road), "camera_height_m": pose[0],
@@ -809,6 +827,9 @@ def _finish(out: Path, manifest: dict[str, Any], rows: dict[tuple[str, str], dic
     counts = {str(k): int(v) for k, v in index["split"].value_counts().sort_index().items()}
     labelled_splits = index.loc[index["has_label"].astype(bool), "split"]
     labelled = {str(k): int(v) for k, v in labelled_splits.value_counts().sort_index().items()}
+    if manifest["dataset"] == "kitti":  # frames per depth source (depth_source auto mixes them)
+        sources = [depth_source_of(src) for src in index["src_depth"]]
+        manifest = manifest | {"depth_sources": {s: sources.count(s) for s in DEPTH_SOURCES}}
     write_text(out / (INDEX_FILE if complete else PARTIAL_INDEX_FILE), index.to_csv(index=False))
     write_json(out / MANIFEST_FILE, manifest | {"counts": counts, "labelled": labelled, "frames": len(index),
                                                 "skipped": skipped})

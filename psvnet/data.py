@@ -17,6 +17,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
+from psvdata.errors import ConfigError
 from psvdata.labels import IGNORE
 from psvdata.layout import PreparedFrame, prepared_frames
 
@@ -133,14 +134,24 @@ def crop_box(height: int, width: int, size: tuple[int, int], fit: Fit) -> tuple[
     raise ValueError(f"fit must be 'resize' or 'bottom_crop', got {fit!r}")
 
 
+def parse_splits(split: str) -> list[str]:
+    """``"train,benchmark"`` -> ``["train", "benchmark"]``: one split name or several, comma-separated."""
+    names = [s.strip() for s in str(split).split(",")]
+    if not all(names) or len(set(names)) != len(names):
+        raise ConfigError(f"split: expected one split name or several distinct comma-separated names "
+                          f"(e.g. train,benchmark), got {split!r}")
+    return names
+
+
 class PreparedDataset(Dataset):
-    """Frames of one split of a prepared folder, resized to ``size`` = (H, W).
+    """Frames of one or several splits of a prepared folder, resized to ``size`` = (H, W).
 
     Args:
         root: prepared folder (``psvdata convert --out``).
-        split: ``train``, ``test``, ...
+        split: ``train``, ``test``, ... or several comma-separated (``train,benchmark``): the frames of each
+            split in that order (:func:`parse_splits`).
         size: network input size (H, W) in pixels.
-        labelled: indices (into this split) whose labels are exposed; None = all labelled frames.
+        labelled: indices (into these frames) whose labels are exposed; None = all labelled frames.
         fit: how the image is brought to ``size`` (see :func:`crop_box`).
         cache: keep resized samples in memory after the first read (small demo sets).
     """
@@ -150,7 +161,7 @@ class PreparedDataset(Dataset):
         self.root = Path(root)
         self.split = split
         self.size = (int(size[0]), int(size[1]))
-        self.frames: list[PreparedFrame] = prepared_frames(self.root, split)
+        self.frames: list[PreparedFrame] = [f for s in parse_splits(split) for f in prepared_frames(self.root, s)]
         self.labelled = None if labelled is None else set(int(i) for i in labelled)
         self.fit = fit
         self._cache: dict[int, dict[str, torch.Tensor]] | None = {} if cache else None

@@ -18,13 +18,15 @@ from psvdata.readers import DATASETS
 @click.option("--on-error", type=click.Choice(["fail", "skip"]), help="stop at, or skip and record, a bad frame")
 @params_option("convert.<dataset>")
 @click.option("--categories", help="KITTI: comma-separated categories, e.g. um,umm")
-@click.option("--depth-source", type=click.Choice(["velodyne", "depth_u16"]), help="KITTI depth source")
+@click.option("--depth-source", type=click.Choice(["velodyne", "depth_u16", "auto"]),
+              help="KITTI depth source (auto: velodyne where a frame has a scan, else depth_u16)")
 @click.option("--densify", type=click.Choice(["linear", "nearest", "none"]), help="KITTI scan densification")
 @click.option("--test-fraction", type=float, help="KITTI: share of each category's frames in test")
 @click.option("--split-seed", type=int, help="KITTI: seed of the train/test split")
 @click.option("--include-testing/--no-include-testing", default=None, help="KITTI: convert testing as benchmark")
 @click.option("--gt/--no-gt", "require_gt", default=None,
-              help="ORFD: every frame must have its gt_image (--no-gt: frames without one are converted unlabelled)")
+              help="ORFD / KITTI: every (KITTI: training) frame must have its GT (--no-gt: frames without one are "
+                   "converted unlabelled, KITTI into train)")
 @click.option("--unknown-labels", type=click.Choice(["error", "ignore"]),
               help="GT colours / ids outside the dataset's table: an error, or ignored (255)")
 @click.option("--shard", "shard_spec", metavar="I/N",
@@ -51,8 +53,8 @@ def convert(dataset: str, root: Path, out: Path, jobs: int | None, on_error: str
              "test_fraction": test_fraction, "split_seed": split_seed, "include_testing": include_testing,
              "categories": [c.strip() for c in categories.split(",") if c.strip()] if categories else None,
              "require_gt": require_gt, "unknown_labels": unknown_labels}
-    if dataset != "orfd" and require_gt is not None:
-        raise click.UsageError("--gt/--no-gt applies to orfd only")
+    if dataset not in ("orfd", "kitti") and require_gt is not None:
+        raise click.UsageError("--gt/--no-gt applies to orfd and kitti only")
     if dataset == "indoor" and unknown_labels is not None:
         raise click.UsageError("--unknown-labels does not apply to indoor (no ground truth)")
     shard = None

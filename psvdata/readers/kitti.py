@@ -10,7 +10,9 @@ Expected tree::
     optional <root>/{training,testing}/depth_u16/<cat>_<idx>.png   uint16, metres = value / 1000
 
 ``<cat>`` is ``um``, ``umm`` or ``uu``; the category filter keeps the paper's ``um`` and ``umm`` by
-default. Frames are listed once (sorted by name) and read lazily.
+default. Frames are listed once (sorted by name) and read lazily. Partners may differ per frame: a
+training frame without its road GT (:attr:`KittiFrame.has_gt`), a frame with ``depth_u16`` but no
+scan (:meth:`KittiFrame.depth_source`, ``auto``).
 """
 
 from __future__ import annotations
@@ -45,6 +47,7 @@ CALIB_SUFFIX = ".txt"
 VELODYNE_SUFFIX = ".bin"
 DEPTH_U16_SCALE = 1000.0  # SNE-RoadSeg's depth_u16: metres = value / 1000
 VELODYNE_FIELDS = 4  # x, y, z, reflectance as little-endian float32
+DEPTH_SOURCES = ("velodyne", "depth_u16")  # what ``auto`` chooses between, per frame
 
 CALIB_SHAPES = {
     "P0": (3, 4), "P1": (3, 4), "P2": (3, 4), "P3": (3, 4), "R0_rect": (3, 3),
@@ -144,6 +147,19 @@ def read_velodyne(path: str | Path) -> np.ndarray:
     return points
 
 
+def _present(path: Path) -> bool:
+    return path.exists() or path.is_symlink()
+
+
+def depth_source_of(src_depth: str | Path) -> str:
+    """``velodyne`` or ``depth_u16``: the source of a converted frame from its ``src_depth`` path."""
+    by_folder = {VELODYNE_DIR: "velodyne", DEPTH_U16_DIR: "depth_u16"}
+    folder = Path(src_depth).parent.name
+    if folder not in by_folder:
+        raise ValueError(f"a KITTI depth path lies in one of {sorted(by_folder)}, got {src_depth!r}")
+    return by_folder[folder]
+
+
 @dataclass(frozen=True)
 class KittiFrame(RawFrame):
     """One KITTI road frame (``frame`` = ``<cat>_<idx>``, ``category`` = ``<cat>``)."""
@@ -156,6 +172,18 @@ class KittiFrame(RawFrame):
     def partners(self) -> dict[str, Path | None]:
         return {"calib": self.calib_path, "velodyne": self.velodyne_path, "gt": self.gt_path,
                 "depth_u16": self.depth_u16_path}
+
+    @property
+    def has_gt(self) -> bool:
+        """True when the frame's road GT file is there (a broken link counts: reading it names the error)."""
+        return self.gt_path is not None and _present(self.gt_path)
+
+    def depth_source(self, wanted: str) -> str:
+        """The depth source of this frame: ``wanted``, or for ``auto`` ``velodyne`` where the frame's scan is
+        there (a broken link counts) and ``depth_u16`` otherwise."""
+        if wanted != "auto":
+            return wanted
+        return "velodyne" if _present(self.velodyne_path) else "depth_u16"
 
     def calib(self, image_shape: tuple[int, ...] | None = None) -> KittiCalib:
         """All matrices (road files: 8 keys required), validated against the image size when given."""

@@ -49,6 +49,7 @@ def parse_labels(value: str | None) -> float | None:
 @click.option("--method", help="registered method: psv, sne, off")
 @click.option("--labels", help="label fraction: 0, 0.01, 0.3, 1, or a percentage such as 1%")
 @click.option("--prior", help="Net-I prior .npy (psvdata prior)")
+@click.option("--split", help="split(s) of --prepared to train on, comma-separated, e.g. train,benchmark [train]")
 @click.option("--out", help="run directory")
 @click.option("--steps", type=int, help="budget in optimiser steps (clears an epochs budget)")
 @click.option("--epochs", type=int, help="budget in epochs (clears a steps budget)")
@@ -63,8 +64,8 @@ def parse_labels(value: str | None) -> float | None:
 @click.option("--set", "sets", multiple=True, help="method parameter override key=value (repeatable)")
 @params_option("train (and datasets.<dataset>)")
 @user_errors
-def train(prepared: str | None, dataset: str | None, method: str | None, labels: str | None,
-          prior: str | None, out: str | None, steps: int | None, epochs: int | None, batch_size: int | None,
+def train(prepared: str | None, dataset: str | None, method: str | None, labels: str | None, prior: str | None,
+          split: str | None, out: str | None, steps: int | None, epochs: int | None, batch_size: int | None,
           input_size: str | None, seed: int | None, label_seed: int | None, device: str | None, num_workers: int | None,
           select: str | None, resume: bool | None, sets: tuple[str, ...], params_path: Path | None) -> None:
     """Train a method on a prepared folder; writes OUT/{model.pt,last.pt,history.csv,config.json,live/}.
@@ -76,7 +77,7 @@ def train(prepared: str | None, dataset: str | None, method: str | None, labels:
     from psvnet.train import train as run_train
 
     overrides = {"prepared": prepared, "dataset": dataset, "method": method, "labels": parse_labels(labels),
-                 "prior": prior, "out": out, "steps": steps, "epochs": epochs, "select": select,
+                 "prior": prior, "split": split, "out": out, "steps": steps, "epochs": epochs, "select": select,
                  "batch_size": batch_size, "input_size": parse_size(input_size),
                  "seed": seed, "label_seed": label_seed, "device": device, "num_workers": num_workers,
                  "resume": resume}
