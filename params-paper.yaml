@@ -40,7 +40,7 @@ train:                        # psvnet/train.py: budget rule, validation split, 
   # public recipes instead (model-spec section 4), each departure from train.common stated in its section;
   # `-S train.sne.batch_size=1` gives the paper's batch-1 SNE-RoadSeg. Validation: 20 % of the labelled
   # training frames, held out for every method (curves; model selection where the recipe selects).
-  common: {epochs: 15, batch_size: 1, seed: 0, label_seed: 0, device: cuda, num_workers: 4, monitor_frames: 8,
+  common: {steps: null, epochs: 15, batch_size: 1, seed: 0, label_seed: 0, device: cuda, num_workers: 4, monitor_frames: 8,
            val_fraction: 0.2, val_every: 500, bn_frames: 16, select: last}
   psv: {n_aux: 3, net1_base: 16, net1_levels: 4, decoder_kernel: 1, net2_base: 16, gcn_hidden: 192, gcn_blocks: 6,
         net2_input: normals, lr1: 0.001, decoder_lr: null, lr2: 0.0001, edge_weight: 0.02, freeze_net1_at: 0.2,

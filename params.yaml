@@ -36,9 +36,9 @@ datasets:                     # per-dataset training inputs: `psvnet train --dat
 train:                        # psvnet train (psvnet/train.py: the budget rule, validation, monitoring)
   # One budget for every method and label fraction: `steps` optimiser steps of `batch_size` frames
   # (rounded up to whole epochs of the set a run trains on: a 1 % run of one frame gets as many
-  # updates as a 100 % run). No method section departs from it in the demo. A seeded 20 % of the
+  # updates as a 100 % run). No method section departs from it in the demo (null: the common value). A seeded 20 % of the
   # labelled training frames is held out for validation (curves, model selection) for every run.
-  common: {steps: 200, batch_size: 2, seed: 0, label_seed: 0, device: cpu, num_workers: 0, monitor_frames: 8,
+  common: {steps: 200, epochs: null, batch_size: 2, seed: 0, label_seed: 0, device: cpu, num_workers: 0, monitor_frames: 8,
            val_fraction: 0.2, val_every: 25, bn_frames: 16, select: last}
   # PSV-Net: Net-I trains the first 60 % of the run, then freezes (paper: 3 of 15 epochs; the demo's
   # short runs need ~100 Net-I steps to leave the prior). The paper states no model selection: last.
@@ -49,9 +49,9 @@ train:                        # psvnet train (psvnet/train.py: the budget rule, 
         lambda_ssim: 0.8, lambda_mse: 0.2, render_mode: polygon, render_tau: 1.0, render_band: 8.0,
         render_margin: 3.0}
   # Baselines: their published recipes keep the checkpoint of the best validation score (select: best_val).
-  sne: {select: best_val, depth: 18, pretrained: null, rgb_norm: imagenet, lr: 0.001, momentum: 0.9, weight_decay: 0.0005,
+  sne: {epochs: null, batch_size: null, select: best_val, depth: 18, pretrained: null, rgb_norm: imagenet, lr: 0.001, momentum: 0.9, weight_decay: 0.0005,
         lr_step_epochs: 25, lr_gamma: 0.9}
-  "off": {select: best_val, variant: b0, embed_dim: 256, drop_path_rate: 0.1, rgb_norm: imagenet, lr: 0.001, momentum: 0.9,
+  "off": {epochs: null, batch_size: null, select: best_val, variant: b0, embed_dim: 256, drop_path_rate: 0.1, rgb_norm: imagenet, lr: 0.001, momentum: 0.9,
         weight_decay: 0.0005, lr_step_epochs: 25, lr_gamma: 0.9}
 
 evaluate: {split: test, head: null, fit: resize, threshold: 0.5, batch_size: 4, examples: 3, kitti_bev: true,
