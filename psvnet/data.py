@@ -80,8 +80,9 @@ def resize_normals_batch(normals: torch.Tensor, size: tuple[int, int],
     x = normals.float()
     sentinel = x.new_tensor(MISSING_NORMAL).view(1, 3, 1, 1)
     measured = ((x - sentinel).abs().amax(1, keepdim=True) > 1e-3).float()
-    wh = torch.from_numpy(area_weights(x.shape[2], size[0]).astype(np.float32)).to(x.device)
-    ww = torch.from_numpy(area_weights(x.shape[3], size[1]).astype(np.float32)).to(x.device)
+    height, width = int(x.shape[2]), int(x.shape[3])  # plain ints also while tracing (ONNX export)
+    wh = torch.from_numpy(area_weights(height, size[0]).astype(np.float32)).to(x.device)
+    ww = torch.from_numpy(area_weights(width, size[1]).astype(np.float32)).to(x.device)
     pooled = wh @ torch.cat([x * measured, measured], 1) @ ww.T  # (B, 4, h, w)
     mean, share = pooled[:, :3], pooled[:, 3:]
     norm = mean.norm(dim=1, keepdim=True)

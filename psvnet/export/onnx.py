@@ -4,8 +4,8 @@ Graph ``image`` (B, C, H, W) float32 -> ``polyline`` (B, T, 2) float32 vertex (x
 of that image (pixel centres at integers, x right, y down); the batch axis is dynamic. ``C`` is E2's
 input: the surface normals (3 channels in [-1, 1], PSV-Net's default ``net2_input``), RGB in [0, 1], or
 both (RGB then normals, 6 channels). At the checkpoint's input size the graph is E2 itself; at another
-size (H, W) it first resizes the image to the input size (bilinear, half-pixel centres, as
-:class:`psvnet.Predictor` resizes normals) and maps the vertices back to (H, W) pixels, so a camera's
+size (H, W) it first resizes the image to the input size (as :class:`psvnet.Predictor` does: the area
+mean of the measured normals, RGB by area weights) and maps the vertices back to (H, W) pixels, so a camera's
 frames (or their SNE normals) can be fed as they are.
 
 The navigable mask is the polygon of the polyline closed by the auxiliary bottom points
@@ -38,7 +38,9 @@ from torch import nn
 
 from psvdata.errors import ConfigError
 from psvdata.io import atomic_path
+from psvnet.api import area_resize
 from psvnet.checkpoint import load_method
+from psvnet.data import resize_normals_batch
 
 OPSET = 17
 INPUT_NAME = "image"
@@ -48,18 +50,28 @@ OUTPUT_NAME = "polyline"
 class E2Graph(nn.Module):
     """E2 of a PSV-Net for images of ``size`` (resize in, vertices mapped back out when it differs)."""
 
-    def __init__(self, net2: nn.Module, input_size: tuple[int, int], size: tuple[int, int]) -> None:
+    def __init__(self, net2: nn.Module, input_size: tuple[int, int], size: tuple[int, int], net2_input: str) -> None:
         super().__init__()
         self.net2 = net2
         self.input_size = tuple(input_size)
         self.size = tuple(size)
+        self.net2_input = net2_input
+
+    def resize(self, image: torch.Tensor) -> torch.Tensor:
+        """The image brought to the input size as :class:`psvnet.Predictor` does: normals as the area mean
+        of the measured normals (:func:`psvnet.data.resize_normals_batch`), RGB by area weights."""
+        if self.net2_input == "normals":
+            return resize_normals_batch(image, self.input_size)
+        if self.net2_input == "rgb":
+            return area_resize(image, self.input_size)
+        return torch.cat([area_resize(image[:, :3], self.input_size),
+                          resize_normals_batch(image[:, 3:], self.input_size)], 1)
 
     def forward(self, image: torch.Tensor) -> torch.Tensor:
         """(B, C, H, W) -> (B, T, 2) vertices in pixels of the (H, W) image."""
         if self.size == self.input_size:
             return self.net2(image)[-1]
-        small = F.interpolate(image, size=self.input_size, mode="bilinear", align_corners=False)
-        poly = self.net2(small)[-1]
+        poly = self.net2(self.resize(image))[-1]
         scale = poly.new_tensor([self.size[1] / self.input_size[1], self.size[0] / self.input_size[0]])
         return (poly + 0.5) * scale - 0.5
 
@@ -158,7 +170,7 @@ def e2_graph(method: Any, size: tuple[int, int] | None = None) -> tuple[E2Graph,
     if min(size) < 8:
         raise ConfigError(f"export onnx: --size must be at least 8x8 pixels, got {size[0]}x{size[1]}")
     channels = 6 if method.config.net2_input == "both" else 3
-    return E2Graph(method.net2, method.input_size, size).eval(), channels
+    return E2Graph(method.net2, method.input_size, size, method.config.net2_input).eval(), channels
 
 
 def _example(channels: int, size: tuple[int, int], batch: int = 2) -> torch.Tensor:
