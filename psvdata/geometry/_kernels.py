@@ -7,8 +7,10 @@ to torch: on CPU torch takes them from MKL's vector math library, whose float32 
 the correctly rounded ones that numba would give. The projection kernel applies data-spec section 1's
 rule point by point in float64 (tested against a per-point reference on real scans).
 
-``cache=True`` writes the machine code next to this file (or to numba's user cache where that is
-read-only), so only the first process on a machine pays the compile (seconds).
+Each kernel is compiled for the array types its caller passes (explicit signatures) when this module
+is imported, with ``cache=True``: the machine code is written next to this file (or to numba's user
+cache where that is read-only), so only the first import on a machine compiles (seconds) and later ones
+load it; the converter's forkserver imports it once for all its workers.
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ _JIT = {"cache": True, "nogil": True, "error_model": "numpy"}  # numpy error mod
 SNE_NEIGHBOURS = np.array([(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)], np.int64)
 
 
-@numba.njit(**_JIT)
+@numba.njit("void(f4[:, ::1], f4, f4, f4, f4, b1, i8, f4[:, ::1], f4[:, ::1], f4[:, :, ::1], f4[:, :, ::1])", **_JIT)
 def sne_candidates(depth, fx, fy, cx, cy, horizon_mask, r0, nx, ny, nz, sq):
     """SNE steps 1-5 up to the square roots, for the rows ``r0 .. r0+n-1`` of ``depth``.
 
@@ -91,7 +93,7 @@ def sne_candidates(depth, fx, fy, cx, cy, horizon_mask, r0, nx, ny, nz, sq):
                 sq[q, r, j] = (px * px + py * py) + z * z
 
 
-@numba.njit(**_JIT)
+@numba.njit("void(f4[:, ::1], f4[:, ::1], f4[:, :, ::1], f4[:, :, ::1], f4[:, ::1], f4[:, ::1], f4[:, ::1])", **_JIT)
 def sne_sums(nx, ny, nz, norm, sum_x, sum_y, sum_z):
     """SNE step 5: sum over the 8 neighbours of the unit candidates ``(nx, ny, nz_q) / norm_q``, NaN -> 0.
 
@@ -115,7 +117,7 @@ def sne_sums(nx, ny, nz, norm, sum_x, sum_y, sum_z):
                 sum_z[r, j] += zero if uz != uz else uz
 
 
-@numba.njit(**_JIT)
+@numba.njit("void(f4[:, ::1], f4[:, ::1], f4[:, ::1], f4[:, ::1], f4[:, ::1], f4[:, ::1])", **_JIT)
 def sne_tangent(sum_x, sum_y, sum_z, cos_phi, sin_phi, out):
     """SNE step 6: ``out = (Sx cos(phi) + Sy sin(phi)) / Sz`` (the argument of theta's atan); all (n,W)."""
     n, w = out.shape
@@ -124,7 +126,7 @@ def sne_tangent(sum_x, sum_y, sum_z, cos_phi, sin_phi, out):
             out[r, j] = (sum_x[r, j] * cos_phi[r, j] + sum_y[r, j] * sin_phi[r, j]) / sum_z[r, j]
 
 
-@numba.njit(**_JIT)
+@numba.njit("void(f4[:, ::1], f4[:, ::1], f4[:, ::1], f4[:, ::1], f4[:, :, :])", **_JIT)
 def sne_finish(sin_t, cos_t, cos_phi, sin_phi, out):
     """SNE steps 6-7: ``n = (sin t cos p, sin t sin p, cos t)``, NaN -> (0, 0, -1), flipped where ``ny > 0``.
 
@@ -147,7 +149,8 @@ def sne_finish(sin_t, cos_t, cos_phi, sin_phi, out):
             out[2, r, j] = cz * sign
 
 
-@numba.njit(**_JIT)
+@numba.njit("void(i8[::1], i8[::1], i8[:, :], i8[:, :], i8[:, :], i8[:, :], f8[::1], f8[::1], f8[::1], f4[:, ::1])",
+             **_JIT)
 def raster_triangles(r_lo, r_hi, dx, dy, cj, rj, alpha, beta, gamma, dense):
     """Scan-convert triangles with exact integer edge functions; write each one's plane at its pixel centres.
 
@@ -182,12 +185,13 @@ def raster_triangles(r_lo, r_hi, dx, dy, cj, rj, alpha, beta, gamma, dense):
                 dense[r, c] = alpha[t] * c + beta[t] * r + gamma[t]
 
 
-@numba.njit(**_JIT)
+@numba.njit(["void(f4[:, :], f8[:, ::1], f4[:, ::1])", "void(f8[:, :], f8[:, ::1], f4[:, ::1])"], **_JIT)
 def project_nearest(points, matrix, depth):
     """Sparse depth of a scan: each point in front (``z > 0``) goes to pixel ``floor(u + 0.5), floor(v + 0.5)``.
 
     Args:
-        points: (N,3) or (N,4) float velodyne points in metres (a 4th column is ignored).
+        points: (N,3) or (N,4) float32 or float64 velodyne points in metres, any strides (a 4th column
+            is ignored).
         matrix: (3,4) float64 velodyne -> image matrix; ``(u z, v z, z) = M [x, y, z, 1]``.
         depth: (H,W) float32 output: the nearest z of the points in each pixel (rounded from float64,
             which commutes with the minimum), 0 where none landed.

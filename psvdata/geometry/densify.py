@@ -27,6 +27,7 @@ from scipy import ndimage
 from scipy.spatial import Delaunay
 
 from psvdata.geometry._checks import check_depth2d
+from psvdata.geometry._kernels import raster_triangles
 
 METHODS = ("linear", "nearest", "none")
 
@@ -75,8 +76,6 @@ def _rasterise_linear(rows: np.ndarray, cols: np.ndarray, values: np.ndarray, sh
     allowed by its three edge functions (integer arithmetic); inside, the value is the triangle's plane
     (a numba loop, :func:`psvdata.geometry._kernels.raster_triangles`).
     """
-    from psvdata.geometry._kernels import raster_triangles
-
     h, w = shape
     simplices = Delaunay(np.stack([cols, rows], axis=1).astype(np.float64)).simplices
     vc = cols[simplices].astype(np.int64)  # (T, 3)

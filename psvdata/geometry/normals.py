@@ -14,6 +14,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from psvdata.geometry import _kernels
 from psvdata.geometry._checks import check_depth2d
 
 # The 8 neighbours q of a pixel p as (row, column) offsets into a 1-pixel zero-padded array, in the
@@ -105,8 +106,6 @@ def _sne_banded(
     b, _, h, w = depth.shape
     if depth.device.type != "cpu":
         return _sne_torch(depth, fx, fy, cx, cy, horizon_mask=horizon_mask)
-    from psvdata.geometry import _kernels
-
     z = depth.contiguous().numpy()
     k = [t.reshape(b).numpy() for t in (fx, fy, cx, cy)]
     band = max(1, _BAND_ELEMENTS // w)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from psvdata.geometry._checks import as_matrix, check_image_size, pad44
+from psvdata.geometry._kernels import project_nearest
 
 
 def velo_to_image_matrix(P2: np.ndarray, R0_rect: np.ndarray, Tr_velo_to_cam: np.ndarray) -> np.ndarray:
@@ -95,9 +96,9 @@ def lidar_to_depth(
     Returns:
         (height, width) float32 depth in metres, 0 where no point landed.
     """
-    from psvdata.geometry._kernels import project_nearest
-
     pts = _check_points(points)
+    if pts.dtype not in (np.float32, np.float64):  # the kernel's two types (float16, big-endian ...)
+        pts = pts.astype(np.float64)
     h, w = check_image_size(height, width)
     depth = np.empty((h, w), np.float32)
     project_nearest(pts, velo_to_image_matrix(P2, R0_rect, Tr_velo_to_cam), depth)
