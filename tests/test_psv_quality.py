@@ -29,8 +29,10 @@ def test_zero_label_training_beats_the_prior(tmp_path: Path) -> None:
     prior_path = write_tiny_prior(prepared, tmp_path / "prior.npy")
     # sigma 0.3: the tiny scenes have no flat non-road ground, so their evidence is clean and a smaller
     # sigma lets it override the prior further (the profiles' 0.5 is chosen for sidewalks, see psv.py)
-    train(TrainConfig(steps=None, prepared=str(prepared), out=str(tmp_path / "run"), prior=str(prior_path), epochs=10,
-                      batch_size=2, input_size=size, labels=0.0, monitor_frames=0, params={"sigma": 0.3}))
+    # Net-I trains 3 of the 10 epochs, every frame trains (no validation part: nothing is selected here)
+    train(TrainConfig(prepared=str(prepared), out=str(tmp_path / "run"), prior=str(prior_path), steps=None,
+                      epochs=10, batch_size=2, input_size=size, labels=0.0, monitor_frames=0, val_fraction=0.0,
+                      params={"sigma": 0.3, "freeze_net1_at": 0.3}))
     method, _ = load_method(tmp_path / "run" / "model.pt")
     test = PreparedDataset(prepared, "test", size)
     batch = {k: torch.stack([test[i][k] for i in range(len(test))]) for k in ("normals", "rgb", "label")}
