@@ -143,7 +143,7 @@ def test_real_kitti_scans(real_data, frame):
 
 
 def test_any_float_layout_gives_the_same_map():
-    """float32 (N,4), a strided float64 (N,3) view and a Fortran-ordered copy project alike."""
+    """float32 (N,4), a strided float64 (N,3) view and a Fortran-ordered copy project alike; float16 works."""
     rng = np.random.default_rng(5)
     pts = np.concatenate([rng.uniform([2, -8, -3], [40, 8, 2], (2000, 3)), rng.uniform(0, 1, (2000, 1))], 1)
     pts = pts.astype(np.float32)
@@ -151,6 +151,9 @@ def test_any_float_layout_gives_the_same_map():
     assert 200 < np.count_nonzero(ref) < 2000  # many pixels, some with several points
     np.testing.assert_array_equal(lidar_to_depth(pts.astype(np.float64)[:, :3], P2, R0, TR, H, W), ref)
     np.testing.assert_array_equal(lidar_to_depth(np.asfortranarray(pts), P2, R0, TR, H, W), ref)
+    half = pts.astype(np.float16)  # other float types go through float64
+    np.testing.assert_array_equal(lidar_to_depth(half, P2, R0, TR, H, W),
+                                  lidar_to_depth(half.astype(np.float64), P2, R0, TR, H, W))
     uv, z = project_points(pts, P2, R0, TR)
     cols, rows = np.floor(uv[:, 0] + 0.5).astype(int), np.floor(uv[:, 1] + 0.5).astype(int)
     inside = (cols >= 0) & (cols < W) & (rows >= 0) & (rows < H)
