@@ -10,7 +10,7 @@
   inference sizes, timed round-robin, with the max vertex difference between the two.
 * One training step (forward, backward, optimiser step) of Net-I, of Net-II and of each other
   method at the demo input size and batch.
-* With ``end_to_end``: frames per second of the whole PSV-Net inference path from a raw KITTI
+* With ``end_to_end``: frames per second of :class:`psvnet.api.Predictor` (the whole inference path) from a raw KITTI
   ``depth_u16`` frame to the mask at label size (:func:`bench_end_to_end`).
 
 Methods are built with random weights (speed does not depend on them) from their demo-profile
@@ -281,52 +281,37 @@ def bench_onnx(config: BenchConfig) -> list[dict[str, Any]]:
     return rows
 
 
-_STAGES = ("depth", "sne", "resize", "e2", "render")  # of bench_end_to_end, in order
-
-
 def bench_end_to_end(config: BenchConfig) -> list[dict[str, Any]]:
     """Frames per second of PSV-Net inference from a raw depth frame to the mask at label size (batch 1).
 
-    One frame, every stage timed: the KITTI ``depth_u16`` frame (uint16 millimetres, in memory, as a
-    driver hands it over; the real um_000000, else a synthetic road) -> metres -> SNE normals at full
-    resolution (KITTI horizon mask, :func:`psvdata.geometry.sne_normals`) -> resized to the input size
-    as the data pipeline does (bilinear, clipped to [-1, 1]) -> E2 (IFE + GCN: the polyline) -> the
-    polyline rendered as the hard mask at the label size (:func:`psvnet.predict.render_original`).
-    Runs round-robin over the ``psv`` variants at every size, so load changes hit all alike.
+    One frame through :class:`psvnet.api.Predictor` (the robot-loop API, ``psvnet predict``'s path): the
+    KITTI ``depth_u16`` frame (uint16 millimetres, in memory, as a driver hands it over; the real
+    um_000000, else a synthetic road) -> metres -> SNE normals at full resolution with the KITTI horizon
+    mask -> resized to the input size as the training frames are -> E2 (the polyline) -> the polyline
+    rendered as the hard mask at the label size. Runs round-robin over the ``psv`` variants at every size,
+    so load changes hit all alike; each round also times the two halves of the path on their own.
 
     Returns:
         One row per (variant, size): ``label``, ``size`` "HxW", ``label_size`` "HxW", ``input`` (which
-        frame), ``median_s``, ``fps`` (of the whole path), ``stages_ms`` (median per stage: ``depth``,
-        ``sne``, ``resize``, ``e2``, ``render``).
+        frame), ``median_s``, ``fps`` (of the whole path), ``stages_ms`` (medians: ``sne`` = metres +
+        :meth:`~psvnet.api.Predictor.normals`, ``network`` = resize + E2 + render,
+        :meth:`~psvnet.api.Predictor.predict_normals`).
     """
-    import cv2
-
     from psvdata.bench import kitti_depth_frame
-    from psvdata.geometry import sne_normals
-    from psvnet.predict import render_original
+    from psvnet.api import Predictor
 
     raw, K, source = kitti_depth_frame(None if config.real_root is None else Path(config.real_root))
-    shape = raw.shape
+    normals = None
 
-    def frame(method: Any, size: tuple[int, int], times: dict[str, list[float]] | None) -> np.ndarray:
-        h, w = size
-        stamps = [time.perf_counter()]
-        depth = raw.astype(np.float32) / 1000.0
-        stamps.append(time.perf_counter())
-        normals = sne_normals(depth, K, horizon_mask=True)
-        stamps.append(time.perf_counter())
-        small = cv2.resize(np.ascontiguousarray(normals.transpose(1, 2, 0)), (w, h), interpolation=cv2.INTER_LINEAR)
-        image = torch.from_numpy(np.clip(small, -1.0, 1.0).transpose(2, 0, 1).copy())[None]
-        stamps.append(time.perf_counter())
-        polyline = method.net2(method.net2_image({"normals": image}))[-1][0].numpy()
-        stamps.append(time.perf_counter())
-        mask, _ = render_original(method, polyline, shape, size, "resize")
-        stamps.append(time.perf_counter())
-        if times is not None:
-            for key, start, end in zip(_STAGES, stamps, stamps[1:], strict=False):
-                times[key].append(end - start)
-            times["total"].append(stamps[-1] - stamps[0])
-        return mask
+    def whole(predictor: Predictor) -> None:
+        predictor(raw.astype(np.float32) / 1000.0, K)
+
+    def sne(predictor: Predictor) -> None:
+        nonlocal normals
+        normals = predictor.normals(torch.from_numpy(raw.astype(np.float32) / 1000.0)[None, None], K)
+
+    def network(predictor: Predictor) -> None:
+        predictor.predict_normals(normals)
 
     built = []
     for name, label, params in config.variants:
@@ -334,18 +319,23 @@ def bench_end_to_end(config: BenchConfig) -> list[dict[str, Any]]:
             continue
         for h, w in config.sizes:
             torch.manual_seed(0)
-            method = build_method(name, dict(params), (h, w), _prior((h, w))).eval()
-            built.append((label, (h, w), method, {k: [] for k in (*_STAGES, "total")}))
+            method = build_method(name, dict(params), (h, w), _prior((h, w)))
+            built.append((label, (h, w), Predictor(method, "cpu", horizon_mask=True),
+                          {"total": [], "sne": [], "network": []}))
     with torch.inference_mode():
         for r in range(config.warmup + config.repeats):
-            for _, size, method, times in built:
-                frame(method, size, times if r >= config.warmup else None)
+            for _, _, predictor, times in built:
+                for key, fn in (("total", whole), ("sne", sne), ("network", network)):
+                    start = time.perf_counter()
+                    fn(predictor)
+                    if r >= config.warmup:
+                        times[key].append(time.perf_counter() - start)
     rows = []
     for label, (h, w), _, times in built:
-        median = statistics.median(times.pop("total"))
-        rows.append({"label": label, "size": f"{h}x{w}", "label_size": f"{shape[0]}x{shape[1]}", "input": source,
-                     "median_s": median, "fps": 1.0 / median,
-                     "stages_ms": {k: 1000.0 * statistics.median(v) for k, v in times.items()}})
+        median = statistics.median(times["total"])
+        rows.append({"label": label, "size": f"{h}x{w}", "label_size": f"{raw.shape[0]}x{raw.shape[1]}",
+                     "input": source, "median_s": median, "fps": 1.0 / median,
+                     "stages_ms": {k: 1000.0 * statistics.median(times[k]) for k in ("sne", "network")}})
     return rows
 
 

@@ -1,4 +1,4 @@
-"""``psvnet bench --end-to-end``: raw depth frame -> SNE -> E2 -> mask at label size (timings not asserted)."""
+"""``psvnet bench --end-to-end``: raw depth frame -> Predictor (SNE, E2, mask at label size); timings not asserted."""
 
 from __future__ import annotations
 
@@ -20,8 +20,7 @@ def test_end_to_end_rows_and_stages(tmp_path: Path) -> None:
     assert [(r["label"], r["size"]) for r in rows] == [("tiny", "48x160"), ("tiny", "32x96")]
     for row in rows:
         assert row["label_size"] == "375x1242" and row["input"] == "synthetic road"
-        assert list(row["stages_ms"]) == ["depth", "sne", "resize", "e2", "render"]
-        assert abs(sum(row["stages_ms"].values()) / 1000.0 - row["median_s"]) < 1e-6  # one run: stages add up
+        assert list(row["stages_ms"]) == ["sne", "network"] and min(row["stages_ms"].values()) > 0
         assert abs(row["fps"] * row["median_s"] - 1) < 1e-9
 
 

@@ -24,7 +24,7 @@ from psvnet.cli.train import parse_size
 @click.option("--no-planner", is_flag=True, help="skip the planning-step benchmark")
 @click.option("--no-onnx", is_flag=True, help="skip PSV-Net's E2 in onnxruntime beside PyTorch")
 @click.option("--end-to-end", is_flag=True,
-              help="also time PSV-Net from a raw KITTI depth frame to the mask at label size (SNE + E2 + render)")
+              help="also time psvnet.Predictor from a raw KITTI depth frame to the mask at label size")
 @click.option("--real", "real_root", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="real sample files for --end-to-end (default ../shared/data/real; a synthetic frame if absent)")
 def bench(json_path: Path | None, repeats: int, threads: int, sizes: tuple[str, ...], methods: tuple[str, ...],
@@ -65,7 +65,7 @@ def bench(json_path: Path | None, repeats: int, threads: int, sizes: tuple[str, 
     for row in result.get("end_to_end", []):
         stages = ", ".join(f"{k} {v:.1f}" for k, v in row["stages_ms"].items())
         click.echo(f"end to end, {row['label']} at {row['size']} (mask at {row['label_size']}, {row['input']}): "
-                   f"{row['fps']:.1f} fps; median ms per stage: {stages}")
+                   f"{row['fps']:.1f} fps; median ms of its parts: {stages}")
     if json_path is not None:
         write_json(json_path, result)
         click.echo(f"-> {json_path}")
