@@ -20,7 +20,7 @@ from psvdata.cli.common import load_params, params_option, user_errors
 @user_errors
 def bench(repeats: int | None, threads: int | None, real_root: str | None, no_baselines: bool,
           json_path: str | None, params_path: Path | None) -> None:
-    """Time SNE (1242x375, 1280x720), LiDAR projection, densification and one KITTI frame; print medians."""
+    """Time SNE (3 sizes), LiDAR projection, densification, whole KITTI / Cityscapes frames and convert --jobs 2."""
     from psvdata.bench import BenchConfig, format_table, machine_info, run_bench
     from psvdata.config import build_config, merge, to_dict
     from psvdata.io import write_json
