@@ -568,12 +568,22 @@ def _record_row(out: Path, job: FrameJob, fp: str, sources: dict[str, str]) -> d
     return row
 
 
-def _process(dataset: str, job: FrameJob, config: Any, root: Path, out: Path, fp: str) -> tuple[str, Any]:
-    """Worker: convert one frame, then write its record; ("ok", row) or ("error", DataError fields)
-    (DataError does not survive pickling)."""
+def _process(dataset: str, job: FrameJob, config: Any, root: Path, out: Path, fp: str,
+             device: str | None = None) -> tuple[str, Any]:
+    """Worker: convert one frame (SNE on ``device`` when given), then write its record; ("ok", row) or
+    ("error", DataError fields) (DataError does not survive pickling)."""
     try:
         sources = source_hashes(job.frame, root)
-        row = write_frame(out, root, job, compute_frame(dataset, job, config))
+        arrays = compute_frame(dataset, job, config, with_normals=device is None)
+        if device is not None:
+            import torch
+
+            from psvdata.geometry.normals import sne_normals
+
+            depth = torch.from_numpy(np.ascontiguousarray(arrays.depth, np.float32))[None, None].to(device)
+            normals = sne_normals(depth, np.asarray(arrays.calib["K"]), horizon_mask=config.horizon_mask)
+            arrays.normals = normals[0].cpu().numpy()
+        row = write_frame(out, root, job, arrays)
         write_json(_record_path(out, job), {"fingerprint": fp, "sources": sources, "row": row})
         return "ok", row
     except DataError as exc:
@@ -702,7 +712,8 @@ class ConvertResult:
 
 
 def convert(dataset: str, root: str | Path, out: str | Path, config: Any = None, *,
-            progress: bool = True, shard: tuple[int, int] | None = None, merge: bool = False) -> ConvertResult:
+            progress: bool = True, shard: tuple[int, int] | None = None, merge: bool = False,
+            device: str | None = None) -> ConvertResult:
     """Convert the raw tree ``root`` of ``dataset`` into the prepared folder ``out``.
 
     Args:
@@ -713,6 +724,9 @@ def convert(dataset: str, root: str | Path, out: str | Path, config: Any = None,
         progress: show a tqdm bar.
         shard: ``(I, N)``: convert only shard I of N, into ``out/shards/IIII-of-NNNN`` (module docstring).
         merge: gather the N shards of ``out/shards`` into ``out`` (every frame must come from a shard).
+        device: a torch device (``cuda``, ``cuda:1``, ``cpu``) for SNE, one frame at a time in this process
+            (``jobs`` must be 1): the torch estimator of :func:`psvdata.geometry.sne_normals`, whose normals
+            match the CPU kernel's to float32 rounding. None: SNE on the CPU in each worker.
     Returns:
         A :class:`ConvertResult`.
     Raises:
@@ -727,6 +741,8 @@ def convert(dataset: str, root: str | Path, out: str | Path, config: Any = None,
         raise TypeError(f"config for {dataset} must be a {CONFIGS[dataset].__name__}, got {type(config).__name__}")
     if shard is not None and merge:
         raise ConfigError("convert: shard and merge exclude each other (run the shards, then merge)")
+    if device is not None and config.jobs > 1:
+        raise ConfigError(f"convert: device {device} runs SNE in this process, expected jobs 1, got {config.jobs}")
     root, out = Path(root).resolve(), Path(out).resolve()
     reader = make_reader(dataset, root, config)
     jobs = plan(dataset, reader, config)
@@ -739,6 +755,8 @@ def convert(dataset: str, root: str | Path, out: str | Path, config: Any = None,
         jobs = jobs[run["shard"][0] - 1 :: run["shard"][1]]
     elif merge:
         run["merged_shards"] = link_shards(out)
+    if device is not None:
+        run["device"] = device
     ensure_dir(out)
     full = to_dict(config)
     params = {k: v for k, v in full.items() if k not in RUN_KEYS}
@@ -777,7 +795,7 @@ def convert(dataset: str, root: str | Path, out: str | Path, config: Any = None,
                 todo = []
             with tqdm(total=len(jobs), initial=up_to_date, desc=f"convert {dataset}", unit="frame",
                       disable=not progress) as bar:
-                work = partial(_process, dataset, config=config, root=root, out=out, fp=fp)
+                work = partial(_process, dataset, config=config, root=root, out=out, fp=fp, device=device)
                 with closing(_run(work, todo, config.jobs, stop=lambda: bool(failures))) as results:
                     for job, status, value in results:
                         if status == "ok":

@@ -1,4 +1,5 @@
-"""``psvdata convert --shard I/N`` and ``--merge``: disjoint shards whose merge equals one run on one machine."""
+"""``psvdata convert --shard I/N`` and ``--merge`` (disjoint shards whose merge equals one run on one machine),
+``--device`` (SNE through torch on a device, here the CPU)."""
 
 from __future__ import annotations
 
@@ -89,3 +90,20 @@ def test_bad_shard_specs(kitti_tree, tmp_path):
     assert res.exit_code == 2 and "Invalid value for --shard" in res.output
     with pytest.raises(ConfigError, match="exclude each other"):
         convert("kitti", kitti_tree, tmp_path / "q", make_config("kitti", FAST), shard=(1, 2), merge=True)
+
+
+def test_device_path_writes_the_same_frames(kitti_tree, tmp_path):
+    """SNE through torch tensors on a device (the CPU here: the same kernel) gives the default run's files."""
+    config = make_config("kitti", FAST)
+    convert("kitti", kitti_tree, tmp_path / "default", config, progress=False)
+    convert("kitti", kitti_tree, tmp_path / "device", config, progress=False, device="cpu")
+    assert _frame_files(tmp_path / "device") == _frame_files(tmp_path / "default")
+    assert load_manifest(tmp_path / "device")["run"]["device"] == "cpu"
+    assert "device" not in load_manifest(tmp_path / "default")["run"]
+    with pytest.raises(ConfigError, match="runs SNE in this process, expected jobs 1, got 2"):
+        convert("kitti", kitti_tree, tmp_path / "x", make_config("kitti", FAST | {"jobs": 2}), device="cpu")
+    res = _cli("--root", kitti_tree, "--out", tmp_path / "auto", "--device", "auto")
+    assert res.exit_code == 0, res.output
+    assert load_manifest(tmp_path / "auto")["run"].get("device") in (None, "cuda")
+    res = _cli("--root", kitti_tree, "--out", tmp_path / "y", "--device", "bogus")
+    assert res.exit_code == 2 and "--device bogus: expected a torch device" in res.output

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from psvdata.cli.common import load_params, params_option, user_errors
+from psvdata.cli.common import check_device, load_params, params_option, user_errors
 from psvdata.readers import DATASETS
 
 
@@ -33,12 +33,16 @@ from psvdata.readers import DATASETS
               help="convert only shard I of N (every N-th frame) into OUT/shards/IIII-of-NNNN, e.g. one array task")
 @click.option("--merge", "merge_shards", is_flag=True,
               help="gather the N shards of OUT/shards into OUT (its index and manifest)")
+@click.option("--device", "device_name", metavar="DEVICE",
+              help="SNE on a torch device (cuda, cuda:1; auto = cuda when present, else the CPU workers); "
+                   "runs in this process (--jobs 1)")
 @click.option("--quiet", is_flag=True, help="no progress bar")
 @user_errors
 def convert(dataset: str, root: Path, out: Path, jobs: int | None, on_error: str | None, params_path: Path | None,
             categories: str | None, depth_source: str | None, densify: str | None, test_fraction: float | None,
             split_seed: int | None, include_testing: bool | None, require_gt: bool | None,
-            unknown_labels: str | None, shard_spec: str | None, merge_shards: bool, quiet: bool) -> None:
+            unknown_labels: str | None, shard_spec: str | None, merge_shards: bool, device_name: str | None,
+            quiet: bool) -> None:
     """Convert a raw DATASET tree into the prepared layout (RGB, depth, SNE normals, labels, index).
 
     SIGINT / SIGTERM stop the workers and keep the finished frames (index.partial.csv); a rerun resumes.
@@ -66,7 +70,8 @@ def convert(dataset: str, root: Path, out: Path, jobs: int | None, on_error: str
         shard = (int(parts[0]), int(parts[1]))
     config = make_config(dataset, merge(load_params(params_path, "convert", dataset), flags))
     try:
-        result = run(dataset, root, out, config, progress=not quiet, shard=shard, merge=merge_shards)
+        result = run(dataset, root, out, config, progress=not quiet, shard=shard, merge=merge_shards,
+                     device=_device(device_name))
     except ConvertInterrupted as exc:
         click.echo(f"convert {dataset}: {exc}; the finished frames are listed in {out}/index.partial.csv, "
                    "rerun the same command to resume", err=True)
@@ -74,3 +79,14 @@ def convert(dataset: str, root: Path, out: Path, jobs: int | None, on_error: str
     for item in result.skipped:
         click.echo(f"skipped {item['split']}/{item['frame']}: {item['error']}", err=True)
     click.echo(result.summary())
+
+
+def _device(name: str | None) -> str | None:
+    """``--device``: None (SNE in the CPU workers), a checked torch device, or for ``auto`` CUDA when present."""
+    if name is None:
+        return None
+    if name == "auto":
+        import torch
+
+        return "cuda" if torch.cuda.is_available() else None
+    return check_device(name)
