@@ -28,7 +28,9 @@ Run directory contract::
 
     RUNDIR/model.pt      final (selected) checkpoint, psvnet.checkpoint.load_method; its ``training``
                          dict is the run's summary (see :func:`training_summary`)
-    RUNDIR/last.pt       resume state, written after every epoch
+    RUNDIR/last.pt       resume state, written after an epoch when ``RESUME_EVERY_S`` have passed since
+                         the last write, and after the last epoch (a 1 % run has one step per epoch:
+                         rewriting a 300 MB state 200 times cost more than its training)
     RUNDIR/history.csv   one row per epoch: epoch, step (cumulative), mean of every loss term over the
                          epoch's steps, lr<k> of each optimiser, seconds, train_iou, val_iou (empty
                          where not monitored)
@@ -79,6 +81,7 @@ from psvnet.metrics import confusion_counts, metrics_from_counts, navigable
 
 Select = Literal["last", "best_val"]
 RISING_TOLERANCE = 0.02  # a run whose validation IoU rose more than this over its last quarter is unconverged
+RESUME_EVERY_S = 60.0  # last.pt is rewritten at most this often (and after the last epoch)
 
 
 @dataclass(frozen=True)
@@ -489,6 +492,7 @@ class _Run:
         live = _Live(out if self.writer else None, resume=start > 0)
         ddp: torch.nn.Module | None = None
         trainable: tuple[str, ...] = ()
+        saved = time.monotonic()
         for epoch in range(start, self.epochs):
             self.method.train()
             self.method.on_epoch_start(epoch, self.epochs)
@@ -500,7 +504,9 @@ class _Run:
             row = self.epoch(ddp if ddp is not None else self.method, epoch)
             if self.writer:
                 live.log(row)
-                save_checkpoint(out / "last.pt", self.payload(epoch + 1, resumable=True))
+                if epoch + 1 == self.epochs or time.monotonic() - saved >= RESUME_EVERY_S:
+                    save_checkpoint(out / "last.pt", self.payload(epoch + 1, resumable=True))
+                    saved = time.monotonic()
                 write_text(out / "history.csv", _history_csv(self.history))
                 print(f"{config.method} epoch {epoch + 1}/{self.epochs} (step {row['step']}): loss "
                       f"{row.get('loss', float('nan')):.4f}, train IoU {row.get('train_iou', '')}, val IoU "

@@ -201,3 +201,16 @@ def test_training_defaults_equal_the_demo_profile() -> None:
         params = to_dict(method_class(name).Config())
         own = {k: v for k, v in section[name].items() if k not in METHOD_SCHEDULE_KEYS}
         assert {k: (params.get(k), v) for k, v in own.items() if params.get(k) != v} == {}, name
+
+
+def test_resume_state_is_not_rewritten_every_short_epoch(prepared: Path, tmp_path: Path, bn_method: str,
+                                                         monkeypatch: pytest.MonkeyPatch) -> None:
+    import psvnet.train as train_module
+
+    written: list[str] = []
+    real = train_module.save_checkpoint
+    monkeypatch.setattr(train_module, "save_checkpoint", lambda path, payload: (written.append(Path(path).name),
+                                                                                real(path, payload)))
+    result = train(_config(prepared, tmp_path / "run", labels=0.01))  # 1 frame: 6 epochs of one step
+    assert len(result.history) == 6 and written == ["last.pt", "model.pt"]  # last.pt once, after the last epoch
+    assert torch.load(tmp_path / "run" / "last.pt", weights_only=False)["epoch"] == 6
