@@ -3,6 +3,8 @@ PY := .venv/bin/python
 STAMP := .venv/.installed
 
 .PHONY: setup demo test lint bench
+# bench: the README's speed figures (evals/bench_data.json, evals/bench_model.json); the pipeline's `speed`
+# stage writes its own short evals/speed.json for the report.
 
 $(STAMP): pyproject.toml
 	@if ! ldconfig -p 2>/dev/null | grep -q libusb-1.0.so.0; then \
@@ -31,4 +33,4 @@ lint: $(STAMP)
 # The README's speed tables quote these two files (medians of 5 runs, each baseline in the same run).
 bench: $(STAMP)
 	.venv/bin/psvdata bench --repeats 5 --json evals/bench_data.json
-	.venv/bin/psvnet bench --repeats 5 --variants both --end-to-end --json evals/speed.json
+	.venv/bin/psvnet bench --repeats 5 --variants both --end-to-end --json evals/bench_model.json
