@@ -215,7 +215,7 @@ def bench_train_steps(config: BenchConfig) -> dict[str, Any]:
             out[name] = {"error": f"{type(exc).__name__}: {exc}"}
             continue
         optimizers = method.make_optimizers()
-        phases = [("net1", 0), ("net2", 10 ** 6)] if name == "psv" else [(name, 0)]
+        phases = [("net1", 0), ("net2", 10 ** 6 - 1)] if name == "psv" else [(name, 0)]
         for label, epoch in phases:
             def step(m=method, e=epoch, opts=optimizers) -> None:
                 losses = m(batch, e)
@@ -224,7 +224,7 @@ def bench_train_steps(config: BenchConfig) -> dict[str, Any]:
                 losses["loss"].backward()
                 for o in opts:
                     o.step()
-            method.on_epoch_start(epoch)
+            method.on_epoch_start(epoch, 10 ** 6)  # the last of 10^6 epochs: Net-I frozen
             key = f"{name}:{label}" if name == "psv" else name
             out[key] = {"seconds": median_time(step, config.repeats, config.warmup), "size": list(size),
                         "batch": config.train_batch}
