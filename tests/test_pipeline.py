@@ -54,7 +54,7 @@ OVERRIDES: dict[str, Any] = {
         "indoor": {"input_size": [24, 32], "psv": {"vertices": 8}},
     },
     "train": {
-        "common": {"epochs": 1, "batch_size": 2, "monitor_frames": 1},
+        "common": {"steps": None, "epochs": 1, "batch_size": 2, "monitor_frames": 1},
         "psv": {"epochs": 1, "net1_base": 4, "net1_levels": 2, "net2_base": 4, "gcn_hidden": 16, "gcn_blocks": 1,
                 "freeze_net1_at": 0.5},
         "off": {"embed_dim": 32},
