@@ -31,11 +31,11 @@ Decisions (model-spec [decide] items; the numbers were chosen on the synthetic s
 * Net-II's vertices keep their x within +-0.45 of the initial spacing and y is hard-clamped to the
   image (see :class:`psvnet.models.netii.NetII`); each IFE level's samples pass a LayerNorm.
 
-Demo profile (``params.yaml``: 24 epochs, Net-I frozen after 12, batch 2, 96x320; a 2-second epoch
-on the 30 synthetic KITTI training frames): Net-I needs about 100 steps before it freezes; with the
-paper's 3 epochs of the demo's 15 batches q stays at the prior. On synthetic KITTI at 0% labels the
-result is bounded by what normals can tell apart: paved sidewalks are as flat as the road, so Net-I's
-pseudo label is the prior minus the non-flat pixels (README, "Results on the synthetic demo").
+Demo profile (``params.yaml``): the common budget of 200 optimiser steps at batch 2 and 64x208 inputs
+(17 epochs of the 24 KITTI training frames), Net-I trained for the first 60 % (about 120 steps: with
+fewer than ``MIN_NET1_STEPS`` q stays at the prior). On synthetic KITTI at 0% labels the result is
+bounded by what normals can tell apart: paved sidewalks are as flat as the road, so Net-I's pseudo label
+is the prior minus the non-flat pixels (README, "Results on the synthetic demo").
 """
 
 from __future__ import annotations
