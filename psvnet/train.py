@@ -513,19 +513,17 @@ class _Run:
                       f"{row.get('val_iou', '')}, {row['seconds']:.1f} s")
         live.end()
         if self.writer:
-            if self.selected is not None and self.training_select() == "best_val":
+            if self.selected is not None and config.select == "best_val":  # selected only with validation frames
                 self.method.load_state_dict(self.selected["state_dict"])
-            save_checkpoint(out / "model.pt", self.payload(self.epochs))
-            summary = self.payload(self.epochs)["training"]
+            final = self.payload(self.epochs)
+            save_checkpoint(out / "model.pt", final)
+            summary = final["training"]
             print(f"{config.method}: trained {summary['steps']} steps / {self.epochs} epochs on {len(self.frames)} "
                   f"frames ({len(self.labelled)} labelled); kept epoch {summary['selected_epoch']} "
                   f"({summary['select']}; best val IoU {summary['best_val_iou']}) -> {out / 'model.pt'}")
         if self.world > 1:
             dist.barrier()
         return TrainResult(out, out / "model.pt", self.history, True)
-
-    def training_select(self) -> Select:
-        return self.config.select if self.val else "last"
 
     def epoch(self, model: torch.nn.Module, epoch: int) -> dict[str, Any]:
         """One epoch of optimiser steps, then the schedulers and, when due, monitoring; returns its row."""
