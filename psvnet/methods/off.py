@@ -70,11 +70,6 @@ class OFFNetMethod(PixelwiseMethod):
         weights = f"ImageNet weights from {config.pretrained} at epoch 0" if config.pretrained else "from scratch"
         self._announce(f"OFF-Net MiT-{config.variant} ({weights})")
 
-    @property
-    def initialisation(self) -> str:
-        """``ImageNet-initialised from <file>`` when ``pretrained`` is set, else ``from scratch``."""
-        return f"ImageNet-initialised from {self.config.pretrained}" if self.config.pretrained else "from scratch"
-
     def load_pretrained(self) -> None:
         """Load the configured local MiT weights file into the encoder (once).
 
@@ -87,10 +82,6 @@ class OFFNetMethod(PixelwiseMethod):
         self.pretrained_loaded = True
         print(f"off: loaded ImageNet weights ({layout} layout) from {self.config.pretrained} into the encoder")
 
-    def on_epoch_start(self, epoch: int, epochs: int) -> None:
-        """At epoch 0 (a fresh run), load the ImageNet weights if configured."""
-        if epoch == 0:
-            self.load_pretrained()
 
     def target(self, label: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
         """(B, H, W) label -> (B, h, w) by nearest-neighbour downsampling to the 1/4-size logits."""

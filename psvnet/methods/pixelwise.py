@@ -63,8 +63,9 @@ class PixelwiseMethod(Method):
     """A supervised network mapping (rgb, normals) to 2-class logits, trained with cross-entropy.
 
     Subclasses build ``self.net`` (a module called as ``net(rgb, normals) -> (B, 2, h, w)`` logits)
-    in ``__init__`` and call :meth:`_announce`. Their ``Config`` must have the fields ``rgb_norm``,
-    ``lr``, ``momentum``, ``weight_decay``, ``lr_step_epochs``, ``lr_gamma``.
+    in ``__init__``, call :meth:`_announce` and implement :meth:`load_pretrained`. Their ``Config`` must
+    have the fields ``pretrained``, ``rgb_norm``, ``lr``, ``momentum``, ``weight_decay``,
+    ``lr_step_epochs``, ``lr_gamma``.
     """
 
     net: nn.Module
@@ -79,6 +80,20 @@ class PixelwiseMethod(Method):
         self.n_parameters = count_parameters(self.net)
         print(f"{self.name}: {description}, {self.n_parameters / 1e6:.2f} M parameters, "
               f"input {self.input_size[0]}x{self.input_size[1]}")
+
+    @property
+    def initialisation(self) -> str:
+        """``ImageNet-initialised from <file>`` when ``pretrained`` is set, else ``from scratch``."""
+        return f"ImageNet-initialised from {self.config.pretrained}" if self.config.pretrained else "from scratch"
+
+    def load_pretrained(self) -> None:
+        """Load the configured local ImageNet weights file (``pretrained``) into the encoder(s), once."""
+        raise NotImplementedError
+
+    def on_epoch_start(self, epoch: int, epochs: int) -> None:
+        """At epoch 0 (a fresh run), load the ImageNet weights if configured."""
+        if epoch == 0:
+            self.load_pretrained()
 
     def logits(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
         """(B, 2, h, w) logits of the network for a batch (``rgb`` in [0, 1], ``normals`` in [-1, 1])."""

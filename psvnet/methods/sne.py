@@ -65,11 +65,6 @@ class SNERoadSegMethod(PixelwiseMethod):
         weights = f"ImageNet weights from {config.pretrained} at epoch 0" if config.pretrained else "from scratch"
         self._announce(f"SNE-RoadSeg ResNet-{config.depth} ({weights})")
 
-    @property
-    def initialisation(self) -> str:
-        """``ImageNet-initialised from <file>`` when ``pretrained`` is set, else ``from scratch``."""
-        return f"ImageNet-initialised from {self.config.pretrained}" if self.config.pretrained else "from scratch"
-
     def load_pretrained(self) -> None:
         """Load the configured local torchvision-format weights file into both encoders (once).
 
@@ -83,7 +78,3 @@ class SNERoadSegMethod(PixelwiseMethod):
         self.pretrained_loaded = True
         print(f"sne: loaded ImageNet weights from {self.config.pretrained} into both encoders")
 
-    def on_epoch_start(self, epoch: int, epochs: int) -> None:
-        """At epoch 0 (a fresh run), load the ImageNet weights if configured."""
-        if epoch == 0:
-            self.load_pretrained()
