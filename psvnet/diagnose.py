@@ -23,8 +23,8 @@ import numpy as np
 import torch
 
 from psvdata.labels import IGNORE, NAVIGABLE, NON_NAVIGABLE
-from psvnet.data import MISSING_NORMAL
 from psvnet.methods.base import Method
+from psvnet.methods.psv import observed_normals
 from psvnet.metrics import navigable
 
 OBSTACLE_ANGLE_DEG = 20.0
@@ -61,6 +61,7 @@ class Diagnostics:
         keep = [i for i in range(labels.shape[0]) if (labels[i] != IGNORE).any()]
         pred = navigable(prob.detach().float().cpu().numpy())
         normals = batch["normals"].float().cpu().numpy()
+        measured = observed_normals(batch["normals"].float())[:, 0].bool().cpu().numpy()
         net1 = None
         if self.prior_region is not None and hasattr(self.method, "net1"):
             net1 = navigable(self.method.predict(batch, head="net1")["prob"].float().cpu().numpy())
@@ -72,9 +73,7 @@ class Diagnostics:
                 continue
             if net1 is not None and (v := _iou(net1[i], self.prior_region)) is not None:
                 self.overlap.append(v)
-            n = normals[i]
-            measured = np.abs(n - np.asarray(MISSING_NORMAL)[:, None, None]).max(axis=0) > 1e-3
-            obstacle = (labels[i] == NON_NAVIGABLE) & measured & (-n[1] < cos) & self.prior_region
+            obstacle = (labels[i] == NON_NAVIGABLE) & measured[i] & (-normals[i, 1] < cos) & self.prior_region
             self.obstacles[0] += int(np.count_nonzero(obstacle & pred[i]))
             self.obstacles[1] += int(np.count_nonzero(obstacle))
 
