@@ -84,8 +84,85 @@ planner:
   image_size: [375, 1242]
   camera_height_m: 1.65
   camera_pitch_rad: 0.0
-  route: {image_size: [375, 1242], resolution_m: 0.05, road_width_m: 8.0, straight_m: 25.0, bend_deg: 30.0,
-          bend_length_m: 30.0, n_obstacles: 4, obstacle_radius_m: [0.5, 0.8], obstacle_height_m: [1.0, 1.5],
-          obstacle_offset_m: [1.2, 2.2],
-          step_m: 2.0, lookahead_m: 15.0, goal_radius_m: 3.0, max_steps: 60, vehicle_width_m: 1.8,
-          vehicle_length_m: 4.0, front_overhang_m: 2.0, check_every_m: 0.25, seed: 0}
+  route:                      # psvnet plan --route [--world W]: the plain world's keys; outdoor / indoor override them
+    image_size: [375, 1242]
+    resolution_m: 0.05
+    road_width_m: 8.0
+    straight_m: 25.0
+    bend_deg: 30.0
+    bend_length_m: 30.0
+    n_obstacles: 4
+    obstacle_radius_m: [0.5, 0.8]
+    obstacle_height_m: [1.0, 1.5]
+    obstacle_offset_m: [1.2, 2.2]
+    step_m: 2.0
+    lookahead_m: 15.0
+    goal_radius_m: 3.0
+    max_steps: 60
+    vehicle_width_m: 1.8
+    vehicle_length_m: 4.0
+    front_overhang_m: 2.0
+    check_every_m: 0.25
+    seed: 0
+    world: plain              # plain (painted road, flat plain) | outdoor | indoor (psvnet/planner/worlds.py)
+    second_bend_deg: 0.0
+    curb_height_m: [0.12, 0.15]
+    verge_width_m: 1.5
+    wall_height_m: [2.0, 4.0]
+    n_parked: 0
+    parked_size_m: [1.8, 4.2, 1.5]
+    feature_every_m: 1.5
+    seeds: []                 # test routes of a multi-seed run (reports/planner_route)
+    train_seeds: []           # routes whose frames make the unlabelled training set (never a test seed)
+    frame_jitter_deg: 0.0
+    depth_scale: 1000.0
+    outdoor:                  # a road between curbs, raised verges, bushes, walls, parked cars, bollards
+      planner: {arc_length_m: 12.0}   # the KITTI camera of the planner section
+      image_size: [128, 416]
+      road_width_m: 8.0
+      straight_m: 20.0
+      bend_deg: 35.0
+      bend_length_m: 25.0
+      second_bend_deg: -35.0
+      n_obstacles: 3
+      obstacle_radius_m: [0.3, 0.5]
+      obstacle_height_m: [0.9, 1.2]
+      obstacle_offset_m: [1.0, 1.5]
+      n_parked: 3
+      wall_height_m: [2.0, 5.0]
+      max_steps: 80
+      seeds: [0, 1, 2]
+      train_seeds: [100, 101, 102, 103]
+      frame_jitter_deg: 6.0
+      depth_scale: 256.0
+    indoor:                   # a corridor: walls, doorways, furniture, people; the INDOOR camera
+      planner: {n_primitives: 21, max_curvature: 0.6, arc_length_m: 2.5, n_samples: 32, clearance_radius_m: 0.6,
+                min_clearance_m: 0.35, bev_resolution_m: 0.03, fx: 525.0, fy: 525.0, cx: 319.5, cy: 239.5,
+                image_size: [480, 640], camera_height_m: 0.8, camera_pitch_rad: 0.26}
+      image_size: [120, 160]
+      resolution_m: 0.02
+      road_width_m: 2.4
+      straight_m: 5.0
+      bend_deg: 45.0
+      bend_length_m: 4.0
+      second_bend_deg: -45.0
+      n_obstacles: 3
+      obstacle_radius_m: [0.2, 0.25]
+      obstacle_height_m: [1.6, 1.85]
+      obstacle_offset_m: [0.35, 0.55]
+      n_parked: 2
+      parked_size_m: [0.5, 1.0, 0.9]
+      wall_height_m: [2.5, 2.7]
+      feature_every_m: 3.0
+      step_m: 0.4
+      lookahead_m: 2.5
+      goal_radius_m: 0.8
+      max_steps: 90
+      vehicle_width_m: 0.5
+      vehicle_length_m: 0.6
+      front_overhang_m: 0.3
+      check_every_m: 0.05
+      seeds: [0, 1, 2]
+      train_seeds: [100, 101, 102, 103, 104, 105]
+      frame_jitter_deg: 10.0
+      depth_scale: 1000.0

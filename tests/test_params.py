@@ -14,8 +14,8 @@ from psvdata.prior import PriorConfig
 from psvdata.synth import generator
 from psvnet.evaluate import EvaluateConfig
 from psvnet.methods import METHODS, method_class
-from psvnet.planner import PlannerConfig
-from psvnet.planner.route import RouteConfig
+from psvnet.planner.route import WORLDS
+from psvnet.planner.run import route_configs
 from psvnet.report.build import ReportConfig
 from psvnet.train import load_train_config
 
@@ -52,7 +52,6 @@ def test_every_stage_config_accepts_the_profile(profile: Path) -> None:
             assert Path(config.out) == Path("runs") / dataset / method / "labels_1"
     build_config(EvaluateConfig, read_params(profile, "evaluate"), where="evaluate")
     build_config(ReportConfig, read_params(profile, "report"), where="report")
-    planner = dict(params["planner"])
-    build_config(RouteConfig, planner.pop("route"), where="planner.route")
-    build_config(PlannerConfig, planner, where="planner")
+    for world in WORLDS:  # planner.route holds the plain world's keys and the outdoor / indoor overrides
+        route_configs(params["planner"], world)
     assert set(params["speed"]) == {"repeats", "size", "variants"}

@@ -122,7 +122,7 @@ def test_a_perfect_predictor_reproduces_the_truth_route(monkeypatch) -> None:
     np.testing.assert_array_equal(result.trajectory, truth.trajectory)
     assert (result.status, result.collisions, result.min_clearance_m) == (truth.status, truth.collisions,
                                                                         truth.min_clearance_m)
-    skip = {"plan_ms", "mask_source"}
+    skip = {"plan_ms", "predict_ms", "mask_source"}
     assert [{k: v for k, v in r.items() if k not in skip} for r in result.rows] == \
         [{k: v for k, v in r.items() if k not in skip} for r in truth.rows]
     assert {r["mask_source"] for r in result.rows} == {"predicted"} and result.summary()["mean_mask_iou"] == 1.0

@@ -25,6 +25,7 @@ obstacles as footprints, no occlusion) used to time the planner (:mod:`psvnet.pl
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -36,16 +37,18 @@ from tqdm import tqdm
 
 from psvdata.errors import ConfigError
 from psvdata.geometry import sne_normals
+from psvdata.synth.raycast import Scene
 from psvnet.planner.plan import Goal, Planner, PlanResult
 from psvnet.planner.primitives import advance, to_vehicle, to_world
-from psvnet.planner.scene import Rays, render_view
+from psvnet.planner.scene import Rays, View, plain_scene, render_view
 
 Predictor = Callable[[np.ndarray, np.ndarray], np.ndarray]
 """``predictor(rgb (H, W, 3) uint8, normals (3, H, W) float32 unit camera-frame) -> (H, W) bool navigable``."""
 
+WORLDS = ("plain", "outdoor", "indoor")
 CSV_COLUMNS = ("frame", "x_m", "z_m", "heading_deg", "goal_x_m", "goal_z_m", "feasible", "index", "curvature",
                "cost", "collision_cost", "target_cost", "n_feasible", "clearance_m", "collision",
-               "mask_source", "mask_iou", "plan_ms")
+               "mask_source", "mask_iou", "plan_ms", "predict_ms")
 
 
 @dataclass(frozen=True)
@@ -69,7 +72,23 @@ class RouteConfig:
         max_steps: frame limit.
         vehicle_width_m, vehicle_length_m, front_overhang_m: the footprint (see module docstring).
         check_every_m: collision-check spacing along each executed step, metres.
-        seed: obstacle placement seed.
+        seed: obstacle placement seed (the run's route when ``seeds`` is empty).
+        world: ``plain`` (a painted road on a flat plain, flat colours), ``outdoor`` (a road between curbs,
+            raised verges, bushes, walls and hedges, parked cars) or ``indoor`` (a corridor between walls with
+            doorways, furniture, people); :mod:`psvnet.planner.worlds`.
+        second_bend_deg: heading change of a second bend (0: none) after a middle straight of ``straight_m``
+            (negative with a positive ``bend_deg``: the route bends both ways).
+        curb_height_m: (min, max) height of the raised verge beside the road (outdoor), metres.
+        verge_width_m: width of the raised verge (outdoor: paving, then bushes up to the wall), metres.
+        wall_height_m: (min, max) height of the walls, hedges and buildings bounding the world, metres.
+        n_parked: boxes standing against the road edge / wall (outdoor: parked cars, indoor: furniture).
+        parked_size_m: (depth across, length along, height) of those boxes, metres (each scaled by a seeded
+            factor in [0.8, 1.0]).
+        feature_every_m: spacing of the bushes (outdoor) or doorways (indoor) along each side, metres.
+        seeds: the route seeds a multi-seed run drives (the test routes; ``psvnet plan --route --seeds``).
+        train_seeds: the route seeds whose frames make the unlabelled training set (never the test seeds).
+        frame_jitter_deg: heading jitter (uniform +-) of the training frames around the driven poses, degrees.
+        depth_scale: depth PNG value per metre of the written training frames (INDOOR raw layout).
     """
 
     image_size: tuple[int, int] = (188, 621)
@@ -91,6 +110,18 @@ class RouteConfig:
     front_overhang_m: float = 2.0
     check_every_m: float = 0.25
     seed: int = 0
+    world: str = "plain"
+    second_bend_deg: float = 0.0
+    curb_height_m: tuple[float, float] = (0.12, 0.15)
+    verge_width_m: float = 1.5
+    wall_height_m: tuple[float, float] = (2.0, 4.0)
+    n_parked: int = 0
+    parked_size_m: tuple[float, float, float] = (1.8, 4.2, 1.5)
+    feature_every_m: float = 1.5
+    seeds: tuple[int, ...] = ()
+    train_seeds: tuple[int, ...] = ()
+    frame_jitter_deg: float = 0.0
+    depth_scale: float = 1000.0
 
     def __post_init__(self) -> None:
         positive = ("resolution_m", "road_width_m", "straight_m", "bend_length_m", "step_m", "lookahead_m",
@@ -100,7 +131,18 @@ class RouteConfig:
             raise ConfigError(f"planner.route: {bad} must be > 0")
         if self.max_steps < 1 or self.n_obstacles < 0 or min(self.image_size) < 1:
             raise ConfigError("planner.route: max_steps must be >= 1, n_obstacles >= 0, image_size (H, W) > 0")
-        for name in ("obstacle_radius_m", "obstacle_height_m", "obstacle_offset_m"):
+        if self.world not in WORLDS:
+            raise ConfigError(f"planner.route: world must be one of {WORLDS}, got {self.world!r}")
+        if self.n_parked < 0 or self.verge_width_m < 0 or self.feature_every_m <= 0 or self.depth_scale <= 0:
+            raise ConfigError("planner.route: n_parked and verge_width_m must be >= 0, feature_every_m and "
+                              "depth_scale > 0")
+        if len(self.parked_size_m) != 3 or min(self.parked_size_m) <= 0:
+            raise ConfigError(f"planner.route: parked_size_m must be 3 lengths > 0, got {self.parked_size_m}")
+        if set(self.seeds) & set(self.train_seeds):
+            raise ConfigError(f"planner.route: train_seeds {list(self.train_seeds)} must not repeat a test seed "
+                              f"of seeds {list(self.seeds)} (the test route is never trained on)")
+        for name in ("obstacle_radius_m", "obstacle_height_m", "obstacle_offset_m", "curb_height_m",
+                     "wall_height_m"):
             lo, hi = getattr(self, name)
             if not 0 <= lo <= hi:
                 raise ConfigError(f"planner.route: {name} must be (min, max) with 0 <= min <= max, got {(lo, hi)}")
@@ -119,6 +161,8 @@ class World:
         origin: (x0, z0) metres; res: cell size in metres.
         obstacles: (K, 3) world (x, z, radius) of the obstacles.
         heights: (K,) obstacle heights, metres.
+        scene: the world as ray-caster primitives (:mod:`psvnet.planner.scene`).
+        kind: ``plain``, ``outdoor`` or ``indoor`` (``RouteConfig.world``).
     """
 
     navigable: np.ndarray
@@ -129,6 +173,8 @@ class World:
     res: float
     obstacles: np.ndarray
     heights: np.ndarray
+    scene: Scene | None = None
+    kind: str = "plain"
 
     def lookup(self, xz: np.ndarray) -> np.ndarray:
         """(...) int8 at world points (..., 2): 1 navigable road, 0 obstacle, -1 off the road or outside the world."""
@@ -149,8 +195,15 @@ class World:
         return np.clip(r, 0, rows - 1), np.clip(c, 0, cols - 1), inside
 
 
+def route_length(config: RouteConfig) -> float:
+    """Arc length of the route from its start to its goal, metres."""
+    second = config.straight_m + config.bend_length_m if config.second_bend_deg else 0.0
+    return 2 * config.straight_m + config.bend_length_m + second
+
+
 def centreline(config: RouteConfig, extra_m: float = 0.0, back_m: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-    """The route centreline through (0, 0) heading ``+z``: straight, bend, straight.
+    """The route centreline through (0, 0) heading ``+z``: straight, bend, straight (and with a second bend:
+    bend, straight).
 
     Args:
         extra_m: extension beyond the route's end, metres.
@@ -161,11 +214,15 @@ def centreline(config: RouteConfig, extra_m: float = 0.0, back_m: float = 0.0) -
         xz: (M, 2) world (x, z) in metres.
     """
     res = config.resolution_m
-    total = 2 * config.straight_m + config.bend_length_m + extra_m
+    total = route_length(config) + extra_m
     s = np.arange(-back_m, total + res / 2, res)
-    bend = np.radians(config.bend_deg)
-    k = bend / config.bend_length_m
-    heading = np.clip(k * (s - config.straight_m), min(0.0, bend), max(0.0, bend))
+    heading = np.zeros_like(s)
+    start = config.straight_m
+    for bend in (config.bend_deg, config.second_bend_deg):
+        if bend:
+            k = np.radians(bend) / config.bend_length_m
+            heading += np.clip(k * (s - start), min(0.0, np.radians(bend)), max(0.0, np.radians(bend)))
+        start += config.bend_length_m + config.straight_m
     mid = heading - 0.5 * np.diff(heading, prepend=heading[0])  # midpoint rule for the integral
     ds = np.diff(s, prepend=s[0])
     xz = np.stack([np.cumsum(np.sin(mid) * ds), s[0] + np.cumsum(np.cos(mid) * ds)], -1)
@@ -173,7 +230,12 @@ def centreline(config: RouteConfig, extra_m: float = 0.0, back_m: float = 0.0) -
 
 
 def make_world(config: RouteConfig, margin_m: float = 20.0) -> World:
-    """Rasterise the route (module docstring); the road runs ``margin_m`` beyond the goal and behind the start."""
+    """The world of ``config.world``: the plain world rasterised here (module docstring; the road runs
+    ``margin_m`` beyond the goal and behind the start), the others built by :mod:`psvnet.planner.worlds`."""
+    if config.world != "plain":
+        from psvnet.planner.worlds import make_scene_world
+
+        return make_scene_world(config)
     res = config.resolution_m
     s_line, line = centreline(config, extra_m=margin_m, back_m=config.vehicle_length_m + 5.0)
     lo = line.min(0) - margin_m
@@ -183,7 +245,7 @@ def make_world(config: RouteConfig, margin_m: float = 20.0) -> World:
     pix = np.rint((line - lo) / res * 8).astype(np.int32)  # 3 bits of sub-cell precision
     cv2.polylines(road, [pix], False, 1, max(1, round(config.road_width_m / res)), cv2.LINE_8, shift=3)
     rng = np.random.default_rng(config.seed)
-    goal_s = 2 * config.straight_m + config.bend_length_m
+    goal_s = route_length(config)
     along = np.linspace(0.35, 0.9, config.n_obstacles) * goal_s if config.n_obstacles else np.zeros(0)
     obstacles = []
     navigable = road.copy()
@@ -202,8 +264,9 @@ def make_world(config: RouteConfig, margin_m: float = 20.0) -> World:
     heights = rng.uniform(*config.obstacle_height_m, size=config.n_obstacles)  # after placement: same positions
     clearance = cv2.distanceTransform(navigable, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) * np.float32(res)
     route = (s_line >= -res / 2) & (s_line <= goal_s + res / 2)
-    return World(navigable, clearance, road.astype(bool), line[route], (float(lo[0]), float(lo[1])), res,
-                 np.array(obstacles, np.float64).reshape(-1, 3), heights)
+    world = World(navigable, clearance, road.astype(bool), line[route], (float(lo[0]), float(lo[1])), res,
+                  np.array(obstacles, np.float64).reshape(-1, 3), heights)
+    return dataclasses.replace(world, scene=plain_scene(world))
 
 
 def render(world: World, pose: np.ndarray, ground_xz: np.ndarray, on_ground: np.ndarray,
@@ -274,15 +337,31 @@ class RouteResult:
 
     def summary(self) -> dict[str, Any]:
         """JSON-ready summary of the run (clearance None when no step was driven); ``mask_source`` is
-        ``truth`` or ``predicted``, ``mean_mask_iou`` the mean over frames of the used mask's IoU."""
+        ``truth`` or ``predicted``, ``mean_mask_iou`` the mean over frames of the used mask's IoU; the
+        predict step's time (SNE normals + predictor) is ``median_predict_ms`` (None on exact masks)."""
         times = [r["plan_ms"] for r in self.rows]
+        predict = [r["predict_ms"] for r in self.rows if r.get("predict_ms") is not None]
         clear = self.min_clearance_m if np.isfinite(self.min_clearance_m) else None
         return {"status": self.status, "frames": len(self.rows), "collisions": self.collisions,
                 "min_clearance_m": clear, "mask_source": self.rows[0]["mask_source"] if self.rows else None,
                 "mean_mask_iou": float(np.mean([r["mask_iou"] for r in self.rows])) if self.rows else None,
                 "distance_m": float(np.sum(
                     np.linalg.norm(np.diff(self.trajectory[:, :2], axis=0), axis=1))),
-                "median_plan_ms": float(np.median(times)) if times else None}
+                "median_plan_ms": float(np.median(times)) if times else None,
+                "median_predict_ms": float(np.median(predict)) if predict else None,
+                "world": self.world.kind}
+
+
+def view_of(world: World, pose: np.ndarray, rays: Rays, seed: int, key: int | str) -> View:
+    """Render one frame of ``world`` from ``pose``: the plain world flat-shaded
+    (:func:`psvnet.planner.scene.render_view`), the others with the datasets' shading, its image noise drawn
+    from ``(seed, world, key)`` (:func:`psvnet.planner.worlds.render_world_view`)."""
+    if world.kind == "plain":
+        return render_view(world, pose, rays)
+    from psvdata.synth.render import frame_rng
+    from psvnet.planner.worlds import render_world_view
+
+    return render_world_view(world, pose, rays, frame_rng(seed, f"route_{world.kind}", str(key)))
 
 
 def mask_iou(mask: np.ndarray, truth: np.ndarray) -> float:
@@ -317,10 +396,13 @@ def run_route(planner: Planner, config: RouteConfig, *, predictor: Predictor | N
     memory = None
     bar = tqdm(range(config.max_steps), desc="route", unit="frame", disable=not progress)
     for t in bar:
-        view = render_view(world, pose, rays)
+        view = view_of(world, pose, rays, config.seed, t)
         mask, rgb = view.mask, view.rgb
+        predict_ms = None
         if predictor is not None:
+            t0 = time.perf_counter()
             predicted = np.asarray(predictor(rgb, sne_normals(view.depth, rays.K)))
+            predict_ms = (time.perf_counter() - t0) * 1e3
             if predicted.shape != size:
                 raise ValueError(f"run_route: predictor returned a mask of shape {predicted.shape}, expected {size}")
             mask = predicted.astype(np.uint8)
@@ -339,7 +421,8 @@ def run_route(planner: Planner, config: RouteConfig, *, predictor: Predictor | N
                                "cost": None, "collision_cost": None, "target_cost": None,
                                "n_feasible": int(result.feasible_mask.sum()), "clearance_m": None,
                                "collision": False, "mask_source": "truth" if predictor is None else "predicted",
-                               "mask_iou": mask_iou(mask, view.mask), "plan_ms": plan_ms}
+                               "mask_iou": mask_iou(mask, view.mask), "plan_ms": plan_ms,
+                               "predict_ms": predict_ms}
         if keep_frames:
             frames.append(_route_frame(planner, world, poses, rgb, mask, result, config, memory))
         if not result.feasible:
