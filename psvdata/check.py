@@ -16,7 +16,7 @@ from typing import Any
 
 from tqdm import tqdm
 
-from psvdata.convert import FrameJob, compute_frame, make_config, make_reader, plan
+from psvdata.convert.registry import compute_frame, make_config, make_reader, plan, required_files
 from psvdata.errors import DataError
 
 
@@ -62,23 +62,6 @@ class CheckReport:
         return "\n".join(lines)
 
 
-def _required(dataset: str, job: FrameJob, config: Any) -> dict[str, Path]:
-    """The partner files conversion needs for ``job``, by role."""
-    f = job.frame
-    if dataset == "kitti":
-        need = {"calib": f.calib_path}
-        need |= {"velodyne scan": f.velodyne_path} if f.depth_source(config.depth_source) == "velodyne" else {
-            "depth_u16" + (" (or a velodyne scan)" if config.depth_source == "auto" else ""): f.depth_u16_path}
-        return need | ({"road GT": f.gt_path} if job.labelled else {})
-    if dataset == "cityscapes":
-        return {"disparity": f.disparity_path, "camera json": f.camera_path} | (
-            {"gtFine labelIds": f.gt_path} if job.labelled else {})
-    if dataset == "orfd":
-        return {"dense depth": f.dense_depth_path, "calib": f.calib_path} | (
-            {"GT": f.gt_path} if config.require_gt else {})
-    return {"depth": f.depth_path, "camera.json": f.camera_path}
-
-
 def _kind(exc: DataError) -> str:
     return "size mismatch" if "the image's size" in exc.expected else "bad file"
 
@@ -112,7 +95,7 @@ def check_raw(dataset: str, root: str | Path, config: Any = None, *, progress: b
     for split in raw_splits:
         report.problems += [Problem("orphan", str(p), f"{p}: has no matching image") for p in reader.orphans(split)]
     for job in tqdm(jobs, desc=f"check {dataset}", unit="frame", disable=not progress):
-        missing = {role: p for role, p in _required(dataset, job, config).items() if not p.is_file()}
+        missing = {role: p for role, p in required_files(dataset, job, config).items() if not p.is_file()}
         for role, path in missing.items():
             report.problems.append(Problem("missing", str(path), f"{job.frame.image_path}: no {role} ({path})"))
         if missing:

@@ -211,7 +211,7 @@ def test_permission_denied_raw_file(tmp_path: Path) -> None:
 @pytest.mark.parametrize("where", ["raw file", "output folder"])
 def test_permission_denied_simulated(tmp_path: Path, monkeypatch, where: str) -> None:
     """The same faults as above for root, who may read and write anything: the OS error is simulated."""
-    import psvdata.convert
+    import psvdata.convert.runner
     import psvdata.io
 
     root = write_tiny_indoor(tmp_path / "raw", sequences=("lab",), n_per_seq=1)
@@ -223,7 +223,7 @@ def test_permission_denied_simulated(tmp_path: Path, monkeypatch, where: str) ->
     if where == "raw file":
         real_read, real_open = Path.read_bytes, open
         monkeypatch.setattr(Path, "read_bytes", lambda p: refuse() if p == denied else real_read(p))
-        monkeypatch.setattr(psvdata.convert, "open", lambda p, *a, **k: refuse() if Path(p) == denied
+        monkeypatch.setattr(psvdata.convert.runner, "open", lambda p, *a, **k: refuse() if Path(p) == denied
                             else real_open(p, *a, **k), raising=False)
     else:
         monkeypatch.setattr(psvdata.io.tempfile, "mkstemp", refuse)
@@ -277,10 +277,10 @@ def test_changed_parameters_failing_half_way_never_mix(tmp_path: Path) -> None:
 
 
 def test_jobs_1_interrupted_keeps_the_finished_frames(tmp_path: Path, monkeypatch) -> None:
-    import psvdata.convert
+    import psvdata.convert.frame
 
     root = write_tiny_indoor(tmp_path / "raw", sequences=("lab",), n_per_seq=3)
-    real = psvdata.convert.write_npy
+    real = psvdata.convert.frame.write_npy
     calls = []
 
     def signal_mid_frame(*args, **kwargs):  # the second frame's RGB and depth are written, its normals not
@@ -289,7 +289,7 @@ def test_jobs_1_interrupted_keeps_the_finished_frames(tmp_path: Path, monkeypatc
             os.kill(os.getpid(), signal.SIGTERM)
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(psvdata.convert, "write_npy", signal_mid_frame)
+    monkeypatch.setattr(psvdata.convert.frame, "write_npy", signal_mid_frame)
     with pytest.raises(ConvertInterrupted, match="SIGTERM"):
         convert("indoor", root, tmp_path / "p", progress=False)
     assert signal.getsignal(signal.SIGTERM) == signal.SIG_DFL  # the handler is restored
@@ -298,7 +298,7 @@ def test_jobs_1_interrupted_keeps_the_finished_frames(tmp_path: Path, monkeypatc
     assert sorted(p.name for p in (tmp_path / "p").rglob("*.*") if p.is_file()) == [
         "index.partial.csv", "lab_000000.json", "lab_000000.json", "lab_000000.npy", "lab_000000.png",
         "lab_000000.png", "manifest.json"]  # calib + record, normals, rgb + depth: nothing of frame 2
-    monkeypatch.setattr(psvdata.convert, "write_npy", real)
+    monkeypatch.setattr(psvdata.convert.frame, "write_npy", real)
     again = convert("indoor", root, tmp_path / "p", progress=False)
     assert (again.written, again.up_to_date) == (2, 1)
 

@@ -72,7 +72,7 @@ def test_missing_gt_is_still_an_error_by_default(tmp_path: Path) -> None:
     assert Path(exc.value.path).name in gt_names and "no such file" in str(exc.value) and "--no-gt" in str(exc.value)
     no_cli = CliRunner().invoke(psvdata_main, ["convert", "cityscapes", "--root", str(raw), "--out",
                                                str(tmp_path / "c"), "--no-gt"])
-    assert no_cli.exit_code == 2 and "orfd and kitti only" in no_cli.output
+    assert no_cli.exit_code == 2 and "kitti and orfd only" in no_cli.output
 
 
 def test_unlabelled_training_frames_land_in_train(mixed: tuple[Path, Path], tmp_path: Path) -> None:

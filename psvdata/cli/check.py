@@ -7,7 +7,7 @@ from pathlib import Path
 import click
 
 from psvdata.cli.common import load_params, params_option, user_errors
-from psvdata.readers import DATASETS
+from psvdata.convert.registry import DATASETS
 
 
 @click.command()
@@ -27,7 +27,7 @@ def check(dataset: str, root: Path, params_path: Path | None, categories: str | 
     """Validate a raw DATASET tree at ROOT before converting it."""
     from psvdata.check import check_raw
     from psvdata.config import merge
-    from psvdata.convert import make_config
+    from psvdata.convert.registry import make_config
 
     flags = {"depth_source": depth_source, "include_testing": include_testing, "require_gt": require_gt,
              "unknown_labels": unknown_labels,

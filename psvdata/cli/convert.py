@@ -1,13 +1,15 @@
-"""``psvdata convert DATASET --root RAW --out PREPARED``: thin CLI over :func:`psvdata.convert.convert`."""
+"""``psvdata convert DATASET --root RAW --out PREPARED``: thin CLI over :func:`psvdata.convert.convert` (the
+datasets: :mod:`psvdata.convert.registry`)."""
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import click
 
 from psvdata.cli.common import check_device, load_params, params_option, user_errors
-from psvdata.readers import DATASETS
+from psvdata.convert.registry import DATASETS
 
 
 @click.command()
@@ -50,17 +52,18 @@ def convert(dataset: str, root: Path, out: Path, jobs: int | None, on_error: str
     I = $SLURM_ARRAY_TASK_ID + 1), then the same command with --merge instead of --shard.
     """
     from psvdata.config import merge
-    from psvdata.convert import ConvertInterrupted, make_config
+    from psvdata.convert import ConvertInterrupted, config_class, make_config
     from psvdata.convert import convert as run
 
     flags = {"jobs": jobs, "on_error": on_error, "depth_source": depth_source, "densify": densify,
              "test_fraction": test_fraction, "split_seed": split_seed, "include_testing": include_testing,
              "categories": [c.strip() for c in categories.split(",") if c.strip()] if categories else None,
              "require_gt": require_gt, "unknown_labels": unknown_labels}
-    if dataset not in ("orfd", "kitti") and require_gt is not None:
-        raise click.UsageError("--gt/--no-gt applies to orfd and kitti only")
-    if dataset == "indoor" and unknown_labels is not None:
-        raise click.UsageError("--unknown-labels does not apply to indoor (no ground truth)")
+    if require_gt is not None and not _has_option(config_class(dataset), "require_gt"):
+        with_gt = [d for d in DATASETS if _has_option(config_class(d), "require_gt")]
+        raise click.UsageError(f"--gt/--no-gt applies to {' and '.join(with_gt)} only")
+    if unknown_labels is not None and not _has_option(config_class(dataset), "unknown_labels"):
+        raise click.UsageError(f"--unknown-labels does not apply to {dataset} (no ground truth)")
     shard = None
     if shard_spec is not None:
         parts = shard_spec.split("/")
@@ -90,3 +93,8 @@ def _device(name: str | None) -> str | None:
 
         return "cuda" if torch.cuda.is_available() else None
     return check_device(name)
+
+
+def _has_option(config: type, name: str) -> bool:
+    """True when the convert config dataclass ``config`` has the field ``name``."""
+    return any(f.name == name for f in dataclasses.fields(config))
