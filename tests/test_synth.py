@@ -180,7 +180,7 @@ def test_kitti_sne_and_scan_match_truth(tmp_path) -> None:
     frame = make_kitti_frame(cfg, "training", "um", 0)
     depth, exact = frame.view.depth, frame.view.normals
     assert depth.shape == (375, 1242)
-    K = frame.calib.P[2][:, :3]
+    K = frame.calib.P2[:, :3]
     sne = np.asarray(normals_mod.sne_normals(depth, K, horizon_mask=True))
     valid = (depth > 0) & ~np.all(sne == np.array([0, 0, -1.0])[:, None, None], axis=0)
     assert valid.mean() > 0.4
@@ -189,7 +189,7 @@ def test_kitti_sne_and_scan_match_truth(tmp_path) -> None:
     # Scan vs exact depth: tolerance = 4 sigma of the range noise + the depth change over the half pixel
     # by which a point misses its pixel centre (from the exact depth's local gradient; bumpy grass
     # curves within a pixel, which the linear model misses: 96.9% of the hits here).
-    sparse = projection.lidar_to_depth(frame.scan, frame.calib.P[2], frame.calib.R0_rect,
+    sparse = projection.lidar_to_depth(frame.scan, frame.calib.P2, frame.calib.R0_rect,
                                        frame.calib.Tr_velo_to_cam, 375, 1242)
     hit = (sparse > 0) & (depth > 0)
     gv, gu = np.gradient(depth.astype(float))

@@ -147,6 +147,12 @@ def read_velodyne(path: str | Path) -> np.ndarray:
     return points
 
 
+def road_gt_name(stem: str) -> str:
+    """The road GT file name of frame ``<cat>_<idx>``: ``<cat>_road_<idx>.png``."""
+    cat, _, idx = stem.partition("_")
+    return f"{cat}_road_{idx}{IMAGE_SUFFIX}"
+
+
 def _present(path: Path) -> bool:
     return path.exists() or path.is_symlink()
 
@@ -247,7 +253,7 @@ class KittiRoad:
                 frame=stem, split=split, category=cat, sequence="", image_path=base / IMAGE_DIR / f"{stem}.png",
                 calib_path=base / CALIB_DIR / f"{stem}{CALIB_SUFFIX}",
                 velodyne_path=base / VELODYNE_DIR / f"{stem}{VELODYNE_SUFFIX}",
-                gt_path=base / GT_DIR / f"{cat}_road_{idx}.png" if split == "training" else None,
+                gt_path=base / GT_DIR / road_gt_name(stem) if split == "training" else None,
                 depth_u16_path=base / DEPTH_U16_DIR / f"{stem}.png",
             ))
         return out

@@ -29,6 +29,16 @@ import numpy as np
 from psvdata.errors import ConfigError
 from psvdata.io import write_json, write_png
 from psvdata.labels import CITYSCAPES_ID, CITYSCAPES_ROAD_ID, NAVIGABLE, NON_NAVIGABLE
+from psvdata.readers.cityscapes import (
+    CAMERA_DIR,
+    CAMERA_SUFFIX,
+    DISPARITY_DIR,
+    DISPARITY_SUFFIX,
+    GT_DIR,
+    GT_SUFFIX,
+    IMAGE_DIR,
+    IMAGE_SUFFIX,
+)
 from psvdata.synth.camera import CAM_FROM_BODY, Pinhole, body_attitude, scaled_K
 from psvdata.synth.render import (
     TRUTH_LAYOUT,
@@ -157,10 +167,10 @@ def _task(task: tuple) -> str:
     cfg, out, truth, split, city, seq = task
     stem, camera_json, view, ids, disp, label = make_cityscapes_frame(cfg, split, city, seq)
     rel = f"{split}/{city}/{stem}"
-    write_png(out / "leftImg8bit" / f"{rel}_leftImg8bit.png", view.rgb)
-    write_png(out / "disparity" / f"{rel}_disparity.png", disp)
-    write_json(out / "camera" / f"{rel}_camera.json", camera_json)
-    write_png(out / "gtFine" / f"{rel}_gtFine_labelIds.png", ids)
+    write_png(out / IMAGE_DIR / f"{rel}{IMAGE_SUFFIX}", view.rgb)
+    write_png(out / DISPARITY_DIR / f"{rel}{DISPARITY_SUFFIX}", disp)
+    write_json(out / CAMERA_DIR / f"{rel}{CAMERA_SUFFIX}", camera_json)
+    write_png(out / GT_DIR / f"{rel}{GT_SUFFIX}", ids)
     if truth is not None:
         write_truth(truth, rel, view, label)
     return rel

@@ -24,6 +24,7 @@ import numpy as np
 from psvdata.errors import ConfigError
 from psvdata.io import write_json, write_png
 from psvdata.labels import NAVIGABLE, NON_NAVIGABLE
+from psvdata.readers.indoor import CAMERA_FILE, DEPTH_DIR, RGB_DIR
 from psvdata.synth.camera import CAM_FROM_BODY, Pinhole, body_attitude
 from psvdata.synth.cityscapes import _blob_mask
 from psvdata.synth.raycast import Scene
@@ -147,10 +148,10 @@ def _task(task: tuple) -> str:
     cfg, out, truth, sequence, frame = task
     camera_json, view, depth, label = make_indoor_frame(cfg, sequence, frame)
     stem = f"{frame:06d}"
-    write_png(out / sequence / "rgb" / f"{stem}.png", view.rgb)
-    write_png(out / sequence / "depth" / f"{stem}.png", depth)
+    write_png(out / sequence / RGB_DIR / f"{stem}.png", view.rgb)
+    write_png(out / sequence / DEPTH_DIR / f"{stem}.png", depth)
     if frame == 0:
-        write_json(out / sequence / "camera.json", camera_json)
+        write_json(out / sequence / CAMERA_FILE, camera_json)
     if truth is not None:
         write_truth(truth, f"{sequence}/{stem}", view, label)
     return f"{sequence}/{stem}"

@@ -34,6 +34,19 @@ import numpy as np
 from psvdata.errors import ConfigError
 from psvdata.io import write_bytes, write_json, write_png, write_text
 from psvdata.labels import IGNORE, KITTI_CATEGORIES, NAVIGABLE, NON_NAVIGABLE
+from psvdata.readers.kitti import (
+    CALIB_DIR,
+    CALIB_SHAPES,
+    CALIB_SUFFIX,
+    GT_DIR,
+    IMAGE_DIR,
+    IMAGE_SUFFIX,
+    SPLITS,
+    VELODYNE_DIR,
+    VELODYNE_SUFFIX,
+    KittiCalib,
+    road_gt_name,
+)
 from psvdata.synth.camera import Pinhole, SpinningLidar, body_attitude
 from psvdata.synth.raycast import Hits
 from psvdata.synth.render import (
@@ -66,6 +79,7 @@ TR_IMU_TO_VELO = np.array([[0.9999976, 0.0007553071, -0.002035826, -0.8086759],
                            [0.002024406, 0.01482454, 0.9998881, -0.7997231]])
 VELO_HEIGHT_M = 1.73
 GROUND = ("road", "sidewalk", "curb", "grass")
+TRAINING = SPLITS[0]  # the split with road GT
 
 
 @dataclass(frozen=True)
@@ -106,22 +120,10 @@ class KittiSynthConfig:
                              self.lidar_max_range_m)
 
 
-@dataclass(frozen=True)
-class KittiCalib:
-    """One frame's calibration (3x4 projections, 3x3 R0_rect, 3x4 rigid transforms)."""
-
-    P: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
-    R0_rect: np.ndarray
-    Tr_velo_to_cam: np.ndarray
-    Tr_imu_to_velo: np.ndarray
-    Tr_cam_to_road: np.ndarray
-
-    def text(self) -> str:
-        """The 8-line calib file text in the real format."""
-        rows = [(f"P{i}", p) for i, p in enumerate(self.P)] + [
-            ("R0_rect", self.R0_rect), ("Tr_velo_to_cam", self.Tr_velo_to_cam),
-            ("Tr_imu_to_velo", self.Tr_imu_to_velo), ("Tr_cam_to_road", self.Tr_cam_to_road)]
-        return "".join(f"{k}: " + " ".join(f"{v:.12e}" for v in np.ravel(m)) + "\n" for k, m in rows)
+def calib_text(calib: KittiCalib) -> str:
+    """The 8-line calib file text in the real format (the reader's key order, ``%.12e``)."""
+    return "".join(f"{k}: " + " ".join(f"{v:.12e}" for v in np.ravel(getattr(calib, k))) + "\n"
+                   for k in CALIB_SHAPES)
 
 
 def _pixel_scale(width: int, height: int) -> np.ndarray:
@@ -159,7 +161,8 @@ def kitti_sensors(rng: np.random.Generator, width: int, height: int, ego_y: floa
     origin = np.array([c0[0], c0[1], 0.0])
     R_kc0 = R_kw @ R_c0w.T
     t_kc0 = R_kw @ (c0 - origin)
-    calib = KittiCalib(Ps, R0_RECT, TR_VELO_TO_CAM, TR_IMU_TO_VELO, _rigid(R_kc0, t_kc0))
+    calib = KittiCalib(*Ps, R0_rect=R0_RECT, Tr_velo_to_cam=TR_VELO_TO_CAM, Tr_imu_to_velo=TR_IMU_TO_VELO,
+                       Tr_cam_to_road=_rigid(R_kc0, t_kc0))
     return cam, R_wv, p_v, calib
 
 
@@ -175,8 +178,10 @@ def lidar_reflectance(marks: list[tuple[float, float, bool]]):
 
 
 @dataclass(frozen=True)
-class KittiFrame:
-    """Everything one synthetic KITTI frame consists of (before writing)."""
+class SynthKittiFrame:
+    """Everything one synthetic KITTI frame consists of (before writing): the rendered view, GT colours,
+    truth label, calibration and scan (the reader's :class:`~psvdata.readers.kitti.KittiFrame` is where such
+    a frame's files are)."""
 
     name: str
     view: View
@@ -186,7 +191,7 @@ class KittiFrame:
     scan: np.ndarray
 
 
-def make_kitti_frame(cfg: KittiSynthConfig, split: str, category: str, index: int) -> KittiFrame:
+def make_kitti_frame(cfg: KittiSynthConfig, split: str, category: str, index: int) -> SynthKittiFrame:
     """Render one frame (deterministic in (seed, split, category, index))."""
     name = f"{category}_{index:06d}"
     rng = frame_rng(cfg.seed, "kitti", f"{split}/{name}")
@@ -202,18 +207,17 @@ def make_kitti_frame(cfg: KittiSynthConfig, split: str, category: str, index: in
     gt[label != IGNORE] = (255, 0, 0)
     gt[label == NAVIGABLE] = (255, 0, 255)
     scan, _ = cfg.lidar().scan(scene, R_wv, p_v, rng, lidar_reflectance(scene.meta["marks"]))
-    return KittiFrame(name, view, gt, label, calib, scan)
+    return SynthKittiFrame(name, view, gt, label, calib, scan)
 
 
-def write_kitti_frame(frame: KittiFrame, out: Path, truth: Path | None, split: str) -> None:
-    """Write one frame in the raw layout (and its truth)."""
+def write_kitti_frame(frame: SynthKittiFrame, out: Path, truth: Path | None, split: str) -> None:
+    """Write one frame in the raw layout of :mod:`psvdata.readers.kitti` (and its truth)."""
     root = out / split
-    write_png(root / "image_2" / f"{frame.name}.png", frame.view.rgb)
-    write_text(root / "calib" / f"{frame.name}.txt", frame.calib.text())
-    write_bytes(root / "velodyne" / f"{frame.name}.bin", frame.scan.astype("<f4").tobytes())
-    if split == "training":
-        cat, idx = frame.name.split("_")
-        write_png(root / "gt_image_2" / f"{cat}_road_{idx}.png", frame.gt_rgb)
+    write_png(root / IMAGE_DIR / f"{frame.name}{IMAGE_SUFFIX}", frame.view.rgb)
+    write_text(root / CALIB_DIR / f"{frame.name}{CALIB_SUFFIX}", calib_text(frame.calib))
+    write_bytes(root / VELODYNE_DIR / f"{frame.name}{VELODYNE_SUFFIX}", frame.scan.astype("<f4").tobytes())
+    if split == TRAINING:
+        write_png(root / GT_DIR / road_gt_name(frame.name), frame.gt_rgb)
     if truth is not None:
         write_truth(truth, f"{split}/{frame.name}", frame.view, frame.label)
 
@@ -232,7 +236,7 @@ def synth_kitti(cfg: KittiSynthConfig, out: str | Path, truth: str | Path | None
     truth = Path(truth) if truth is not None else None
     elapsed = timer()
     tasks = [(cfg, out, truth, split, cat, i)
-             for split, n in (("training", cfg.frames), ("testing", cfg.test_frames))
+             for split, n in zip(SPLITS, (cfg.frames, cfg.test_frames), strict=True)
              for cat in cfg.categories for i in range(n)]
     frames = run_frames("kitti", tasks, _kitti_task, cfg.jobs, progress)
     if truth is not None:

@@ -36,6 +36,17 @@ from scipy.ndimage import gaussian_filter
 from psvdata.errors import ConfigError
 from psvdata.io import write_bytes, write_json, write_png, write_text
 from psvdata.labels import NAVIGABLE, NON_NAVIGABLE, ORFD_NON_TRAVERSABLE, ORFD_SKY, ORFD_TRAVERSABLE
+from psvdata.readers.orfd import (
+    CALIB_DIR,
+    DENSE_DIR,
+    GT_DIR,
+    GT_SUFFIX,
+    IMAGE_DIR,
+    LIDAR_DIR,
+    SPARSE_DIR,
+    SPLITS,
+    OrfdCalib,
+)
 from psvdata.synth.camera import Pinhole, SpinningLidar, body_attitude, rot_x, rot_z, scaled_K
 from psvdata.synth.raycast import Scene, height, track_centre
 from psvdata.synth.render import (
@@ -53,7 +64,6 @@ from psvdata.synth.shading import REFLECTANCE, mat
 
 BASE_WIDTH, BASE_HEIGHT = 1280, 720
 BASE_K = np.array([[1487.752825, 0.0, 625.011716], [0.0, 1471.063437, 376.483801], [0.0, 0.0, 1.0]])
-SPLITS = ("training", "validation", "testing")
 # World-from-vehicle axes: vehicle x right = world -y, y forward = world x, z up = world z.
 WORLD_FROM_VEHICLE = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
 # Camera axes (x right, y down, z forward) from vehicle axes (x right, y forward, z up).
@@ -156,17 +166,9 @@ def offroad_scene(rng: np.random.Generator) -> tuple[Scene, int]:
     return scene, terrain
 
 
-@dataclass(frozen=True)
-class OrfdRig:
-    """Sensor rig of one sequence: ``cam_RT`` (4x4 vehicle -> camera), ``lidar_R`` (3x3), ``lidar_T`` (3)."""
-
-    cam_RT: np.ndarray
-    lidar_R: np.ndarray
-    lidar_T: np.ndarray
-
-
-def orfd_rig(rng: np.random.Generator) -> OrfdRig:
-    """A camera pitched down about 6-7 degrees, 0.1 m ahead of and 0.15 m below the LiDAR."""
+def orfd_calib(rng: np.random.Generator, K: np.ndarray) -> OrfdCalib:
+    """The calibration of one sequence with intrinsics ``K``: a camera pitched down about 6-7 degrees,
+    0.1 m ahead of and 0.15 m below the LiDAR."""
     pitch = np.deg2rad(rng.uniform(5.5, 7.5))
     R = rot_x(pitch) @ CAM_FROM_VEHICLE @ rot_z(np.deg2rad(rng.normal(0, 1.0)))
     centre = np.array([rng.normal(0, 0.02), 0.1, -0.15])
@@ -174,15 +176,15 @@ def orfd_rig(rng: np.random.Generator) -> OrfdRig:
     cam_RT[:3, :3] = R
     cam_RT[:3, 3] = -R @ centre
     lidar_R = rot_z(np.pi + np.deg2rad(rng.normal(4.8, 0.5))) @ rot_x(np.deg2rad(rng.normal(3.7, 0.3)))
-    return OrfdRig(cam_RT, lidar_R, np.zeros(3))
+    return OrfdCalib(K, cam_RT, lidar_R, np.zeros(3))
 
 
-def calib_text(K: np.ndarray, rig: OrfdRig) -> str:
+def calib_text(calib: OrfdCalib) -> str:
     """The calib file text in the real syntax (space-separated, trailing space, no final newline)."""
     def line(key: str, values: np.ndarray) -> str:
         return f"{key}: " + "".join(f"{float(v)!r} " for v in np.ravel(values))
-    return "\n".join([line("cam_K", K), line("cam_RT", rig.cam_RT), line("lidar_R", rig.lidar_R),
-                      line("lidar_T", rig.lidar_T)])
+    return "\n".join([line("cam_K", calib.cam_K), line("cam_RT", calib.cam_RT), line("lidar_R", calib.lidar_R),
+                      line("lidar_T", calib.lidar_T)])
 
 
 def project_sparse(points_vehicle: np.ndarray, cam_RT: np.ndarray, K: np.ndarray, h: int, w: int) -> np.ndarray:
@@ -210,7 +212,8 @@ def make_orfd_frame(cfg: OrfdSynthConfig, split: str, sequence: str, frame: int)
     """Render one frame of a sequence; returns the arrays and texts to write."""
     seq_rng = frame_rng(cfg.seed, "orfd", f"{split}/{sequence}")
     scene, terrain = offroad_scene(seq_rng)
-    rig = orfd_rig(seq_rng)
+    K = scaled_K(BASE_K, cfg.width / BASE_WIDTH, cfg.height / BASE_HEIGHT)
+    calib = orfd_calib(seq_rng, K)
     ts0 = 1623000000000 + int(seq_rng.integers(0, 900000000))
     rng = frame_rng(cfg.seed, "orfd", f"{split}/{sequence}/{frame}")
     hf = scene.objects[terrain]
@@ -224,13 +227,12 @@ def make_orfd_frame(cfg: OrfdSynthConfig, split: str, sequence: str, frame: int)
     zl, zr = height(hf, np.array([[x, y + 0.8], [x, y - 0.8]]))
     R_wv = body_attitude(np.arctan2(zl - zr, 1.6), -np.arctan2(zf - zb, 3.0), yaw) @ WORLD_FROM_VEHICLE
     lidar_pos = np.array([x, y, float(height(hf, np.array([[x, y]]))[0]) + 1.9])
-    K = scaled_K(BASE_K, cfg.width / BASE_WIDTH, cfg.height / BASE_HEIGHT)
-    R_cv, t_cv = rig.cam_RT[:3, :3], rig.cam_RT[:3, 3]
+    R_cv, t_cv = calib.cam_RT[:3, :3], calib.cam_RT[:3, 3]
     R_cw = R_cv @ R_wv.T
     cam = Pinhole(K, cfg.width, cfg.height, R_cw, t_cv - R_cw @ lidar_pos)
     view = render_view(scene, cam, rng, shadows=cfg.shadows, haze_m=220.0, max_depth_m=150.0)
     gt = label_from_materials(view.material, {"dirt": ORFD_TRAVERSABLE}, ORFD_NON_TRAVERSABLE, ORFD_SKY)
-    R_w_lidar = R_wv @ rig.lidar_R
+    R_w_lidar = R_wv @ calib.lidar_R
 
     def reflectance(hits, points, dirs):
         cos = np.abs(np.einsum("ij,ij->i", hits.normal, dirs)) / np.linalg.norm(dirs, axis=1)
@@ -238,12 +240,12 @@ def make_orfd_frame(cfg: OrfdSynthConfig, split: str, sequence: str, frame: int)
 
     scan, ring = cfg.lidar().scan(scene, R_w_lidar, lidar_pos, rng, reflectance)
     lidar = np.concatenate([scan, ring[:, None].astype(np.float32)], axis=1).astype("<f4")
-    pts_vehicle = scan[:, :3].astype(float) @ rig.lidar_R.T + rig.lidar_T
-    sparse = project_sparse(pts_vehicle, rig.cam_RT, K, cfg.height, cfg.width)
+    pts_vehicle = scan[:, :3].astype(float) @ calib.lidar_R.T + calib.lidar_T
+    sparse = project_sparse(pts_vehicle, calib.cam_RT, K, cfg.height, cfg.width)
     label = np.where(gt == ORFD_TRAVERSABLE, NAVIGABLE, NON_NAVIGABLE).astype(np.uint8)
     return {"ts": f"{ts0 + 100 * frame + int(rng.integers(0, 5)):013d}", "view": view, "gt": gt, "label": label,
             "lidar": lidar, "sparse": depth_u16(sparse, cfg.max_depth_m),
-            "dense": depth_u16(view.depth, cfg.max_depth_m), "calib": calib_text(K, rig)}
+            "dense": depth_u16(view.depth, cfg.max_depth_m), "calib": calib_text(calib)}
 
 
 def sequence_name(seed: int, split: str, k: int) -> str:
@@ -257,12 +259,12 @@ def _task(task: tuple) -> str:
     f = make_orfd_frame(cfg, split, sequence, frame)
     root = out / split / sequence
     ts = f["ts"]
-    write_png(root / "image_data" / f"{ts}.png", f["view"].rgb)
-    write_png(root / "dense_depth" / f"{ts}.png", f["dense"])
-    write_png(root / "sparse_depth" / f"{ts}.png", f["sparse"])
-    write_bytes(root / "lidar_data" / f"{ts}.bin", f["lidar"].tobytes())
-    write_text(root / "calib" / f"{ts}.txt", f["calib"])
-    write_png(root / "gt_image" / f"{ts}_fillcolor.png", f["gt"])
+    write_png(root / IMAGE_DIR / f"{ts}.png", f["view"].rgb)
+    write_png(root / DENSE_DIR / f"{ts}.png", f["dense"])
+    write_png(root / SPARSE_DIR / f"{ts}.png", f["sparse"])
+    write_bytes(root / LIDAR_DIR / f"{ts}.bin", f["lidar"].tobytes())
+    write_text(root / CALIB_DIR / f"{ts}.txt", f["calib"])
+    write_png(root / GT_DIR / f"{ts}{GT_SUFFIX}", f["gt"])
     if truth is not None:
         write_truth(truth, f"{split}/{sequence}/{ts}", f["view"], f["label"])
     return f"{split}/{sequence}/{ts}"
