@@ -17,6 +17,9 @@ warm-up call of each, so that a change in machine load hits both alike):
 - ``synth_kitti_frame``: ``psvdata synth kitti`` rendering and writing one frame.
 - ``convert_kitti_jobs2``: ``psvdata convert kitti`` of a synthetic tree with 2 worker processes, in ms
   per frame; baseline: the same with ``--jobs 1`` (the speed-up is the throughput scaling).
+
+Longer than 350 lines on purpose: one timing table whose rows, their inputs and their naive baselines
+belong together (each is a short function); split, the table would be read across files.
 """
 
 from __future__ import annotations

@@ -9,6 +9,9 @@ rotated about z, or seen from inside for rooms), vertical cylinders with a top c
 a bilinear height field (terrain; ray-marched then refined by bisection). Each primitive carries a
 material id and an RGB tint. Bounded primitives are culled per ray with a bounding-sphere cone test,
 nearest first, so a frame costs little more than its ground.
+
+Longer than 350 lines on purpose: one ray caster; every primitive's intersection updates the same
+:class:`Hits` through the same culling, so they are kept beside it.
 """
 
 from __future__ import annotations
