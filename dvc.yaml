@@ -484,6 +484,104 @@ stages:
         - reports/planner_route/${item}/predicted:
             cache: false
 
+  # Deployment in a new world, the paper's way (issue 12): unlabelled frames of the route world's training
+  # seeds (never its test routes) -> the prepared layout -> a prior without labels -> PSV-Net at 0 % labels
+  # (the train.common budget) -> the closed loop on its predictions, beside the exact-mask control run.
+  route-frames:
+    foreach: [outdoor, indoor]
+    do:
+      cmd: psvnet plan --route --world ${item} --write-frames data/raw/route_${item} --no-progress
+      deps:
+        - psvnet/planner
+        - psvdata/synth
+      params:
+        - planner
+      outs:
+        - data/raw/route_${item}
+
+  route-convert:
+    foreach: [outdoor, indoor]
+    do:
+      cmd: psvdata convert indoor --root data/raw/route_${item} --out data/prepared/route_${item} --quiet
+      deps:
+        - data/raw/route_${item}
+        - psvdata/convert
+        - psvdata/readers
+        - psvdata/geometry
+      params:
+        - convert.indoor
+      outs:
+        - data/prepared/route_${item}
+
+  route-prior-indoor:         # the outdoor world uses the KITTI prior (data/priors/kitti.npy, stage prior@kitti)
+    cmd: >-
+      psvdata prior --dataset indoor --prepared data/prepared/route_indoor --parametric
+      --out data/priors/route_indoor.npy
+    deps:
+      - data/prepared/route_indoor
+      - psvdata/prior.py
+    params:
+      - prior.indoor
+    outs:
+      - data/priors/route_indoor.npy
+      - data/priors/route_indoor.png
+      - data/priors/route_indoor.json
+
+  route-train:                # dataset: the params section (input size, vertices) the run takes
+    foreach:
+      outdoor: {dataset: kitti, prior: data/priors/kitti.npy}
+      indoor: {dataset: indoor, prior: data/priors/route_indoor.npy}
+    do:
+      cmd: >-
+        psvnet train --prepared data/prepared/route_${key} --dataset ${item.dataset} --prior ${item.prior}
+        --method psv --labels 0% --out runs/route_${key}/psv/labels_0
+      deps:
+        - data/prepared/route_${key}
+        - ${item.prior}
+        - psvnet/train.py
+        - psvnet/data.py
+        - psvnet/metrics.py
+        - psvnet/checkpoint.py
+        - psvnet/methods
+        - psvnet/models
+        - psvnet/render.py
+        - psvnet/losses.py
+      params:
+        - train.common
+        - train.psv
+        - datasets.${item.dataset}
+      outs:
+        - runs/route_${key}/psv/labels_0
+
+  route-exact:                # control: the test routes (planner.route.<world>.seeds) on exact masks
+    foreach: [outdoor, indoor]
+    do:
+      cmd: psvnet plan --route --world ${item} --out reports/planner_route/${item}/exact --no-progress
+      deps:
+        - psvnet/planner
+        - psvdata/synth
+      params:
+        - planner
+      outs:
+        - reports/planner_route/${item}/exact:
+            cache: false
+
+  route-predicted:            # the same test routes, each step predict (E2 of the route_<world> run) -> plan
+    foreach: [outdoor, indoor]
+    do:
+      cmd: >-
+        psvnet plan --route --world ${item} --checkpoint runs/route_${item}/psv/labels_0/model.pt
+        --out reports/planner_route/${item}/predicted --no-progress
+      deps:
+        - psvnet/planner
+        - psvdata/synth
+        - runs/route_${item}/psv/labels_0
+      params:
+        - planner
+      outs:
+        - reports/planner_route/${item}/predicted:
+            cache: false
+
 plots:                        # `dvc plots show`: label-efficiency curves (mIoU against % labels)
   - label_efficiency:
       x: label_percent
