@@ -14,7 +14,7 @@ from click.testing import CliRunner
 from psvdata.errors import ConfigError
 from psvdata.io import read_json, read_png, read_png_u16
 from psvdata.labels import CITYSCAPES_LABELS
-from psvdata.synth.cityscapes import CityscapesSynthConfig, synth_cityscapes
+from psvdata.synth.cityscapes import CityscapesSynthConfig, correlated_noise, synth_cityscapes
 from psvdata.synth.indoor import IndoorSynthConfig, synth_indoor
 from psvdata.synth.kitti import KittiSynthConfig
 from psvdata.synth.orfd import OrfdSynthConfig, synth_orfd
@@ -66,6 +66,17 @@ def test_cityscapes_tree(tmp_path) -> None:
     check = pytest.importorskip("psvdata.check")
     report = check.check_raw("cityscapes", raw, progress=False)
     assert report.ok, report.format()
+
+
+@pytest.mark.parametrize("corr_px", [0.0, 2.0, 4.0])
+def test_cityscapes_disparity_noise_is_correlated_like_sgm(corr_px) -> None:
+    # Unit std at every correlation length; the lag-1 autocorrelation of white noise blurred by a
+    # Gaussian of std s is exp(-1 / (4 s^2)) (0 for independent pixels).
+    noise = correlated_noise(np.random.default_rng(0), (256, 512), corr_px)
+    assert noise.std() == pytest.approx(1.0, abs=0.01)
+    lag1 = np.corrcoef(noise[:, :-1].ravel(), noise[:, 1:].ravel())[0, 1]
+    expected = np.exp(-1.0 / (4.0 * corr_px ** 2)) if corr_px else 0.0
+    assert lag1 == pytest.approx(expected, abs=0.03)
 
 
 # --- ORFD ----------------------------------------------------------------------------------------

@@ -12,7 +12,14 @@ Decisions:
   intrinsics of the written size (fx, fy, u0, v0 scaled about pixel centres), so
   ``Z = baseline fx / d`` holds for the written files. Each city has its own calibration (baseline
   about 0.21 m, fx about 2262 px at full size, pitch about 0.04 rad, camera about 1.2 m high).
-- Disparity ``d = baseline fx / Z`` plus Gaussian noise (``disparity_sigma_px``), invalid (0) for the
+- Disparity ``d = baseline fx / Z`` plus Gaussian noise of std ``disparity_sigma_px`` that is spatially
+  correlated over ``disparity_corr_px`` (white noise blurred by a Gaussian of that std, rescaled to
+  the std): Cityscapes' disparity comes from semi-global matching, whose cost aggregation makes the
+  error piecewise smooth, not independent per pixel. Measured on the demo frames (768 x 384, 64 x 128
+  network input): with independent noise of 0.15 px, SNE normals from the decoded depth are flat on
+  99.7 % of the non-road cells (noise swamps every depth gradient; the exact depth gives 22 %
+  flat, 78 % non-flat), with 4 px correlation 61 % flat, so walls, cars and poles stay visible to
+  the normal-based methods (all three use normals) as they are in real SGM output. Invalid (0) for the
   sky, beyond ``max_depth_m``, in a band at the left border (no stereo match) and in random blobs
   (``hole_fraction``); the ego-vehicle hood (label id 1) keeps its (spurious) disparity.
 - Labels: road 7, sidewalk and curbs 8, building 11, fence 13, pole 17, vegetation (trees) 21,
@@ -24,6 +31,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from psvdata.errors import ConfigError
@@ -80,6 +88,7 @@ class CityscapesSynthConfig:
     jobs: int = 1
     shadows: bool = True
     disparity_sigma_px: float = 0.15
+    disparity_corr_px: float = 4.0
     hole_fraction: float = 0.04
     left_band: float = 0.06
     max_depth_m: float = 150.0
@@ -87,6 +96,9 @@ class CityscapesSynthConfig:
     def __post_init__(self) -> None:
         if self.frames < 0 or self.val_frames < 0 or self.width < 16 or self.height < 16:
             raise ConfigError(f"synth.cityscapes: frames >= 0 and an image of at least 16x16 expected, got {self}")
+        if self.disparity_sigma_px < 0 or self.disparity_corr_px < 0:
+            raise ConfigError(f"synth.cityscapes: disparity_sigma_px and disparity_corr_px >= 0 expected, got "
+                              f"{self.disparity_sigma_px}, {self.disparity_corr_px}")
 
 
 def city_camera(seed: int, city: str, width: int, height: int) -> dict:
@@ -123,12 +135,22 @@ def disparity_png(depth: np.ndarray, camera_json: dict, rng: np.random.Generator
     h, w = depth.shape
     valid = (depth > 0) & (depth < cfg.max_depth_m)
     d = np.where(valid, b * fx / np.where(valid, depth, 1.0), 0.0)
-    d = d + rng.normal(0.0, cfg.disparity_sigma_px, d.shape)
+    d = d + cfg.disparity_sigma_px * correlated_noise(rng, d.shape, cfg.disparity_corr_px)
     blobs = _blob_mask(rng, h, w, cfg.hole_fraction)
     valid &= ~blobs & (d > 0)
     valid[:, : int(round(cfg.left_band * w))] = False
     p = np.where(valid, np.clip(np.round(256.0 * d + 1.0), 2, 65535), 0)
     return p.astype(np.uint16)
+
+
+def correlated_noise(rng: np.random.Generator, shape: tuple[int, int], corr_px: float) -> np.ndarray:
+    """(H, W) float64 Gaussian noise of unit std, correlated over ``corr_px`` pixels (white noise
+    blurred by a Gaussian of std ``corr_px``, rescaled to std 1; ``corr_px`` 0 = independent pixels)."""
+    noise = rng.normal(0.0, 1.0, shape)
+    if corr_px <= 0:
+        return noise
+    noise = cv2.GaussianBlur(noise, (0, 0), sigmaX=corr_px, borderType=cv2.BORDER_REFLECT)
+    return noise / max(float(noise.std()), 1e-12)
 
 
 def _blob_mask(rng: np.random.Generator, h: int, w: int, fraction: float) -> np.ndarray:
