@@ -164,3 +164,19 @@ def test_ground_material_of_the_truth() -> None:
     world = make_world(config)
     ground = world.scene.objects[0]
     assert ground.kind == "bands" and ground.params["materials"][0] == mat("road")
+
+
+def test_report_lists_route_runs_and_shows_a_failed_route_as_failed(tmp_path) -> None:
+    from psvnet.report.routes import route_runs, route_section
+
+    planner_config, config = configs(INDOOR, "indoor")
+    drive_routes(planner_config, dataclasses.replace(config, max_steps=2), tmp_path / "indoor" / "exact",
+                 progress=False)
+    runs = route_runs(tmp_path)
+    assert [(r["world"], r["source"], r["missing"]) for r in runs][:2] == [("outdoor", "predicted", True),
+                                                                          ("outdoor", "exact", True)]
+    text = "\n".join(route_section(runs))
+    assert "| indoor | exact | 0 | **failed** (max_steps) | 0 |" in text
+    assert "| outdoor | predicted | - | missing" in text
+    assert "0 of 2 routes reached the goal without collision." in text
+    assert route_section(route_runs(tmp_path / "nothing")) == []

@@ -55,6 +55,7 @@ from psvnet.report.collect import (
     trained,
 )
 from psvnet.report.readme import readme
+from psvnet.report.routes import ROUTES_DIR, route_runs, route_section
 
 DataSource = Literal["synthetic", "real", "unknown"]
 
@@ -263,7 +264,10 @@ def report(sources: list[str | Path], out: str | Path, config: ReportConfig = Re
                "untrained": runs["untrained"], "dataflow": dataflow_info,
                "speed_methods": speed_table["present"], "files": sorted(p.name for p in [*written,
                                                                                          out / "README.md"])}
-    write_text(out / "README.md", readme(summary, curves, domain, ablation, speed_table, runs["frame"], config))
+    routes = route_runs(out / ROUTES_DIR)  # psvnet plan --route --world W --out reports/planner_route/W/...
+    summary["routes"] = [r for r in routes if not r["missing"]]
+    write_text(out / "README.md", readme(summary, curves, domain, ablation, speed_table, runs["frame"], config,
+                                         route_section(routes)))
     write_json(out / "summary.json", summary)
     steps.update()
     steps.close()

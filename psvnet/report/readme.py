@@ -109,8 +109,10 @@ def _training_section(summary: dict[str, Any], training: pd.DataFrame, config: A
 
 
 def readme(summary: dict[str, Any], curves: dict[str, pd.DataFrame], domain: dict[str, Any],
-           ablation: dict[str, Any], speed: dict[str, Any], training: pd.DataFrame, config: Any) -> str:
-    """The Markdown text of ``reports/README.md`` (``training``: the frame of the per-run training table)."""
+           ablation: dict[str, Any], speed: dict[str, Any], training: pd.DataFrame, config: Any,
+           routes: list[str] | None = None) -> str:
+    """The Markdown text of ``reports/README.md`` (``training``: the frame of the per-run training table;
+    ``routes``: the lines of :func:`psvnet.report.routes.route_section`)."""
     lines = ["# Results: PSV-Net and its baselines", "",
              f"These numbers were produced from {DATA_SOURCE_TEXT[summary['data_source']]}", "",
              f"{summary['n_evaluations']} evaluations were found. mIoU is the mean ± standard deviation over test "
@@ -191,6 +193,8 @@ def readme(summary: dict[str, Any], curves: dict[str, pd.DataFrame], domain: dic
               "**not established**: the comparison rests on a collapsed or unconverged evaluation (named in the "
               "claim), so it is no evidence either way.", ""]
     lines += [f"- **{c['status']}**: {c['claim']} ({c['detail']})" for c in summary["claims"]] + [""]
+
+    lines += routes or []
 
     lines += ["## Figures", "",
               "- `training_curves.png`: validation IoU and train loss against the optimiser step, one panel per "
