@@ -19,6 +19,7 @@ from psvdata.synth import generator
 from psvnet.evaluate import EvaluateConfig
 from psvnet.planner import PlannerConfig
 from psvnet.planner.route import RouteConfig
+from psvnet.planner.run import WORLD_DEFAULTS, WORLD_SECTIONS
 from psvnet.report.build import ReportConfig
 
 PARAMS = yaml.safe_load((Path(__file__).resolve().parents[1] / "params.yaml").read_text())
@@ -43,6 +44,8 @@ def _defaults(section: str) -> dict[str, Any]:
         return to_dict(make_config(name))
     if kind == "prior":
         return to_dict(build_config(PriorConfig, dict(PRIOR_DATASET_DEFAULTS.get(name, {}))))
+    if section.startswith("planner.route."):
+        return WORLD_DEFAULTS[section.rsplit(".", 1)[1]]
     classes = {"evaluate": EvaluateConfig, "report": ReportConfig, "planner": PlannerConfig,
                "planner.route": RouteConfig}
     return to_dict(classes[section]())
@@ -52,7 +55,9 @@ def _sections() -> list[tuple[str, dict[str, Any]]]:
     out = [(f"{kind}.{name}", values) for kind in ("synth", "convert", "prior")
            for name, values in PARAMS[kind].items()]
     planner = dict(PARAMS["planner"])
-    out += [("planner.route", planner.pop("route")), ("planner", planner)]
+    route = dict(planner.pop("route"))
+    worlds = [(f"planner.route.{w}", route.pop(w)) for w in WORLD_SECTIONS]
+    out += [("planner.route", route), *worlds, ("planner", planner)]
     return out + [("evaluate", PARAMS["evaluate"]), ("report", PARAMS["report"])]
 
 

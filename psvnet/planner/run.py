@@ -15,6 +15,7 @@ three worlds and every run saves the resolved configs beside its outputs.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,6 +35,68 @@ from psvnet.planner.scene import Rays
 SUMMARY_JSON = "summary.json"
 CAMERA_JSON = "camera.json"  # psvdata.readers.indoor.CAMERA_FILE
 WORLD_SECTIONS = tuple(w for w in WORLDS if w != "plain")
+# The demo profile's world sections (params.yaml planner.route.outdoor / .indoor), used when a parameters
+# file has none, so that a command run outside the repository drives the same worlds (one source of
+# defaults; tests/test_faults_defaults.py checks that the two agree).
+WORLD_DEFAULTS: dict[str, dict[str, Any]] = {'outdoor': {'planner': {'arc_length_m': 12.0},
+             'image_size': [128, 416],
+             'road_width_m': 8.0,
+             'straight_m': 20.0,
+             'bend_deg': 35.0,
+             'bend_length_m': 25.0,
+             'second_bend_deg': -35.0,
+             'n_obstacles': 3,
+             'obstacle_radius_m': [0.3, 0.5],
+             'obstacle_height_m': [0.9, 1.2],
+             'obstacle_offset_m': [1.0, 1.5],
+             'n_parked': 3,
+             'wall_height_m': [2.0, 5.0],
+             'max_steps': 80,
+             'seeds': [0, 1, 2],
+             'train_seeds': [100, 101, 102, 103],
+             'frame_jitter_deg': 6.0,
+             'depth_scale': 256.0},
+ 'indoor': {'planner': {'n_primitives': 21,
+                        'max_curvature': 0.6,
+                        'arc_length_m': 2.5,
+                        'n_samples': 32,
+                        'clearance_radius_m': 0.6,
+                        'min_clearance_m': 0.35,
+                        'bev_resolution_m': 0.03,
+                        'fx': 525.0,
+                        'fy': 525.0,
+                        'cx': 319.5,
+                        'cy': 239.5,
+                        'image_size': [480, 640],
+                        'camera_height_m': 0.8,
+                        'camera_pitch_rad': 0.26},
+            'image_size': [120, 160],
+            'resolution_m': 0.02,
+            'road_width_m': 2.4,
+            'straight_m': 5.0,
+            'bend_deg': 45.0,
+            'bend_length_m': 4.0,
+            'second_bend_deg': -45.0,
+            'n_obstacles': 3,
+            'obstacle_radius_m': [0.2, 0.25],
+            'obstacle_height_m': [1.6, 1.85],
+            'obstacle_offset_m': [0.35, 0.55],
+            'n_parked': 2,
+            'parked_size_m': [0.5, 1.0, 0.9],
+            'wall_height_m': [2.5, 2.7],
+            'feature_every_m': 3.0,
+            'step_m': 0.4,
+            'lookahead_m': 2.5,
+            'goal_radius_m': 0.8,
+            'max_steps': 90,
+            'vehicle_width_m': 0.5,
+            'vehicle_length_m': 0.6,
+            'front_overhang_m': 0.3,
+            'check_every_m': 0.05,
+            'seeds': [0, 1, 2],
+            'train_seeds': [100, 101, 102, 103, 104, 105],
+            'frame_jitter_deg': 10.0,
+            'depth_scale': 1000.0}}
 
 
 def route_configs(section: dict[str, Any], world: str | None = None) -> tuple[PlannerConfig, RouteConfig]:
@@ -48,7 +111,7 @@ def route_configs(section: dict[str, Any], world: str | None = None) -> tuple[Pl
     world = world or route.get("world", "plain")
     if world not in WORLDS:
         raise ConfigError(f"planner.route: world must be one of {WORLDS}, got {world!r}")
-    own = overrides.get(world, {})
+    own = overrides.get(world) or copy.deepcopy(WORLD_DEFAULTS.get(world, {}))
     planner_overrides = dict(own.pop("planner", None) or {})
     where = "planner" if world == "plain" else f"planner (with planner.route.{world}.planner)"
     planner = build_config(PlannerConfig, {**section, **planner_overrides}, where=where)
