@@ -340,6 +340,10 @@ stages:
       - runs/kitti/psv/labels_0
       - data/prepared/kitti
       - psvnet/report
+      - reports/planner_route/outdoor/exact
+      - reports/planner_route/outdoor/predicted
+      - reports/planner_route/indoor/exact
+      - reports/planner_route/indoor/predicted
     params:
       - report
     outs:

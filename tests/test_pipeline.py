@@ -64,7 +64,12 @@ OVERRIDES: dict[str, Any] = {
     "speed": {"repeats": 1, "size": "32x96", "variants": "demo"},
     # the short route of tests/test_planner_route.py (reaches its goal without a collision)
     "planner": {"route": {"image_size": [94, 310], "straight_m": 12.0, "bend_deg": 20.0, "bend_length_m": 16.0,
-                          "n_obstacles": 2, "max_steps": 30, "seed": 3}},
+                          "n_obstacles": 2, "max_steps": 30, "seed": 3,
+                          # the deployment stages (route-*): one short test route and one training route a world
+                          "outdoor": {"image_size": [32, 104], "straight_m": 6.0, "bend_length_m": 6.0,
+                                      "max_steps": 3, "seeds": [0], "train_seeds": [100]},
+                          "indoor": {"image_size": [24, 32], "straight_m": 2.0, "bend_length_m": 1.5,
+                                     "max_steps": 3, "seeds": [0], "train_seeds": [100]}}},
 }
 
 
@@ -182,6 +187,18 @@ def test_planner_route_reaches_its_goal(pipeline: dict[str, Any]) -> None:
         assert (planner / name).is_file() and (planner / name).stat().st_size > 0, f"missing reports/planner/{name}"
     summary = json.loads((planner / "route.json").read_text())
     assert summary["status"] == "reached" and summary["collisions"] == 0, summary
+
+
+@pytest.mark.slow
+def test_deployment_routes_were_driven(pipeline: dict[str, Any]) -> None:
+    # route-frames -> route-convert -> route-train (0 % labels) -> route-exact / route-predicted, each world
+    for world in ("outdoor", "indoor"):
+        assert (pipeline["root"] / "runs" / f"route_{world}" / "psv" / "labels_0" / "model.pt").is_file()
+        for masks in ("exact", "predicted"):
+            route = pipeline["root"] / "reports" / "planner_route" / world / masks / "seed_0" / "route.json"
+            summary = json.loads(route.read_text())
+            assert summary["world"] == world and summary["frames"] >= 1, (world, masks, summary)
+            assert summary["mask_source"] == ("truth" if masks == "exact" else "predicted"), summary
 
 
 @pytest.mark.slow

@@ -9,7 +9,11 @@ Raw tree written under ``out`` (data-spec section 4; our layout)::
 
 Decisions: a sequence is one room seen from ``frames_per_sequence`` poses of one RGB-D camera (fixed
 height and pitch, as on a robot, so camera.json holds them); stems are 6-digit frame numbers. Depth
-noise follows structured-light sensors: sigma = ``depth_noise_k`` z^2, no depth nearer than
+noise follows structured-light sensors: sigma = ``depth_noise_k`` z^2, spatially correlated over
+``depth_noise_corr_px`` (the sensor matches its speckle pattern over a window, so neighbouring
+errors are alike; measured on the demo rooms at the 96 x 128 network input: independent noise leaves
+1.5 % of the cells non-flat in SNE normals against 66 % in the exact normals, 4 px correlation 59 %),
+no depth nearer than
 ``min_depth_m`` or beyond ``max_depth_m``, random blob holes. The truth label marks the floor as
 navigable.
 """
@@ -26,7 +30,7 @@ from psvdata.io import write_json, write_png
 from psvdata.labels import NAVIGABLE, NON_NAVIGABLE
 from psvdata.readers.indoor import CAMERA_FILE, DEPTH_DIR, RGB_DIR
 from psvdata.synth.camera import CAM_FROM_BODY, Pinhole, body_attitude
-from psvdata.synth.cityscapes import _blob_mask
+from psvdata.synth.cityscapes import _blob_mask, correlated_noise
 from psvdata.synth.raycast import Scene
 from psvdata.synth.render import (
     TRUTH_LAYOUT,
@@ -58,6 +62,7 @@ class IndoorSynthConfig:
     jobs: int = 1
     depth_scale: float = 1000.0
     depth_noise_k: float = 0.0015
+    depth_noise_corr_px: float = 4.0
     min_depth_m: float = 0.3
     max_depth_m: float = 8.0
     hole_fraction: float = 0.03
@@ -65,6 +70,9 @@ class IndoorSynthConfig:
     def __post_init__(self) -> None:
         if self.frames < 0 or self.frames_per_sequence < 1 or self.width < 16 or self.height < 16:
             raise ConfigError(f"synth.indoor: frames >= 0, frames_per_sequence >= 1, image >= 16x16 expected: {self}")
+        if self.depth_noise_k < 0 or self.depth_noise_corr_px < 0:
+            raise ConfigError(f"synth.indoor: depth_noise_k and depth_noise_corr_px >= 0 expected, got "
+                              f"{self.depth_noise_k}, {self.depth_noise_corr_px}")
 
 
 def room_scene(rng: np.random.Generator) -> tuple[Scene, tuple[float, float, float], list[tuple]]:
@@ -133,7 +141,7 @@ def make_indoor_frame(cfg: IndoorSynthConfig, sequence: str, frame: int):
     cam = Pinhole(K, cfg.width, cfg.height, R, -R @ np.array([x, y, cam_h]))
     view = render_view(scene, cam, rng, shadows=False, haze_m=1e6, noise=0.01)
     z = view.depth.astype(float)
-    z = z + rng.normal(0.0, 1.0, z.shape) * cfg.depth_noise_k * z * z
+    z = z + correlated_noise(rng, z.shape, cfg.depth_noise_corr_px) * cfg.depth_noise_k * z * z
     ok = (view.depth >= cfg.min_depth_m) & (view.depth <= cfg.max_depth_m)
     ok &= ~_blob_mask(rng, cfg.height, cfg.width, cfg.hole_fraction)
     depth = np.where(ok, np.clip(np.round(z * cfg.depth_scale), 1, 65535), 0).astype(np.uint16)
