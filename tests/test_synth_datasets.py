@@ -143,6 +143,12 @@ def test_indoor_tree_and_sne(tmp_path) -> None:
     assert 0.8 < ok.mean() < 1.0
     err = depth[ok] - exact[ok]
     assert np.all(np.abs(err) < 5 * cfg.depth_noise_k * exact[ok] ** 2 + 0.001)
+    # The error is spatially correlated like a structured-light sensor's (4 px: lag-1 correlation ~0.98 of
+    # the noise field; depth quantisation to 1 mm lowers it a little), not independent per pixel.
+    scaled = np.where(ok, (depth - exact) / (cfg.depth_noise_k * np.maximum(exact, 0.3) ** 2), np.nan)
+    pairs = np.stack([scaled[:, :-1].ravel(), scaled[:, 1:].ravel()])
+    pairs = pairs[:, np.isfinite(pairs).all(0)]
+    assert np.corrcoef(pairs)[0, 1] > 0.8
     normals_mod = pytest.importorskip("psvdata.geometry.normals")
     K = np.array([[cam["fx"], 0, cam["cx"]], [0, cam["fy"], cam["cy"]], [0, 0, 1]])
     sne = np.asarray(normals_mod.sne_normals(exact, K))
