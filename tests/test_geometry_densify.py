@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numba
 import numpy as np
 import pytest
 from scipy.spatial import Delaunay
@@ -137,3 +138,78 @@ def test_real_scan_linear_equals_scipy_linear_nd_interpolator(real_data):
     expected = ref(np.stack([u.ravel(), v.ravel()], 1).astype(float)).reshape(375, 1242).astype(np.float32)
     dense = densify_depth(sparse, "linear")
     np.testing.assert_allclose(dense, expected, rtol=1e-6, atol=0)
+
+
+@numba.njit(cache=False)
+def _previous_raster(r_lo, r_hi, dx, dy, cj, rj, alpha, beta, gamma, dense):
+    w = dense.shape[1]
+    for t in range(r_lo.shape[0]):
+        for r in range(r_lo[t], r_hi[t] + 1):
+            lower, upper, empty = 0, w - 1, False
+            for e in range(3):
+                num = dx[t, e] * (r - rj[t, e]) + dy[t, e] * cj[t, e]
+                d = dy[t, e]
+                if d > 0:
+                    upper = min(upper, num // d)
+                elif d < 0:
+                    lower = max(lower, -((-num) // d))
+                elif num < 0:
+                    empty = True
+            if not empty:
+                for c in range(lower, upper + 1):
+                    dense[r, c] = alpha[t] * c + beta[t] * r + gamma[t]
+
+
+def _previous_linear(sparse: np.ndarray) -> np.ndarray:
+    """The linear densification as it was before the fused kernel (numpy set-up of every triangle, then a
+    numba scan-conversion loop, then the hull mask): the reference the fused path must equal bit for bit."""
+    from psvdata.geometry.densify import _nearest
+
+    depth = sparse.astype(np.float32)
+    valid = depth > 0
+    rows, cols = np.nonzero(valid)
+    simplices = Delaunay(np.stack([cols, rows], axis=1).astype(np.float64)).simplices
+    vc, vr = cols[simplices].astype(np.int64), rows[simplices].astype(np.int64)
+    z = depth[rows, cols].astype(np.float64)[simplices]
+    area2 = (vc[:, 1] - vc[:, 0]) * (vr[:, 2] - vr[:, 0]) - (vr[:, 1] - vr[:, 0]) * (vc[:, 2] - vc[:, 0])
+    keep = area2 != 0
+    vc, vr, z, area2 = vc[keep], vr[keep], z[keep], area2[keep]
+    flip = area2 < 0
+    for arr in (vc, vr, z):
+        arr[flip, 1], arr[flip, 2] = arr[flip, 2].copy(), arr[flip, 1].copy()
+    area2 = np.abs(area2)
+    j, k = np.array([1, 2, 0]), np.array([2, 0, 1])
+    dx, dy = vc[:, k] - vc[:, j], vr[:, k] - vr[:, j]
+    cj, rj = vc[:, j], vr[:, j]
+    alpha = -(z * dy).sum(axis=1) / area2
+    beta = (z * dx).sum(axis=1) / area2
+    gamma = (z * (dy * cj - dx * rj)).sum(axis=1) / area2
+    dense = np.full(depth.shape, np.nan, dtype=np.float32)
+    _previous_raster(vr.min(axis=1), vr.max(axis=1), dx, dy, cj, rj, alpha, beta, gamma, dense)
+    hull = hull_mask(rows, cols, depth.shape)
+    missed = hull & np.isnan(dense)
+    if missed.any():
+        dense[missed] = depth.ravel()[_nearest(valid)[missed]]
+    dense[~hull | np.isnan(dense)] = 0.0
+    dense[valid] = depth[valid]
+    return dense
+
+
+def test_fused_linear_equals_previous_implementation_bit_for_bit(real_data):
+    """The fused numba path gives the very float32 bits of the previous numpy + numba path: on a real
+    HDL-64E scan (at the KITTI size and an odd one) and on small random maps with equal values and holes."""
+    root = real_data / "kitti_object" / "training"
+    calib = _calib(root / "calib" / "000001.txt")
+    points = np.fromfile(root / "velodyne" / "000001.bin", dtype="<f4").reshape(-1, 4)
+    maps = [lidar_to_depth(points, calib["P2"].reshape(3, 4), calib["R0_rect"].reshape(3, 3),
+                           calib["Tr_velo_to_cam"].reshape(3, 4), h, w) for h, w in ((375, 1242), (376, 1241))]
+    rng = np.random.default_rng(7)
+    for _ in range(40):
+        h, w = rng.integers(5, 50, 2)
+        values = rng.uniform(1.0, 80.0, (h, w)).astype(np.float32)
+        maps.append(np.where(rng.random((h, w)) < rng.uniform(0.02, 0.3), np.round(values, 1), 0).astype(np.float32))
+    for sparse in maps:
+        if (sparse > 0).sum() < 3 or hull_mask(*np.nonzero(sparse), sparse.shape) is None:
+            continue
+        np.testing.assert_array_equal(densify_depth(sparse, "linear").view(np.uint32),
+                                      _previous_linear(sparse).view(np.uint32))

@@ -149,30 +149,69 @@ def sne_finish(sin_t, cos_t, cos_phi, sin_phi, out):
             out[2, r, j] = cz * sign
 
 
-@numba.njit("void(i8[::1], i8[::1], i8[:, :], i8[:, :], i8[:, :], i8[:, :], f8[::1], f8[::1], f8[::1], f4[:, ::1])",
-             **_JIT)
-def raster_triangles(r_lo, r_hi, dx, dy, cj, rj, alpha, beta, gamma, dense):
-    """Scan-convert triangles with exact integer edge functions; write each one's plane at its pixel centres.
+@numba.njit("void(i4[:, ::1], i8[::1], i8[::1], f4[::1], f4[:, ::1])", **_JIT)
+def raster_delaunay(simplices, cols, rows, values, dense):
+    """Scan-convert the triangles ``simplices`` of the points ``(cols, rows)`` with the
+    exact integer edge functions and write each one's plane at its pixel centres (the per-triangle
+    set-up fused in: no (T, 3) temporaries). Triangle t covers the pixel centres ``(c, r)`` with
+    ``dy_e c <= dx_e (r - rj_e) + dy_e cj_e`` for its three edges e (counter-clockwise, closed); triangles
+    are written in order, rows top to bottom, columns left to right, so where two share an edge the later
+    one's value stays.
 
-    Triangle t covers the pixel centres ``(c, r)`` with ``dy_e c <= dx_e (r - rj_e) + dy_e cj_e`` for its
-    three edges e (counter-clockwise, closed). Triangles are written in order, rows top to bottom,
-    columns left to right, so where two share an edge the later one's value stays.
+    Each triangle with non-zero area is oriented counter-clockwise (vertices 1 and 2 swapped where its
+    signed area is negative); edge e runs from vertex ``(e + 1) % 3`` to ``(e + 2) % 3``; its plane is
+    ``alpha c + beta r + gamma`` with ``alpha = -sum(z_e dy_e) / A``, ``beta = sum(z_e dx_e) / A``,
+    ``gamma = sum(z_e (dy_e c_j - dx_e r_j)) / A`` (float64, summed in edge order).
 
     Args:
-        r_lo, r_hi: (T,) int64 first and last row of each triangle (inside the image).
-        dx, dy, cj, rj: (T,3) int64 edge vectors and edge start points (column, row).
-        alpha, beta, gamma: (T,) float64 plane ``alpha c + beta r + gamma``.
-        dense: (H,W) float32 output, written where a triangle covers a pixel centre.
+        simplices: (T,3) int32 vertex indices (``scipy.spatial.Delaunay(...).simplices``).
+        cols, rows: (N,) int64 integer point coordinates inside the image.
+        values: (N,) float32 value of each point.
+        dense: (H,W) float32 output, written where a triangle covers a pixel centre (later triangles win).
     """
     w = dense.shape[1]
-    for t in range(r_lo.shape[0]):
-        for r in range(r_lo[t], r_hi[t] + 1):
+    vc = np.empty(3, np.int64)
+    vr = np.empty(3, np.int64)
+    z = np.empty(3, np.float64)
+    dx = np.empty(3, np.int64)
+    dy = np.empty(3, np.int64)
+    cj = np.empty(3, np.int64)
+    rj = np.empty(3, np.int64)
+    for t in range(simplices.shape[0]):
+        for v in range(3):
+            p = simplices[t, v]
+            vc[v] = cols[p]
+            vr[v] = rows[p]
+            z[v] = np.float64(values[p])
+        area2 = (vc[1] - vc[0]) * (vr[2] - vr[0]) - (vr[1] - vr[0]) * (vc[2] - vc[0])
+        if area2 == 0:
+            continue
+        if area2 < 0:
+            vc[1], vc[2] = vc[2], vc[1]
+            vr[1], vr[2] = vr[2], vr[1]
+            z[1], z[2] = z[2], z[1]
+            area2 = -area2
+        for e in range(3):
+            j = (e + 1) % 3
+            k = (e + 2) % 3
+            dx[e] = vc[k] - vc[j]
+            dy[e] = vr[k] - vr[j]
+            cj[e] = vc[j]
+            rj[e] = vr[j]
+        a = np.float64(area2)
+        alpha = -(((z[0] * dy[0]) + z[1] * dy[1]) + z[2] * dy[2]) / a
+        beta = (((z[0] * dx[0]) + z[1] * dx[1]) + z[2] * dx[2]) / a
+        gamma = (((z[0] * (dy[0] * cj[0] - dx[0] * rj[0])) + z[1] * (dy[1] * cj[1] - dx[1] * rj[1]))
+                 + z[2] * (dy[2] * cj[2] - dx[2] * rj[2])) / a
+        r_lo = min(vr[0], min(vr[1], vr[2]))
+        r_hi = max(vr[0], max(vr[1], vr[2]))
+        for r in range(r_lo, r_hi + 1):
             lower = 0
             upper = w - 1
             empty = False
             for e in range(3):
-                num = dx[t, e] * (r - rj[t, e]) + dy[t, e] * cj[t, e]
-                d = dy[t, e]
+                num = dx[e] * (r - rj[e]) + dy[e] * cj[e]
+                d = dy[e]
                 if d > 0:
                     upper = min(upper, num // d)
                 elif d < 0:
@@ -182,7 +221,34 @@ def raster_triangles(r_lo, r_hi, dx, dy, cj, rj, alpha, beta, gamma, dense):
             if empty:
                 continue
             for c in range(lower, upper + 1):
-                dense[r, c] = alpha[t] * c + beta[t] * r + gamma[t]
+                dense[r, c] = alpha * c + beta * r + gamma
+
+
+@numba.njit("i8(f4[:, ::1], i8[::1], i8[::1], f4[:, ::1])", **_JIT)
+def finish_linear(dense, lo, hi, depth):
+    """Densify's last step in place: 0 outside the hull (row r's columns ``lo[r] .. hi[r]``), the input
+    value at valid pixels (``depth > 0``); hull pixels no triangle covered stay NaN.
+
+    Args:
+        dense: (H,W) float32 rasterised interpolant, NaN where no triangle covers a pixel centre.
+        lo, hi: (H,) int64 hull column interval per row (empty where ``lo > hi``).
+        depth: (H,W) float32 sparse depth, 0 = empty.
+
+    Returns:
+        The number of hull pixels left NaN.
+    """
+    h, w = dense.shape
+    zero = np.float32(0.0)
+    missed = 0
+    for r in range(h):
+        for c in range(w):
+            if c < lo[r] or c > hi[r]:
+                dense[r, c] = zero
+            elif depth[r, c] > zero:
+                dense[r, c] = depth[r, c]
+            elif dense[r, c] != dense[r, c]:
+                missed += 1
+    return missed
 
 
 @numba.njit(["void(f4[:, :], f8[:, ::1], f4[:, ::1])", "void(f8[:, :], f8[:, ::1], f4[:, ::1])"], **_JIT)

@@ -27,7 +27,7 @@ from scipy import ndimage
 from scipy.spatial import Delaunay
 
 from psvdata.geometry._checks import check_depth2d
-from psvdata.geometry._kernels import raster_triangles
+from psvdata.geometry._kernels import finish_linear, raster_delaunay
 
 METHODS = ("linear", "nearest", "none")
 
@@ -53,19 +53,18 @@ def densify_depth(sparse: np.ndarray, method: str = "linear") -> np.ndarray:
     rows, cols = np.nonzero(valid)
     if rows.size < 3:
         return depth
-    hull = hull_mask(rows, cols, depth.shape)
-    if hull is None:
+    intervals = _hull_intervals(rows, cols, depth.shape)
+    if intervals is None:
         return depth
     if method == "nearest":
+        hull = _interval_mask(*intervals, depth.shape[1])
         fill = hull & ~valid
         depth[fill] = depth.ravel()[_nearest(valid)[fill]]
         return depth
     dense = _rasterise_linear(rows, cols, depth[rows, cols], depth.shape)
-    missed = hull & np.isnan(dense)
-    if missed.any():
+    if finish_linear(dense, *intervals, depth):  # hull pixels no triangle covered: nearest valid value
+        missed = np.isnan(dense)
         dense[missed] = depth.ravel()[_nearest(valid)[missed]]
-    dense[~hull | np.isnan(dense)] = 0.0
-    dense[valid] = depth[valid]
     return dense
 
 
@@ -74,30 +73,12 @@ def _rasterise_linear(rows: np.ndarray, cols: np.ndarray, values: np.ndarray, sh
 
     Each Delaunay triangle is scan-converted exactly: per row, its pixel centres form the column interval
     allowed by its three edge functions (integer arithmetic); inside, the value is the triangle's plane
-    (a numba loop, :func:`psvdata.geometry._kernels.raster_triangles`).
+    (one numba loop over the triangles, set-up included: :func:`psvdata.geometry._kernels.raster_delaunay`).
     """
-    h, w = shape
     simplices = Delaunay(np.stack([cols, rows], axis=1).astype(np.float64)).simplices
-    vc = cols[simplices].astype(np.int64)  # (T, 3)
-    vr = rows[simplices].astype(np.int64)
-    z = values.astype(np.float64)[simplices]
-    area2 = (vc[:, 1] - vc[:, 0]) * (vr[:, 2] - vr[:, 0]) - (vr[:, 1] - vr[:, 0]) * (vc[:, 2] - vc[:, 0])
-    keep = area2 != 0
-    vc, vr, z, area2 = vc[keep], vr[keep], z[keep], area2[keep]
-    flip = area2 < 0  # orient every triangle counter-clockwise (positive area in (col, row))
-    for arr in (vc, vr, z):
-        arr[flip, 1], arr[flip, 2] = arr[flip, 2].copy(), arr[flip, 1].copy()
-    area2 = np.abs(area2)
-    # edge i runs from vertex j to k (opposite vertex i): w_i(c, r) = dx (r - r_j) - dy (c - c_j) >= 0 inside
-    j, k = np.array([1, 2, 0]), np.array([2, 0, 1])
-    dx, dy = vc[:, k] - vc[:, j], vr[:, k] - vr[:, j]  # (T, 3)
-    cj, rj = vc[:, j], vr[:, j]
-    # the triangle's plane z = alpha c + beta r + gamma (sum of z_i w_i / area2)
-    alpha = -(z * dy).sum(axis=1) / area2
-    beta = (z * dx).sum(axis=1) / area2
-    gamma = (z * (dy * cj - dx * rj)).sum(axis=1) / area2
-    dense = np.full((h, w), np.nan, dtype=np.float32)
-    raster_triangles(vr.min(axis=1), vr.max(axis=1), dx, dy, cj, rj, alpha, beta, gamma, dense)
+    dense = np.full(shape, np.nan, dtype=np.float32)
+    raster_delaunay(np.ascontiguousarray(simplices, dtype=np.int32), cols.astype(np.int64), rows.astype(np.int64),
+                    np.ascontiguousarray(values, dtype=np.float32), dense)
     return dense
 
 
@@ -121,6 +102,20 @@ def hull_mask(rows: np.ndarray, cols: np.ndarray, shape: tuple[int, int]) -> np.
     Returns:
         (H,W) bool mask, or None when the hull has no area (fewer than 3 non-collinear points).
     """
+    intervals = _hull_intervals(rows, cols, shape)
+    return None if intervals is None else _interval_mask(*intervals, shape[1])
+
+
+def _interval_mask(lo: np.ndarray, hi: np.ndarray, width: int) -> np.ndarray:
+    """(H,W) bool mask of the column intervals ``lo[r] .. hi[r]`` of each row."""
+    c = np.arange(width, dtype=np.int64)[None, :]
+    return (c >= lo[:, None]) & (c <= hi[:, None])
+
+
+def _hull_intervals(rows: np.ndarray, cols: np.ndarray, shape: tuple[int, int]
+                    ) -> tuple[np.ndarray, np.ndarray] | None:
+    """:func:`hull_mask` as one closed column interval per row: (H,) int64 ``lo``, ``hi`` (empty where
+    ``lo > hi``), or None when the hull has no area."""
     h, w = shape
     pts = np.stack([cols, rows], axis=1).astype(np.int32)
     hull = cv2.convexHull(pts, clockwise=False).reshape(-1, 2).astype(np.int64)
@@ -143,5 +138,4 @@ def hull_mask(rows: np.ndarray, cols: np.ndarray, shape: tuple[int, int]) -> np.
     row_ok = np.all((dy != 0) | (num >= 0), axis=1)
     hi = np.where(row_ok, upper.min(axis=1), -1)
     lo = np.where(row_ok, lower.max(axis=1), w)
-    c = np.arange(w, dtype=np.int64)[None, :]
-    return (c >= lo[:, None]) & (c <= hi[:, None])
+    return np.ascontiguousarray(lo, dtype=np.int64), np.ascontiguousarray(hi, dtype=np.int64)
