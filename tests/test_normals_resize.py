@@ -60,3 +60,34 @@ def test_batch_version_equals_the_numpy_one() -> None:
     batch = resize_normals_batch(torch.from_numpy(normals), (7, 13)).numpy()
     for i in range(2):
         assert np.abs(batch[i] - resize_normals(normals[i], (7, 13))).max() < 1e-5
+
+
+@pytest.mark.parametrize(("n_in", "n_out"), [(375, 192), (1242, 624), (375, 384), (1242, 1248), (7, 3), (90, 13),
+                                             (100, 100), (64, 16)])
+def test_area_taps_are_the_non_zero_area_weights(n_in: int, n_out: int) -> None:
+    from psvnet.data import area_taps
+
+    index, weight = area_taps(n_in, n_out)
+    dense = np.zeros((n_out, n_in), np.float32)
+    np.add.at(dense, (np.arange(n_out)[:, None].repeat(index.shape[1], 1), index), weight)
+    assert np.array_equal(dense, area_weights(n_in, n_out).astype(np.float32))
+
+
+@pytest.mark.parametrize("size", [(192, 624), (384, 1248), (64, 208), (20, 40)])
+def test_batch_version_equals_the_dense_area_matrices_at_the_network_sizes(size: tuple[int, int]) -> None:
+    """The banded batch path (weighted gathers) equals the numpy one (dense matrix products) on a KITTI-sized
+    map with holes, downscaled and upscaled, and (20, 40) falls back to the matrices (wide bands)."""
+    import torch
+
+    from psvnet.data import resize_normals_batch
+
+    rng = np.random.default_rng(4)
+    normals = (np.array([0.0, -1.0, 0.0])[:, None, None] + rng.normal(0, 0.4, (3, 375, 1242))).astype(np.float32)
+    normals /= np.linalg.norm(normals, axis=0, keepdims=True)
+    normals[:, rng.random((375, 1242)) < 0.3] = np.array([0, 0, -1], np.float32)[:, None]
+    normals[:, :120] = np.array([0, 0, -1], np.float32)[:, None, None]  # no depth above the horizon
+    batch = resize_normals_batch(torch.from_numpy(normals)[None], size)[0].numpy()
+    ref = resize_normals(normals, size)
+    assert np.abs(batch - ref).max() < 1e-5
+    sentinel = np.array([0, 0, -1], np.float32)[:, None, None]
+    assert np.array_equal(np.all(batch == sentinel, 0), np.all(ref == sentinel, 0))
