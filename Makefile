@@ -25,7 +25,7 @@ demo: $(STAMP)
 	@$(PY) -m psvnet.demo_summary
 
 test: $(STAMP)
-	PATH="$(CURDIR)/.venv/bin:$$PATH" $(PY) -m pytest -q
+	PATH="$(CURDIR)/.venv/bin:$$PATH" $(PY) -m pytest -q -n 2 --dist loadfile
 
 lint: $(STAMP)
 	.venv/bin/ruff check .

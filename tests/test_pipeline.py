@@ -26,7 +26,7 @@ import yaml
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
 DVC = BIN / "dvc"
-TIMEOUT_S = 900  # ~4-5 min on 2 idle cores; ~9 min measured on a loaded machine
+TIMEOUT_S = 1800  # measured: 619 s alone on 2 idle cores, ~11 min beside the other tests under `make test` (-n 2)
 
 DATASETS = ("kitti", "cityscapes")
 METHODS = ("psv", "sne", "off")
@@ -84,13 +84,14 @@ def _merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
 
 
 def _dvc_deps(stages: dict[str, Any]) -> set[str]:
-    """Top-level folders / files of the source trees the stages depend on (psvdata/..., psvnet/...)."""
+    """Top-level folders / files of the source trees the stages depend on (psvdata/..., psvnet/...); the
+    pipeline's own outputs (data, runs, evals, reports) are not copied: the repro makes them."""
     roots = set()
     for stage in stages.values():
         body = stage.get("do", stage)
         for dep in body.get("deps", []):
             top = dep.split("/")[0]
-            if "$" not in top and (PROJECT_ROOT / top).exists() and top not in ("data", "runs", "evals"):
+            if "$" not in top and (PROJECT_ROOT / top).exists() and top not in ("data", "runs", "evals", "reports"):
                 roots.add(top)
     return roots
 
