@@ -44,7 +44,7 @@ train:                        # psvnet/train.py: budget rule, validation split, 
            val_fraction: 0.2, val_every: 500, bn_frames: 16, select: last}
   psv: {n_aux: 3, net1_base: 16, net1_levels: 4, decoder_kernel: 1, net2_base: 16, gcn_hidden: 192, gcn_blocks: 6,
         net2_input: normals, lr1: 0.001, decoder_lr: null, lr2: 0.0001, edge_weight: 0.02, freeze_net1_at: 0.2,
-        gumbel_start: 1.0, gumbel_end: 0.5, sigma: 0.5, mc_samples: 2, kl_weight: 1.0, ce_weight: 1.0,
+        gumbel_start: 1.0, gumbel_end: 0.5, sigma: 0.3, mc_samples: 2, kl_weight: 1.0, ce_weight: 1.0,
         lambda_ssim: 0.8, lambda_mse: 0.2, render_mode: polygon, render_tau: 1.0, render_band: 8.0,
         render_margin: 3.0}
   # SNE-RoadSeg's recipe: ImageNet ResNet encoders (a local torchvision file: pretrained), batch 2, SGD 1e-3,

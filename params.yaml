@@ -45,7 +45,7 @@ train:                        # psvnet train (psvnet/train.py: the budget rule, 
   psv: {n_aux: 3, net1_base: 8, net1_levels: 3, decoder_kernel: 1, net2_base: 8, gcn_hidden: 64,
         gcn_blocks: 2, net2_input: normals, lr1: 0.003, decoder_lr: 0.03, lr2: 0.0005, edge_weight: 0.02,
         freeze_net1_at: 0.6,
-        gumbel_start: 1.0, gumbel_end: 0.5, sigma: 0.5, mc_samples: 2, kl_weight: 1.0, ce_weight: 1.0,
+        gumbel_start: 1.0, gumbel_end: 0.5, sigma: 0.3, mc_samples: 2, kl_weight: 1.0, ce_weight: 1.0,
         lambda_ssim: 0.8, lambda_mse: 0.2, render_mode: polygon, render_tau: 1.0, render_band: 8.0,
         render_margin: 3.0}
   # Baselines: their published recipes keep the checkpoint of the best validation score (select: best_val).

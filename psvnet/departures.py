@@ -25,7 +25,7 @@ DEPARTURES: dict[str, dict[str, Any]] = {
     "ours (the profile's settings)": {},
     "no prior log-odds in Net-I's logits (paper: plain U-Net logits)": {"prior_offset": False},
     "KL summed over the pixels beside a per-pixel reconstruction (the spec's literal loss)": {"kl_per_pixel": False},
-    "sigma 0.3 instead of 0.5": {"sigma": 0.3},
+    "sigma 0.5 (our earlier choice) instead of 0.3": {"sigma": 0.5},
     "decoder kernel 3 instead of 1": {"decoder_kernel": 3},
     "likelihood over every pixel, missing-depth normals included": {"masked_likelihood": False},
     "Net-II input RGB (paper: the image) instead of normals": {"net2_input": "rgb"},

@@ -27,8 +27,8 @@ def test_zero_label_training_beats_the_prior(tmp_path: Path) -> None:
     size = (48, 160)
     prepared = write_tiny_prepared(tmp_path / "p", n_train=16, n_test=8, size=size, seed=3)
     prior_path = write_tiny_prior(prepared, tmp_path / "prior.npy")
-    # sigma 0.3: the tiny scenes have no flat non-road ground, so their evidence is clean and a smaller
-    # sigma lets it override the prior further (the profiles' 0.5 is chosen for sidewalks, see psv.py)
+    # sigma 0.3 (the profiles' value, see psv.py): the tiny scenes have no flat non-road ground, so their
+    # evidence is clean and overrides the prior where the normals say so
     # Net-I trains 3 of the 10 epochs, every frame trains (no validation part: nothing is selected here)
     train(TrainConfig(prepared=str(prepared), out=str(tmp_path / "run"), prior=str(prior_path), steps=None,
                       epochs=10, batch_size=2, input_size=size, labels=0.0, monitor_frames=0, val_fraction=0.0,

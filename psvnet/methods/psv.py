@@ -9,13 +9,19 @@ Decisions (model-spec [decide] items; the numbers were chosen on the synthetic s
 
 * Gumbel-Softmax temperature: straight-through hard samples, annealed geometrically from
   ``gumbel_start`` (1.0) to ``gumbel_end`` (0.5) over the epochs Net-I trains.
-* Likelihood: sigma = 0.5 (normal units; a clearly non-flat pixel costs ~ |n_road - n_other|^2 /
-  (2 sigma^2) ~ 4 nats as road, above the prior's KL of at most ~2.4 nats, so the data decide where
-  they are clear and the prior breaks ties; measured on synthetic KITTI, 0% labels, 2 seeds: sigma
-  0.3 lets the weak evidence of flat sidewalks and grass beside the road outvote a prior of 0.3-0.5,
-  Net-I 0.66-0.67 mIoU, below the prior alone, 0.68; sigma 0.5: Net-I 0.70),
-  K = 2 Monte-Carlo samples, KL weight 1 without warm-up (the
-  prior is what makes channel 1 mean "navigable"; a warm-up would let the label flip).
+* Likelihood: sigma = 0.3 (normal units). Why it matters, measured: D1 maps each class to one
+  colour, and the non-navigable colour it learns is the mean normal of the non-navigable pixels, most
+  of which are flat (sidewalks, terrain) or cancel out (walls facing left and right): at the end of
+  training it lies within ~0.15 of the navigable one (KITTI (0.02, -0.78, 0.04) vs (-0.03, -0.95,
+  0.03)). The likelihood gap between the classes is then ~0.4 / (2 sigma^2) nats for a wall pixel,
+  against the prior's log-odds of up to +-2.4: with sigma 0.5 (0.8 nats) Net-I keeps 94 % of the
+  obstacle pixels inside the prior's region navigable on synthetic KITTI, with 0.3 (2.2 nats) 74 %.
+  Demo, 0 % labels, seed 0, the test split (`psvnet departures`, README "Departures"): KITTI Net-I
+  0.708 vs 0.691 and Net-II 0.687 vs 0.682 at sigma 0.5; Cityscapes equal within 0.007. 0.25
+  carves more but lets flat sidewalks in (overlap with the prior 0.85), 0.2 falls below the prior.
+* K = 2 Monte-Carlo samples, KL weight 1 without warm-up (the prior is what makes channel 1 mean
+  "navigable"; a warm-up would let the label flip; a linear warm-up over half of Net-I's steps
+  measured no different on KITTI).
 * Labelled frames: the GT replaces the pseudo label as Net-II's target wherever the GT is not
   ignore, and Net-I gets an extra cross-entropy term (weight ``ce_weight``) on those pixels.
 * Net-II input: the surface normals (``net2_input``), as Net-I sees them. The paper's E2 takes "the
@@ -107,7 +113,7 @@ class PSVConfig:
     freeze_net1_at: float = 0.6
     gumbel_start: float = 1.0
     gumbel_end: float = 0.5
-    sigma: float = 0.5
+    sigma: float = 0.3
     mc_samples: int = 2
     kl_weight: float = 1.0
     ce_weight: float = 1.0
