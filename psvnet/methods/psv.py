@@ -17,7 +17,7 @@ Decisions (model-spec [decide] items; the numbers were chosen on the synthetic s
   against the prior's log-odds of up to +-2.4: with sigma 0.5 (0.8 nats) Net-I keeps 94 % of the
   obstacle pixels inside the prior's region navigable on synthetic KITTI, with 0.3 (2.2 nats) 74 %.
   Demo, 0 % labels, seed 0, the test split (`psvnet departures`, README "Departures"): KITTI Net-I
-  0.708 vs 0.691 and Net-II 0.687 vs 0.682 at sigma 0.5; Cityscapes equal within 0.007. 0.25
+  0.708 vs 0.691 and Net-II 0.687 vs 0.682 at sigma 0.5; Cityscapes Net-I 0.708 vs 0.701, Net-II 0.743 both. 0.25
   carves more but lets flat sidewalks in (overlap with the prior 0.85), 0.2 falls below the prior.
 * K = 2 Monte-Carlo samples, KL weight 1 without warm-up (the prior is what makes channel 1 mean
   "navigable"; a warm-up would let the label flip; a linear warm-up over half of Net-I's steps
