@@ -17,6 +17,7 @@ smoothed like a label prior, ``(n p + alpha) / (n + 2 alpha)``, so both kinds sh
 
 Outputs: ``<out>`` float32 (H, W) ``.npy``, ``<out stem>.png`` (grey preview, 255 = 1) and
 ``<out stem>.json`` (frames used, n, seed, alpha, size, mode), all written atomically.
+:func:`load_prior` reads one back, checked, at a network's input size (training and the planner).
 """
 
 from __future__ import annotations
@@ -150,3 +151,31 @@ def make_prior(prepared: str | Path, config: PriorConfig = PriorConfig(), *, out
         "range": [float(prior.min()), float(prior.max())],
     })
     return PriorResult(prior, frames, out)
+
+
+def load_prior(path: str | Path, size: tuple[int, int]) -> np.ndarray:
+    """Read a prior .npy (float32 (h, w), values in (0, 1)) and resize it bilinearly to ``size`` (H, W).
+
+    Raises:
+        DataError: not 2-D, non-finite, outside [0, 1], or of an aspect ratio that differs from
+            ``size`` by more than 10% (a prior made for another dataset or crop).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise DataError(path, "a prior .npy written by `psvdata prior`", "no such file")
+    try:
+        prior = np.load(path)
+    except (ValueError, OSError) as exc:
+        raise DataError(path, "a prior .npy written by `psvdata prior`", f"an unreadable file ({exc})") from exc
+    if prior.ndim != 2 or min(prior.shape) < 2:
+        raise DataError(path, "a 2-D (H, W) prior", f"an array of shape {prior.shape}")
+    if not np.issubdtype(prior.dtype, np.floating) or not np.isfinite(prior).all():
+        raise DataError(path, "finite float probabilities", f"dtype {prior.dtype} with non-finite values")
+    if prior.min() < 0 or prior.max() > 1:
+        raise DataError(path, "probabilities in [0, 1]", f"values in [{prior.min():.3g}, {prior.max():.3g}]")
+    aspect, want = prior.shape[1] / prior.shape[0], size[1] / size[0]
+    if abs(aspect / want - 1) > 0.1:
+        raise DataError(path, f"a prior of the input's aspect ratio ({size[0]}x{size[1]}, W/H = {want:.2f})",
+                        f"shape {prior.shape} (W/H = {aspect:.2f})",
+                        "build the prior from the same dataset (psvdata prior) or pass the matching --input-size")
+    return cv2.resize(prior.astype(np.float32), (size[1], size[0]), interpolation=cv2.INTER_LINEAR)

@@ -7,7 +7,7 @@ predictor's device), batched or single. One call runs the whole inference path o
    with the KITTI horizon mask when the training data used it);
 2. the fed box (``fit``: whole image, or the bottom band) resized to the network input size as
    :class:`psvnet.data.PreparedDataset` resizes the training frames: normals as the area mean of the
-   measured normals (:func:`psvnet.data.resize_normals_batch`), RGB by exact area weights rounded to
+   measured normals (:func:`psvnet.resample.resize_normals_batch`), RGB by exact area weights rounded to
    8-bit levels (``cv2.INTER_AREA`` on the 8-bit image; bilinear along an axis that is enlarged), on the
    predictor's device;
 3. the method's forward pass (PSV-Net: only E2);
@@ -31,9 +31,9 @@ import torch.nn.functional as F
 
 from psvdata.geometry.normals import sne_normals
 from psvnet.checkpoint import load_method
-from psvnet.data import crop_box, resize_normals_batch
 from psvnet.methods.base import Method
 from psvnet.metrics import navigable
+from psvnet.resample import area_resize, crop_box, resize_normals_batch
 
 Fit = Literal["resize", "bottom_crop"]
 HORIZON_MASK_DATASETS = ("kitti",)  # psvdata convert's default: the SNE horizon mask is on for KITTI only
@@ -51,34 +51,6 @@ def training_horizon_mask(ckpt: dict[str, Any]) -> bool:
     return bool(convert.get("horizon_mask", ckpt.get("dataset") in HORIZON_MASK_DATASETS))
 
 
-def _area_weights(n_in: int, n_out: int, device: torch.device) -> torch.Tensor:
-    """(n_out, n_in) float64 weights of ``cv2.INTER_AREA`` shrinking n_in pixels to n_out: the overlap of
-    output cell [i s, (i + 1) s) with input pixel [j, j + 1), over s = n_in / n_out."""
-    scale = n_in / n_out
-    edges = torch.arange(n_out + 1, dtype=torch.float64, device=device) * scale
-    j = torch.arange(n_in, dtype=torch.float64, device=device)[None]
-    overlap = torch.minimum(edges[1:, None], j + 1) - torch.maximum(edges[:-1, None], j)
-    return overlap.clamp_(min=0.0) / scale
-
-
-def area_resize(image: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
-    """(B, C, H, W) float in [0, 1] -> (B, C, h, w) as ``cv2.resize(uint8, INTER_AREA) / 255``.
-
-    Exact area weights along each shrunk axis (matches OpenCV to the 8-bit level; measured on the real
-    KITTI frame: identical at 96x320), bilinear along an enlarged one; rounded to multiples of 1/255 like
-    the 8-bit images the networks were trained on.
-    """
-    (h_in, w_in), (h, w) = image.shape[-2:], size
-    x = image.double()
-    if h <= h_in:
-        x = torch.einsum("oh,bchw->bcow", _area_weights(h_in, h, x.device), x)
-    if w <= w_in:
-        x = torch.einsum("pw,bchw->bchp", _area_weights(w_in, w, x.device), x)
-    if x.shape[-2:] != (h, w):
-        x = F.interpolate(x, size=(h, w), mode="bilinear", align_corners=False)
-    return (torch.round(x.clamp(0.0, 1.0) * 255.0) / 255.0).float()
-
-
 class Predictor:
     """Inference with a trained method (see the module docstring).
 
@@ -86,7 +58,7 @@ class Predictor:
         method: a trained :class:`~psvnet.methods.base.Method` (eval mode).
         device: where it runs.
         head: sub-network (PSV-Net: ``net2`` default, ``net1``, ``prior``).
-        fit: ``resize`` (whole image) or ``bottom_crop`` (see :func:`psvnet.data.crop_box`).
+        fit: ``resize`` (whole image) or ``bottom_crop`` (see :func:`psvnet.resample.crop_box`).
         horizon_mask: SNE's KITTI horizon mask (Y <= 0 invalid), as the training data was converted.
         metadata: what the checkpoint records besides the weights (:func:`from_checkpoint` fills it).
     """
@@ -102,7 +74,7 @@ class Predictor:
         self.horizon_mask = bool(horizon_mask)
         self.input_size = method.input_size
         self.metadata = dict(metadata or {})
-        needs = method.required_inputs(head) if hasattr(method, "required_inputs") else ("rgb", "normals")
+        needs = method.required_inputs(head)
         self.needs_rgb = "rgb" in needs
 
     @classmethod
@@ -186,7 +158,7 @@ class Predictor:
         pred = self.method.predict(batch, self.head)
         prob = torch.zeros((b, h, w), dtype=torch.float32, device=self.device)
         polyline = pred.get("polyline")
-        if polyline is not None and hasattr(self.method, "render"):
+        if polyline is not None and self.method.renders_polyline:
             sx, sy = (right - left) / size[1], (bottom - top) / size[0]
             poly = polyline.double()
             poly = torch.stack([(poly[..., 0] + 0.5) * sx - 0.5, (poly[..., 1] + 0.5) * sy - 0.5], -1)

@@ -63,7 +63,7 @@ class Diagnostics:
         normals = batch["normals"].float().cpu().numpy()
         measured = observed_normals(batch["normals"].float())[:, 0].bool().cpu().numpy()
         net1 = None
-        if self.prior_region is not None and hasattr(self.method, "net1"):
+        if self.prior_region is not None and "net1" in self.method.heads:
             net1 = navigable(self.method.predict(batch, head="net1")["prob"].float().cpu().numpy())
         cos = math.cos(math.radians(OBSTACLE_ANGLE_DEG))
         for i in keep:

@@ -1,9 +1,9 @@
 """Evaluate a trained checkpoint on one split of a prepared folder (model-spec section 5).
 
 Per frame: the method's navigable probability at its input size is brought back to the label's original
-resolution by :func:`psvnet.predict.at_original_size`, exactly as ``psvnet predict`` writes its masks (a
+resolution by :func:`psvnet.resample.at_original_size`, exactly as ``psvnet predict`` writes its masks (a
 polyline, PSV-Net's default head, is rendered as the hard mask at that resolution; other heads:
-:func:`~psvnet.predict.to_label_size`, bilinear upsampling of the fed box; with ``fit = bottom_crop``
+:func:`~psvnet.resample.to_label_size`, bilinear upsampling of the fed box; with ``fit = bottom_crop``
 the pixels above the fed bottom band are predicted non-navigable, probability 0; this is the decided
 ORFD handling for KITTI-trained networks: score at ORFD's full label resolution, never shrinking the
 evaluated area), thresholded by the one decision rule :func:`psvnet.metrics.navigable` (``prob > 0.5``,
@@ -40,7 +40,7 @@ from psvdata.io import write_json, write_png, write_text
 from psvdata.labels import IGNORE
 from psvdata.layout import INDEX_FILE, PreparedFrame
 from psvnet.checkpoint import load_method
-from psvnet.data import PreparedDataset, crop_box
+from psvnet.data import PreparedDataset
 from psvnet.diagnose import Diagnostics
 from psvnet.export.bev import devkit_pixel_map
 from psvnet.metrics import (
@@ -56,10 +56,10 @@ from psvnet.metrics import (
     reduce_counts,
     threshold_counts,
 )
-from psvnet.predict import at_original_size, check_head, to_original
+from psvnet.predict import check_head
+from psvnet.resample import at_original_size, crop_box, to_original
 
 SCHEMA = "psvnet.metrics/1"
-DEFAULT_HEADS = {"psv": "net2"}  # PSV-Net's predict() default (psvnet.methods.base.Method.predict)
 BEV_CALIB_KEYS = ("P2", "R0_rect", "Tr_cam_to_road")
 
 
@@ -199,7 +199,7 @@ def evaluate(checkpoint: str | Path, prepared: str | Path, dataset: str, out: st
     data = PreparedDataset(prepared, config.split, input_size, fit=config.fit)
     if len(data) == 0:
         raise DataError(Path(prepared) / INDEX_FILE, f"frames in split {config.split!r}", "none")
-    head = config.head if config.head is not None else DEFAULT_HEADS.get(ckpt["method"])
+    head = config.head if config.head is not None else method.default_head
     n_examples = min(config.examples, len(data))
     examples = Path(examples_dir) if examples_dir is not None else paths["examples"]
     calibs = [frame.calib() for frame in data.frames] if config.kitti_bev else []

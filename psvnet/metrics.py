@@ -85,7 +85,7 @@ def _check_same_shape(pred: np.ndarray, label: np.ndarray, what: str) -> None:
     if pred.ndim != 2 or pred.shape != label.shape:
         raise ValueError(f"{what}: prediction of shape {tuple(pred.shape)} and label of shape "
                          f"{tuple(label.shape)} differ; expected both (H, W) at the label's original "
-                         "resolution (upsample the prediction first, see psvnet.predict.to_label_size)")
+                         "resolution (upsample the prediction first, see psvnet.resample.to_label_size)")
 
 
 def confusion_counts(pred: np.ndarray, label: np.ndarray) -> np.ndarray:

@@ -31,17 +31,20 @@ from psvdata.io import read_png, write_json, write_png
 from psvdata.labels import IGNORE, NAVIGABLE_COLOUR
 from psvdata.layout import INDEX_FILE
 from psvnet.checkpoint import load_method
-from psvnet.data import PreparedDataset, crop_box, resize_normals
+from psvnet.data import PreparedDataset
+from psvnet.methods import METHODS, method_class
 from psvnet.metrics import navigable
+from psvnet.resample import at_original_size, crop_box, resize_normals
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
-HEADS = {"psv": ("net2", "net1", "prior", "init"), "sne": (), "off": ()}  # the heads each method's predict() has
 
 
 def check_head(ckpt: dict, head: str | None, path: str | Path) -> None:
     """DataError naming the checkpoint when ``head`` is not one of its method's heads (None: the default)."""
-    heads = HEADS.get(ckpt["method"])
-    if head is not None and heads is not None and head not in heads:
+    if head is None or ckpt["method"] not in METHODS:
+        return
+    heads = method_class(ckpt["method"]).heads
+    if head not in heads:
         raise DataError(path, f"a head of method {ckpt['method']!r}: "
                         f"{', '.join(heads) if heads else 'none (leave --head out)'}", f"--head {head}")
 
@@ -58,7 +61,7 @@ class PredictConfig:
         split: prepared split to run (None = every frame of the index).
         batch: batch size; device: torch device.
         head: sub-network (PSV-Net: ``net2`` default, ``net1``).
-        fit: how frames meet the network size (``resize`` or ``bottom_crop``, see psvnet.data.crop_box).
+        fit: how frames meet the network size (``resize`` or ``bottom_crop``, see psvnet.resample.crop_box).
         overlay: also write overlays.
     """
 
@@ -160,80 +163,6 @@ class _Prepared(Dataset):
         return part.frames[i].rgb()
 
 
-def to_original(polyline: np.ndarray, input_size: tuple[int, int], box: tuple[int, int, int, int]) -> np.ndarray:
-    """(T, 2) vertices in input pixels -> original image pixels, through the crop ``box`` (top, bottom, left, right)."""
-    h, w = input_size
-    top, bottom, left, right = box
-    sx, sy = (right - left) / w, (bottom - top) / h
-    return np.stack([(polyline[:, 0] + 0.5) * sx - 0.5 + left, (polyline[:, 1] + 0.5) * sy - 0.5 + top], axis=1)
-
-
-def to_label_size(prob: np.ndarray, label_shape: tuple[int, int], input_size: tuple[int, int],
-                  fit: str) -> np.ndarray:
-    """Bring a probability map at the network input size back to the label's original size.
-
-    Args:
-        prob: (h, w) float probability at the input size ``input_size`` = (h, w).
-        label_shape: (H, W) of the original label (= original image).
-        fit: ``resize`` (whole image was fed) or ``bottom_crop`` (the bottom band of aspect h/w was fed).
-
-    Returns:
-        (H, W) float32: bilinear upsampling (half-pixel centres) of ``prob`` over the fed box; 0
-        (non-navigable) outside it.
-    """
-    prob = np.asarray(prob, dtype=np.float32)
-    if prob.shape != tuple(input_size):
-        raise ValueError(f"to_label_size: prediction of shape {prob.shape} is not at the input size "
-                         f"{tuple(input_size)}")
-    height, width = int(label_shape[0]), int(label_shape[1])
-    top, bottom, left, right = crop_box(height, width, input_size, fit)  # type: ignore[arg-type]
-    out = np.zeros((height, width), np.float32)
-    out[top:bottom, left:right] = cv2.resize(prob, (right - left, bottom - top), interpolation=cv2.INTER_LINEAR)
-    return out
-
-
-def render_original(method, polyline: np.ndarray, shape: tuple[int, int], input_size: tuple[int, int],
-                    fit: str) -> tuple[np.ndarray, np.ndarray]:
-    """Render a polyline predicted at the input size as the hard mask of the original image.
-
-    The vertices are mapped into the fed crop box and rendered there at full resolution (the polyline
-    is resolution-free; upsampling a 96x320 mask would make its boundary blocky); outside the box is
-    non-navigable.
-
-    Args:
-        method: a method with ``render(polyline (1, T, 2), hard, size)`` (PSV-Net).
-        polyline: (T, 2) vertices in input pixels.
-        shape: (H, W) of the original image; fit: ``resize`` or ``bottom_crop``.
-
-    Returns:
-        (H, W) bool mask and the (T, 2) vertices in original-image pixels.
-    """
-    box = crop_box(int(shape[0]), int(shape[1]), input_size, fit)  # type: ignore[arg-type]
-    top, bottom, left, right = box
-    poly = to_original(np.asarray(polyline, np.float64), input_size, box)
-    region = method.render(torch.from_numpy(poly - [left, top])[None].double(), hard=True,
-                           size=(bottom - top, right - left))[0]
-    mask = np.zeros((int(shape[0]), int(shape[1])), bool)
-    mask[top:bottom, left:right] = navigable(region.cpu().numpy())
-    return mask, poly
-
-
-def at_original_size(method, prob: np.ndarray, polyline: np.ndarray | None, shape: tuple[int, int],
-                     input_size: tuple[int, int], fit: str) -> tuple[np.ndarray, np.ndarray | None]:
-    """A prediction at the input size as the (H, W) = ``shape`` float32 probability of the original image.
-
-    A polyline (from a method that renders one) is rendered there as the hard mask
-    (:func:`render_original`, 0 / 1); otherwise ``prob`` is upsampled (:func:`to_label_size`).
-
-    Returns:
-        the probability map and the (T, 2) vertices in original-image pixels (None without a polyline).
-    """
-    if polyline is not None and hasattr(method, "render"):
-        mask, poly = render_original(method, polyline, shape, input_size, fit)
-        return mask.astype(np.float32), poly
-    return to_label_size(prob, shape, input_size, fit), None
-
-
 def overlay_image(rgb: np.ndarray, mask: np.ndarray, polyline: np.ndarray | None = None) -> np.ndarray:
     """(H, W, 3) uint8 RGB with the mask tinted magenta (alpha 0.45) and the polyline drawn in yellow."""
     out = rgb.astype(np.float32)
@@ -255,7 +184,7 @@ def predict(config: PredictConfig) -> list[Path]:
     source = Path(config.input)
     if not source.is_dir():
         raise DataError(source, "a prepared folder or an image folder", "no such folder")
-    needs = method.required_inputs(config.head) if hasattr(method, "required_inputs") else ("rgb", "normals")
+    needs = method.required_inputs(config.head)
     if (source / INDEX_FILE).is_file():
         data: _Prepared | ImageFolder = _Prepared(source, config.split, size, config.fit)
     else:

@@ -61,7 +61,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-import cv2
 import numpy as np
 import torch
 import torch.distributed as dist
@@ -73,6 +72,7 @@ from psvdata.config import build_config, merge, read_params, to_dict
 from psvdata.errors import ConfigError, DataError
 from psvdata.io import write_json, write_text
 from psvdata.layout import INDEX_FILE
+from psvdata.prior import load_prior
 from psvnet.checkpoint import git_revision, load_checkpoint, save_checkpoint
 from psvnet.data import PreparedDataset, labelled_subset, validation_subset
 from psvnet.methods import METHODS, build_method
@@ -215,34 +215,6 @@ def load_train_config(params_path: str | Path | None, overrides: dict[str, Any],
         values["out"] = str(run_dir(runs, dataset, method, float(values.get("labels", 0.0))))
     values["params"] = params
     return build_config(TrainConfig, values, where="train")
-
-
-def load_prior(path: str | Path, size: tuple[int, int]) -> np.ndarray:
-    """Read a prior .npy (float32 (h, w), values in (0, 1)) and resize it bilinearly to ``size`` (H, W).
-
-    Raises:
-        DataError: not 2-D, non-finite, outside [0, 1], or of an aspect ratio that differs from
-            ``size`` by more than 10% (a prior made for another dataset or crop).
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise DataError(path, "a prior .npy written by `psvdata prior`", "no such file")
-    try:
-        prior = np.load(path)
-    except (ValueError, OSError) as exc:
-        raise DataError(path, "a prior .npy written by `psvdata prior`", f"an unreadable file ({exc})") from exc
-    if prior.ndim != 2 or min(prior.shape) < 2:
-        raise DataError(path, "a 2-D (H, W) prior", f"an array of shape {prior.shape}")
-    if not np.issubdtype(prior.dtype, np.floating) or not np.isfinite(prior).all():
-        raise DataError(path, "finite float probabilities", f"dtype {prior.dtype} with non-finite values")
-    if prior.min() < 0 or prior.max() > 1:
-        raise DataError(path, "probabilities in [0, 1]", f"values in [{prior.min():.3g}, {prior.max():.3g}]")
-    aspect, want = prior.shape[1] / prior.shape[0], size[1] / size[0]
-    if abs(aspect / want - 1) > 0.1:
-        raise DataError(path, f"a prior of the input's aspect ratio ({size[0]}x{size[1]}, W/H = {want:.2f})",
-                        f"shape {prior.shape} (W/H = {aspect:.2f})",
-                        "build the prior from the same dataset (psvdata prior) or pass the matching --input-size")
-    return cv2.resize(prior.astype(np.float32), (size[1], size[0]), interpolation=cv2.INTER_LINEAR)
 
 
 def _seed_everything(seed: int) -> None:

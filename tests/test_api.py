@@ -18,9 +18,8 @@ from psvdata.convert import convert
 from psvdata.geometry.normals import sne_normals
 from psvdata.io import read_png_u16
 from psvnet.checkpoint import load_method
-from psvnet.data import resize_normals
 from psvnet.planner import Goal, GroundCamera, Planner, PlannerConfig, plan
-from psvnet.predict import render_original
+from psvnet.resample import render_original, resize_normals
 
 SIZE = (32, 96)
 FRAME = (75, 250)
@@ -176,7 +175,7 @@ def test_predictor_upsamples_probability_maps_of_other_methods(tmp_path: Path, m
     from test_evaluate_fixture import register_fake, write_checkpoint
 
     from psvnet.metrics import navigable
-    from psvnet.predict import to_label_size
+    from psvnet.resample import to_label_size
 
     register_fake(monkeypatch)
     predictor = psvnet.Predictor.from_checkpoint(write_checkpoint(tmp_path / "fake.pt", input_size=SIZE))
@@ -193,7 +192,7 @@ def test_predictor_upsamples_probability_maps_of_other_methods(tmp_path: Path, m
 
 def test_predictor_resizes_rgb_as_the_training_frames(tmp_path: Path, real_data: Path) -> None:
     """RGB-input E2: the Predictor's on-device area resize equals PreparedDataset's cv2.INTER_AREA."""
-    from psvnet.api import area_resize
+    from psvnet.resample import area_resize
 
     rgb = np.ascontiguousarray(cv2.imread(str(real_data / "kitti_road" / "testing" / "image_2" / "um_000000.png"))
                                [..., ::-1])

@@ -20,7 +20,6 @@ from test_evaluate_fixture import (
 from psvdata.errors import DataError
 from psvdata.io import read_png, write_png
 from psvnet.cli import main
-from psvnet.data import crop_box
 from psvnet.evaluate import (
     BevScorer,
     EvaluateConfig,
@@ -28,7 +27,7 @@ from psvnet.evaluate import (
     side_paths,
 )
 from psvnet.metrics import kitti_scores, threshold_counts
-from psvnet.predict import to_label_size, to_original
+from psvnet.resample import crop_box, to_label_size, to_original
 
 
 @pytest.fixture

@@ -81,6 +81,7 @@ class FakeMethod(Method):
     """
 
     name = "fake"
+    heads = ("net2", "net1")  # no default_head: evaluate records head None
 
     @dataclass(frozen=True)
     class Config:

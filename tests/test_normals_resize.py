@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from psvnet.data import area_weights, resize_normals
+from psvnet.resample import area_weights, resize_normals
 
 
 def test_area_weights_equal_opencv_inter_area() -> None:
@@ -51,7 +51,7 @@ def test_too_few_measured_pixels_make_a_missing_cell() -> None:
 def test_batch_version_equals_the_numpy_one() -> None:
     import torch
 
-    from psvnet.data import resize_normals_batch
+    from psvnet.resample import resize_normals_batch
 
     rng = np.random.default_rng(2)
     normals = rng.normal(size=(2, 3, 50, 90)).astype(np.float32)
@@ -65,7 +65,7 @@ def test_batch_version_equals_the_numpy_one() -> None:
 @pytest.mark.parametrize(("n_in", "n_out"), [(375, 192), (1242, 624), (375, 384), (1242, 1248), (7, 3), (90, 13),
                                              (100, 100), (64, 16)])
 def test_area_taps_are_the_non_zero_area_weights(n_in: int, n_out: int) -> None:
-    from psvnet.data import area_taps
+    from psvnet.resample import area_taps
 
     index, weight = area_taps(n_in, n_out)
     dense = np.zeros((n_out, n_in), np.float32)
@@ -79,7 +79,7 @@ def test_batch_version_equals_the_dense_area_matrices_at_the_network_sizes(size:
     map with holes, downscaled and upscaled, and (20, 40) falls back to the matrices (wide bands)."""
     import torch
 
-    from psvnet.data import resize_normals_batch
+    from psvnet.resample import resize_normals_batch
 
     rng = np.random.default_rng(4)
     normals = (np.array([0.0, -1.0, 0.0])[:, None, None] + rng.normal(0, 0.4, (3, 375, 1242))).astype(np.float32)

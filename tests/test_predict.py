@@ -17,7 +17,8 @@ from psvdata.io import read_png, write_png
 from psvnet.cli import main
 from psvnet.evaluate import EvaluateConfig, evaluate
 from psvnet.metrics import confusion_counts
-from psvnet.predict import PredictConfig, predict, to_original
+from psvnet.predict import PredictConfig, predict
+from psvnet.resample import to_original
 from psvnet.train import TrainConfig, train
 
 TINY_PSV = {"vertices": 8, "net1_base": 4, "net1_levels": 2, "net2_base": 2, "gcn_hidden": 8, "gcn_blocks": 1}

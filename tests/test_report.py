@@ -33,6 +33,9 @@ PRIOR_MIOU = 0.7
 class ReportFake(FakeMethod):
     """FakeMethod with PSV-Net's ``prior`` head: the checkpoint's prior as the probability."""
 
+    heads = (*FakeMethod.heads, "prior")
+    default_head = "net2"  # as PSV-Net, whose name it is registered under
+
     def __init__(self, config, input_size, prior=None) -> None:
         super().__init__(config, input_size, prior)
         self.prior = None if prior is None else torch.as_tensor(prior)

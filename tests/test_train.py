@@ -16,12 +16,13 @@ from click.testing import CliRunner
 from prepared_fixture import write_tiny_prepared, write_tiny_prior
 
 from psvdata.errors import ConfigError, DataError
+from psvdata.prior import load_prior
 from psvnet.checkpoint import load_method
 from psvnet.cli import main
 from psvnet.cli.train import parse_labels
 from psvnet.methods import METHODS
 from psvnet.methods.base import Method
-from psvnet.train import TrainConfig, load_prior, load_train_config, run_dir, train
+from psvnet.train import TrainConfig, load_train_config, run_dir, train
 
 SIZE = (36, 120)
 TINY_PSV = {"vertices": 8, "net1_base": 4, "net1_levels": 2, "net2_base": 2, "gcn_hidden": 8, "gcn_blocks": 1,

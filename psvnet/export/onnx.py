@@ -38,9 +38,8 @@ from torch import nn
 
 from psvdata.errors import ConfigError
 from psvdata.io import atomic_path
-from psvnet.api import area_resize
 from psvnet.checkpoint import load_method
-from psvnet.data import resize_normals_batch
+from psvnet.resample import area_resize, resize_normals_batch
 
 OPSET = 17
 INPUT_NAME = "image"
@@ -59,7 +58,7 @@ class E2Graph(nn.Module):
 
     def resize(self, image: torch.Tensor) -> torch.Tensor:
         """The image brought to the input size as :class:`psvnet.Predictor` does: normals as the area mean
-        of the measured normals (:func:`psvnet.data.resize_normals_batch`), RGB by area weights."""
+        of the measured normals (:func:`psvnet.resample.resize_normals_batch`), RGB by area weights."""
         if self.net2_input == "normals":
             return resize_normals_batch(image, self.input_size)
         if self.net2_input == "rgb":
@@ -163,7 +162,7 @@ class OnnxExport:
 
 def e2_graph(method: Any, size: tuple[int, int] | None = None) -> tuple[E2Graph, int]:
     """The exportable E2 module of a PSV-Net method and its input channels."""
-    if not hasattr(method, "net2"):
+    if not method.renders_polyline:
         raise ConfigError(f"export onnx: only PSV-Net (method 'psv') has the polyline encoder E2; got method "
                           f"{getattr(method, 'name', type(method).__name__)!r}")
     size = tuple(method.input_size) if size is None else (int(size[0]), int(size[1]))

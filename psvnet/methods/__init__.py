@@ -25,6 +25,11 @@ def method_class(name: str) -> type[Method]:
     return getattr(importlib.import_module(module), attribute)
 
 
+def default_head(name: str) -> str | None:
+    """The head method ``name`` predicts with when none is given (None: one head, or an unknown name)."""
+    return method_class(name).default_head if name in METHODS else None
+
+
 def build_method(name: str, params: dict[str, Any], input_size: tuple[int, int],
                  prior: np.ndarray | None = None) -> Method:
     """Build method ``name`` from its ``params`` (a dict validated against its ``Config``)."""

@@ -14,7 +14,10 @@ class Method(nn.Module):
     """A trainable navigable-space segmentation method.
 
     Subclasses set ``name`` (the registry key) and ``Config`` (a frozen dataclass of their
-    hyper-parameters, demo-profile defaults) and implement the methods below. Batches are dicts as
+    hyper-parameters, demo-profile defaults) and implement the methods below. Their capabilities are
+    class members, read without building a network: ``heads`` (the sub-networks :meth:`predict`
+    accepts, empty for one), ``default_head`` (the one it runs when none is given) and
+    ``renders_polyline`` (it returns a ``polyline`` and implements :meth:`render`). Batches are dicts as
     produced by :class:`psvnet.data.PreparedDataset` (``normals``, ``rgb``, ``label``, ``has_label``).
 
     Args:
@@ -25,6 +28,9 @@ class Method(nn.Module):
 
     name: ClassVar[str]
     Config: ClassVar[type]
+    heads: ClassVar[tuple[str, ...]] = ()
+    default_head: ClassVar[str | None] = None
+    renders_polyline: ClassVar[bool] = False
 
     def __init__(self, config: Any, input_size: tuple[int, int], prior: np.ndarray | None = None) -> None:
         super().__init__()
@@ -59,6 +65,15 @@ class Method(nn.Module):
         """``"all"`` (uses unlabelled frames too), ``"labelled"`` (labelled subset only) or
         ``"none"`` (nothing to train at this fraction: the untrained network is evaluated)."""
         return "all"
+
+    def required_inputs(self, head: str | None = None) -> tuple[str, ...]:
+        """Batch keys :meth:`predict` reads for ``head`` (image folders must provide them)."""
+        return ("rgb", "normals")
+
+    def render(self, polyline: torch.Tensor, hard: bool = False, size: tuple[int, int] | None = None) -> torch.Tensor:
+        """(B, T, 2) polylines in pixels of ``size`` (default the input size) -> (B, H, W) navigable
+        region; only methods with ``renders_polyline``."""
+        raise NotImplementedError(f"method {self.name!r} predicts no polyline")
 
     @torch.no_grad()
     def predict(self, batch: dict[str, torch.Tensor], head: str | None = None) -> dict[str, torch.Tensor]:

@@ -147,6 +147,9 @@ class PSVMethod(Method):
 
     name = "psv"
     Config = PSVConfig
+    heads = ("net2", "net1", "prior", "init")
+    default_head = "net2"
+    renders_polyline = True
 
     def __init__(self, config: PSVConfig, input_size: tuple[int, int], prior: np.ndarray | None = None) -> None:
         super().__init__(config, input_size, prior)

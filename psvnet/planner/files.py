@@ -125,7 +125,7 @@ def route_predictor(checkpoint: str | Path, threshold: float = 0.5) -> tuple[Pre
 
     from psvdata.labels import IGNORE
     from psvnet.checkpoint import load_method
-    from psvnet.data import resize_normals
+    from psvnet.resample import resize_normals
 
     method, ckpt = load_method(checkpoint)
     h, w = method.input_size

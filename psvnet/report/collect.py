@@ -17,7 +17,8 @@ from typing import Any
 import pandas as pd
 
 from psvdata.errors import DataError
-from psvnet.evaluate import DEFAULT_HEADS, SCHEMA, side_paths
+from psvnet.evaluate import SCHEMA, side_paths
+from psvnet.methods import default_head
 
 METHOD_NAMES = {"sne": "SNE-RoadSeg", "off": "OFF-Net", "psv": "PSV-Net"}
 METHOD_LETTERS = {"sne": "S", "off": "O", "psv": "P"}
@@ -53,14 +54,14 @@ class RunKey:
         text = f"{name} trained on {DATASET_NAMES.get(self.train, self.train)} with {percent_text(self.pct)}% labels"
         if self.test != self.train:
             text += f", tested on {DATASET_NAMES.get(self.test, self.test)}"
-        if self.head is not None and self.head != DEFAULT_HEADS.get(self.method):
+        if self.head is not None and self.head != default_head(self.method):
             text += f" (head {self.head})"
         return text
 
 
 def key_for(method: str, train: str, test: str, fraction: float, head: str | None = None) -> RunKey:
     """The key of an evaluation; ``head`` None means the method's default head."""
-    return RunKey(method, train, test, percent(fraction), head if head is not None else DEFAULT_HEADS.get(method))
+    return RunKey(method, train, test, percent(fraction), head if head is not None else default_head(method))
 
 
 def read_metrics(path: str | Path) -> dict[str, Any] | None:
