@@ -19,7 +19,8 @@ import numpy as np
 
 from psvdata.io import write_json, write_text
 from psvnet.evaluate import EvaluateConfig, evaluate
-from psvnet.train import load_train_config, train
+from psvnet.train import train
+from psvnet.train_config import load_train_config
 
 DEPARTURES: dict[str, dict[str, Any]] = {
     "ours (the profile's settings)": {},

@@ -187,7 +187,7 @@ def evaluate(checkpoint: str | Path, prepared: str | Path, dataset: str, out: st
         {``perspective``: {maxF, AP, precision, recall, threshold}, ``bev``: same or None},
         ``examples_dir`` (relative to ``out``'s folder), ``predicted_positive_share``, ``collapsed`` and
         ``collapse_reason`` (:func:`psvnet.metrics.collapse_reason`), ``training`` (the run's summary
-        from the checkpoint, :func:`psvnet.train.training_summary`; None for the prior head) and the
+        from the checkpoint, :func:`psvnet.train_monitor.training_summary`; None for the prior head) and the
         resolved ``config``, ``diagnostics`` (:class:`psvnet.diagnose.Diagnostics`, with ``diagnose``). A split
         without any label yields None metrics (only examples are useful then, e.g. INDOOR).
     """

@@ -51,15 +51,12 @@ parameters changes (PSV-Net's Net-I freeze). Only rank 0 monitors and writes.
 from __future__ import annotations
 
 import copy
-import csv
-import io
 import math
 import os
 import random
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 import torch
@@ -68,153 +65,28 @@ from torch.utils.data import DataLoader, Subset
 from torch.utils.data.distributed import DistributedSampler
 from tqdm import tqdm
 
-from psvdata.config import build_config, merge, read_params, to_dict
-from psvdata.errors import ConfigError, DataError
+from psvdata.config import to_dict
+from psvdata.errors import DataError
 from psvdata.io import write_json, write_text
 from psvdata.layout import INDEX_FILE
 from psvdata.prior import load_prior
 from psvnet.checkpoint import git_revision, load_checkpoint, save_checkpoint
 from psvnet.data import PreparedDataset, labelled_subset, validation_subset
-from psvnet.methods import METHODS, build_method
+from psvnet.methods import build_method
 from psvnet.methods.base import Method
-from psvnet.metrics import confusion_counts, metrics_from_counts, navigable
+from psvnet.train_config import TrainConfig, TrainResult
+from psvnet.train_monitor import (
+    LiveCurves,
+    history_csv,
+    mean_iou,
+    recalibrate_batchnorm,
+    stack_frames,
+    training_summary,
+)
 
-Select = Literal["last", "best_val"]
-RISING_TOLERANCE = 0.02  # a run whose validation IoU rose more than this over its last quarter is unconverged
 RESUME_EVERY_S = 60.0  # last.pt is rewritten at most this often (and after the last epoch)
-
-
-@dataclass(frozen=True)
-class TrainConfig:
-    """Training run (``params.yaml`` section ``train``; ``train.<method>`` holds the method params).
-
-    Attributes:
-        prepared: prepared folder (``psvdata convert``); dataset: its name (recorded, e.g. ``kitti``).
-        method: registry name (``psv``, ``sne``, ``off``).
-        labels: label fraction in [0, 1] (0, 0.01, 0.3, 1 in the paper).
-        out: run directory.
-        steps: the budget in optimiser steps (rounded up to whole epochs); or
-        epochs: the budget in epochs (exactly one of ``steps`` / ``epochs`` is set).
-        batch_size: frames per step (paper: 1).
-        input_size: network input (H, W) in pixels.
-        seed: weights / shuffle / sampling seed; label_seed: seed of the labelled and validation subsets.
-        device: ``cpu``, ``cuda``, ``cuda:0`` ...; num_workers: DataLoader workers.
-        prior: Net-I prior .npy (float32 (h, w) from ``psvdata prior``), resized to ``input_size``.
-        resume: continue from ``out/last.pt``.
-        val_fraction: share of the labelled training frames held out for validation (0 = none).
-        val_every: monitor every this many optimiser steps (and after the last epoch).
-        select: ``best_val`` (weights of the best validation IoU) or ``last``.
-        monitor_frames: training frames with GT used for ``train_iou`` (0 = off).
-        bn_frames: training frames used to re-estimate batch-norm statistics before monitoring (0 = off).
-        split: split of ``prepared`` to train on, or several comma-separated (``train,benchmark``: the frames
-            of each in order); the labelled and validation subsets draw from their labelled frames only.
-        params: the method's parameters (validated against its ``Config``).
-    """
-
-    prepared: str
-    out: str
-    method: str = "psv"
-    dataset: str = "kitti"
-    labels: float = 0.0
-    steps: int | None = 200
-    epochs: int | None = None
-    batch_size: int = 2
-    input_size: tuple[int, int] = (96, 320)
-    seed: int = 0
-    label_seed: int = 0
-    device: str = "cpu"
-    num_workers: int = 0
-    prior: str | None = None
-    resume: bool = False
-    val_fraction: float = 0.2
-    val_every: int = 25
-    select: Select = "last"
-    monitor_frames: int = 8
-    bn_frames: int = 16
-    split: str = "train"
-    params: dict[str, Any] = field(default_factory=dict)
-
-    def __post_init__(self) -> None:
-        if self.method not in METHODS:
-            raise ConfigError(f"train.method: unknown method {self.method!r}; choose one of {sorted(METHODS)}")
-        if not 0.0 <= self.labels <= 1.0:
-            raise ConfigError(f"train.labels must be a fraction in [0, 1], got {self.labels}")
-        if (self.steps is None) == (self.epochs is None):
-            raise ConfigError(f"train: give the budget as exactly one of steps / epochs; got steps = {self.steps}, "
-                              f"epochs = {self.epochs}")
-        if (self.steps or self.epochs or 0) < 1 or self.batch_size < 1 or min(self.input_size) < 8:
-            raise ConfigError(f"train: need a budget >= 1, batch_size >= 1, input_size >= 8 px; got steps "
-                              f"{self.steps}, epochs {self.epochs}, {self.batch_size}, {self.input_size}")
-        if not 0.0 <= self.val_fraction < 1.0 or self.val_every < 1:
-            raise ConfigError(f"train: need 0 <= val_fraction < 1 and val_every >= 1; got {self.val_fraction}, "
-                              f"{self.val_every}")
-
-
-@dataclass(frozen=True)
-class TrainResult:
-    """What a run wrote: the run directory, model.pt, the history rows and whether it trained."""
-
-    out: Path
-    model: Path
-    history: list[dict[str, float]]
-    trained: bool
-
-
-def run_dir(runs: str | Path, dataset: str, method: str, labels: float) -> Path:
-    """Default run directory ``<runs>/<dataset>/<method>/labels_<percent>`` (e.g. ``labels_1``)."""
-    return Path(runs) / dataset / method / f"labels_{round(100 * labels, 6):g}"
-
-
-METHOD_SCHEDULE_KEYS = ("steps", "epochs", "batch_size", "select")
 RESUME_KEYS = ("prepared", "dataset", "split", "seed", "label_seed", "batch_size", "val_fraction", "select")
 """Settings a resumed run must share with its ``last.pt`` (the budget may grow: a resume may train on)."""
-
-
-def _with_budget(values: dict[str, Any], source: dict[str, Any]) -> dict[str, Any]:
-    """Merge ``source`` into ``values``; a source that sets one budget key (steps / epochs) clears the other."""
-    source = {k: v for k, v in source.items() if v is not None}
-    merged = merge(values, source)
-    for key, other in (("steps", "epochs"), ("epochs", "steps")):
-        if key in source and other not in source:
-            merged[other] = None
-    return merged
-
-
-def load_train_config(params_path: str | Path | None, overrides: dict[str, Any],
-                      method_overrides: dict[str, Any] | None = None) -> TrainConfig:
-    """Resolve a TrainConfig from ``params.yaml`` and the CLI, later sources winning:
-
-    1. ``train.common`` (the budget and schedule shared by every run),
-    2. ``datasets.<dataset>`` (``prepared``, ``prior``, ``input_size`` and ``runs`` of one dataset, plus
-       optional per-method sections such as ``psv: {vertices: 50}``),
-    3. the schedule keys ``METHOD_SCHEDULE_KEYS`` of the method's section (a published recipe's
-       own budget, batch or checkpoint selection),
-    4. the CLI ``overrides`` (None values ignored).
-    A source that sets ``steps`` clears an earlier ``epochs`` and vice versa. Method params:
-    ``train.<method>``, then ``datasets.<dataset>.<method>``, then ``method_overrides`` (``--set
-    key=value``). Without ``--out`` the run goes to :func:`run_dir` under ``runs`` (default ``runs``).
-    """
-    section = read_params(params_path, "train") if params_path is not None else {}
-    unknown = sorted(set(section) - {"common", *METHODS})
-    if unknown:
-        raise ConfigError(f"{params_path}: section train has unknown keys {unknown}; "
-                          f"expected 'common' and method sections {sorted(METHODS)}")
-    values = _with_budget({}, dict(section.get("common") or {}))
-    dataset = overrides.get("dataset") or values.get("dataset", "kitti")
-    per_dataset = dict(read_params(params_path, "datasets", dataset)) if params_path is not None else {}
-    dataset_methods = {m: per_dataset.pop(m) for m in list(per_dataset) if m in METHODS}
-    runs = per_dataset.pop("runs", "runs")
-    method = overrides.get("method") or values.get("method", "psv")
-    params = {**(section.get(method) or {}), **(dataset_methods.get(method) or {}), **(method_overrides or {})}
-    schedule = {k: params.pop(k) for k in METHOD_SCHEDULE_KEYS if k in params}
-    for source in (per_dataset, schedule, overrides):
-        values = _with_budget(values, source)
-    values["dataset"] = dataset
-    values["method"] = method
-    if not values.get("out"):
-        values["out"] = str(run_dir(runs, dataset, method, float(values.get("labels", 0.0))))
-    values["params"] = params
-    return build_config(TrainConfig, values, where="train")
 
 
 def _seed_everything(seed: int) -> None:
@@ -228,126 +100,8 @@ def _dist_info() -> tuple[int, int, int]:
     return int(os.environ.get("RANK", "0")), world, int(os.environ.get("LOCAL_RANK", "0"))
 
 
-def _history_csv(rows: list[dict[str, float]]) -> str:
-    keys: list[str] = []
-    for row in rows:
-        keys += [k for k in row if k not in keys]
-    buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=keys, restval="")
-    writer.writeheader()
-    writer.writerows(rows)
-    return buf.getvalue()
-
-
 def _trainable(method: Method) -> tuple[str, ...]:
     return tuple(n for n, p in method.named_parameters() if p.requires_grad)
-
-
-def _stack(dataset: PreparedDataset, indices: list[int]) -> dict[str, torch.Tensor] | None:
-    """Frames ``indices`` of ``dataset`` stacked into one batch (None when empty)."""
-    if not indices:
-        return None
-    samples = [dataset[i] for i in indices]
-    return {k: torch.stack([s[k] for s in samples]) for k in samples[0]}
-
-
-def recalibrate_batchnorm(method: Method, batch: dict[str, torch.Tensor] | None, epoch: int) -> bool:
-    """Re-estimate every batch-norm layer's running mean and variance from ``batch`` (precise BN).
-
-    The statistics are reset and accumulated as a plain average (momentum None) over one train-mode
-    forward pass of the method's loss under a forked RNG, without gradients; the trainable weights
-    are untouched. Returns True when the method has batch-norm layers and a batch was given.
-    """
-    layers = [m for m in method.modules() if isinstance(m, torch.nn.modules.batchnorm._BatchNorm)]
-    if not layers or batch is None:
-        return False
-    momenta = [m.momentum for m in layers]
-    for m in layers:
-        m.reset_running_stats()
-        m.momentum = None
-    was_training = method.training
-    method.train()
-    with torch.no_grad(), torch.random.fork_rng(devices=[]):
-        method(batch, epoch)
-    for m, momentum in zip(layers, momenta, strict=True):
-        m.momentum = momentum
-    method.train(was_training)
-    return True
-
-
-def mean_iou(method: Method, batch: dict[str, torch.Tensor] | None) -> float | None:
-    """Per-image mean IoU of the method's eval-mode prediction (:func:`psvnet.metrics.navigable`) against
-    the batch's labels at the input size; None without frames or without any defined IoU."""
-    if batch is None:
-        return None
-    method.eval()
-    with torch.random.fork_rng(devices=[]):
-        pred = navigable(method.predict(batch)["prob"]).cpu().numpy()
-    label = batch["label"].cpu().numpy().astype(np.uint8)
-    counts = np.stack([confusion_counts(pred[i], label[i]) for i in range(pred.shape[0])])
-    iou = metrics_from_counts(counts)["iou"]
-    return float(np.nanmean(iou)) if np.isfinite(iou).any() else None
-
-
-def training_summary(config: TrainConfig, history: list[dict[str, Any]], frames: int, labelled: int,
-                     val_frames: int, selected: dict[str, Any] | None, initialisation: str) -> dict[str, Any]:
-    """The run's summary stored in model.pt and copied into every evaluation (reports' per-run table).
-
-    Keys: ``budget`` (e.g. ``300 steps``), ``steps``, ``epochs``, ``batch_size``, ``frames`` (trained
-    on), ``labelled_frames``, ``val_frames``, ``wall_s``, ``final_train_loss``, ``best_val_iou``,
-    ``selected_epoch``, ``selected_step``, ``select``, ``initialisation``, ``converged`` (None without a
-    validation curve) and ``convergence`` (why). ``selected_*`` name the weights kept: the best
-    validation point with ``select: best_val``, else the last epoch.
-    """
-    val = [(row["step"], row["val_iou"]) for row in history if isinstance(row.get("val_iou"), float)]
-    converged, why = None, "no validation frames"
-    if len(val) >= 2:
-        quarter = [v for s, v in val if s <= 0.75 * val[-1][0]] or [val[0][1]]
-        rise = val[-1][1] - quarter[-1]
-        converged = rise <= RISING_TOLERANCE
-        why = (f"validation IoU rose {rise:+.3f} over the last quarter of the run"
-               + ("" if converged else f" (> {RISING_TOLERANCE}: still rising)"))
-    last = history[-1] if history else {}
-    select = config.select if val else "last"
-    if select == "last" and history:
-        selected = {"epoch": int(last["epoch"]), "step": int(last["step"])}
-    return {
-        "budget": f"{config.steps} steps" if config.steps is not None else f"{config.epochs} epochs",
-        "steps": int(last.get("step", 0)), "epochs": int(last.get("epoch", 0)), "batch_size": config.batch_size,
-        "frames": frames, "labelled_frames": labelled, "val_frames": val_frames,
-        "wall_s": round(sum(float(r.get("seconds", 0.0)) for r in history), 2),
-        "final_train_loss": last.get("loss"),
-        "best_val_iou": max((v for _, v in val), default=None),
-        "selected_epoch": None if selected is None else selected["epoch"],
-        "selected_step": None if selected is None else selected["step"],
-        "select": select, "initialisation": initialisation,
-        "converged": converged, "convergence": why,
-    }
-
-
-class _Live:
-    """dvclive logger of the per-epoch curves (rank 0 only), or nothing when ``out`` is None."""
-
-    def __init__(self, out: Path | None, resume: bool) -> None:
-        self.live = None
-        if out is not None:
-            from dvclive import Live  # imported lazily: it pulls in dvc
-
-            self.live = Live(dir=str(out / "live"), resume=resume, save_dvc_exp=False, dvcyaml=False)
-
-    def log(self, row: dict[str, Any]) -> None:
-        if self.live is None:
-            return
-        self.live.step = int(row["epoch"])
-        for key in ("loss", "train_iou", "val_iou"):
-            if isinstance(row.get(key), float):
-                self.live.log_metric(f"train/{key}" if key == "loss" else key, row[key])
-        self.live.log_metric("step", int(row["step"]))
-        self.live.next_step()
-
-    def end(self) -> None:
-        if self.live is not None:
-            self.live.end()
 
 
 def train(config: TrainConfig) -> TrainResult:
@@ -411,9 +165,9 @@ class _Run:
         if config.select == "best_val" and not self.val:
             self.warnings.append("select best_val without validation frames: the last weights are kept")
         full = PreparedDataset(prepared, config.split, self.size)  # labels visible: monitors only
-        self.monitor = _stack(full, [i for i in self.frames if has_label[i]][: config.monitor_frames])
-        self.val_batch = _stack(full, self.val)
-        self.bn_batch = _stack(self.dataset, self.frames[: config.bn_frames]) if config.bn_frames else None
+        self.monitor = stack_frames(full, [i for i in self.frames if has_label[i]][: config.monitor_frames])
+        self.val_batch = stack_frames(full, self.val)
+        self.bn_batch = stack_frames(self.dataset, self.frames[: config.bn_frames]) if config.bn_frames else None
         self.history: list[dict[str, Any]] = []
         self.selected: dict[str, Any] | None = None
         self.resolved = {
@@ -461,7 +215,7 @@ class _Run:
         start = 0
         if config.resume and (out / "last.pt").is_file():
             start = self._resume(out / "last.pt")
-        live = _Live(out if self.writer else None, resume=start > 0)
+        live = LiveCurves(out if self.writer else None, resume=start > 0)
         ddp: torch.nn.Module | None = None
         trainable: tuple[str, ...] = ()
         saved = time.monotonic()
@@ -479,7 +233,7 @@ class _Run:
                 if epoch + 1 == self.epochs or time.monotonic() - saved >= RESUME_EVERY_S:
                     save_checkpoint(out / "last.pt", self.payload(epoch + 1, resumable=True))
                     saved = time.monotonic()
-                write_text(out / "history.csv", _history_csv(self.history))
+                write_text(out / "history.csv", history_csv(self.history))
                 print(f"{config.method} epoch {epoch + 1}/{self.epochs} (step {row['step']}): loss "
                       f"{row.get('loss', float('nan')):.4f}, train IoU {row.get('train_iou', '')}, val IoU "
                       f"{row.get('val_iou', '')}, {row['seconds']:.1f} s")

@@ -17,7 +17,7 @@ from psvnet.methods import METHODS, method_class
 from psvnet.planner.route import WORLDS
 from psvnet.planner.run import route_configs
 from psvnet.report.build import ReportConfig
-from psvnet.train import load_train_config
+from psvnet.train_config import load_train_config
 
 ROOT = Path(__file__).resolve().parents[1]
 PROFILES = [ROOT / "params.yaml", ROOT / "params-paper.yaml"]

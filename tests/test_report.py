@@ -47,7 +47,7 @@ class ReportFake(FakeMethod):
 
 
 def training_record(method: str, fraction: float, **changes) -> tuple[dict, list[dict]]:
-    """A training record (keys of psvnet.train.training_summary) and its history rows; the baselines at
+    """A training record (keys of psvnet.train_monitor.training_summary) and its history rows; the baselines at
     0% labels are untrained (no step, no history)."""
     if method != "psv" and fraction == 0.0:
         return {"budget": "300 steps", "steps": 0, "epochs": 0, "batch_size": 4, "frames": 0, "labelled_frames": 0,

@@ -22,7 +22,8 @@ from psvnet.cli import main
 from psvnet.cli.train import parse_labels
 from psvnet.methods import METHODS
 from psvnet.methods.base import Method
-from psvnet.train import TrainConfig, load_train_config, run_dir, train
+from psvnet.train import TrainConfig, train
+from psvnet.train_config import load_train_config, run_dir
 
 SIZE = (36, 120)
 TINY_PSV = {"vertices": 8, "net1_base": 4, "net1_levels": 2, "net2_base": 2, "gcn_hidden": 8, "gcn_blocks": 1,

@@ -20,7 +20,8 @@ from psvnet.evaluate import EvaluateConfig, evaluate
 from psvnet.methods import METHODS
 from psvnet.methods.base import Method
 from psvnet.metrics import collapse_reason, confusion_counts, metrics_from_counts, navigable
-from psvnet.train import TrainConfig, mean_iou, train
+from psvnet.train import TrainConfig, train
+from psvnet.train_monitor import mean_iou
 
 SIZE = (24, 80)
 
@@ -192,7 +193,7 @@ def test_training_defaults_equal_the_demo_profile() -> None:
 
     from psvdata.config import to_dict
     from psvnet.methods import method_class
-    from psvnet.train import METHOD_SCHEDULE_KEYS
+    from psvnet.train_config import METHOD_SCHEDULE_KEYS
 
     section = yaml.safe_load((Path(__file__).resolve().parents[1] / "params.yaml").read_text())["train"]
     defaults = to_dict(TrainConfig(prepared="p", out="o"))

@@ -73,8 +73,8 @@ def train(prepared: str | None, dataset: str | None, method: str | None, labels:
     Multi-process / multi-GPU: ``torchrun --nproc_per_node N $(which psvnet) train ...`` (DDP; gloo on
     CPU, nccl on CUDA; only rank 0 writes).
     """
-    from psvnet.train import load_train_config
     from psvnet.train import train as run_train
+    from psvnet.train_config import load_train_config
 
     overrides = {"prepared": prepared, "dataset": dataset, "method": method, "labels": parse_labels(labels),
                  "prior": prior, "split": split, "out": out, "steps": steps, "epochs": epochs, "select": select,

@@ -205,7 +205,7 @@ def ablation(evals: dict[RunKey, dict], datasets: tuple[str, ...], fraction: flo
 def training_runs(evals: dict[RunKey, dict], datasets: tuple[str, ...], methods: tuple[str, ...],
                   fractions: tuple[float, ...]) -> dict[str, Any]:
     """One row per trained evaluation of the curve datasets (train = test, the method's default head),
-    from the ``training`` record of its metrics file (:func:`psvnet.train.training_summary`).
+    from the ``training`` record of its metrics file (:func:`psvnet.train_monitor.training_summary`).
 
     Runs untrained by design (no optimiser step: the baselines at 0% labels) are left out and listed
     in ``untrained``; an old metrics file without a training record is a row of ``unknown`` cells.
