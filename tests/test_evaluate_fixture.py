@@ -107,10 +107,18 @@ class FakeMethod(Method):
         return {"prob": prob, "polyline": poly}
 
 
+class OneHeadFake(FakeMethod):
+    """FakeMethod with one head, as SNE-RoadSeg and OFF-Net: no ``--head`` is accepted."""
+
+    heads = ()
+
+
 def register_fake(monkeypatch, names: tuple[str, ...] = ("fake",)) -> None:
-    """Register :class:`FakeMethod` under ``names`` (``monkeypatch`` is pytest's fixture)."""
+    """Register :class:`FakeMethod` under ``names`` (``monkeypatch`` is pytest's fixture); under a
+    baseline's name (``sne``, ``off``) the one-head variant, so head checks behave as for the real one."""
     for name in names:
-        monkeypatch.setitem(methods.METHODS, name, f"{__name__}:FakeMethod")
+        fake = "OneHeadFake" if name in ("sne", "off") else "FakeMethod"
+        monkeypatch.setitem(methods.METHODS, name, f"{__name__}:{fake}")
 
 
 def write_checkpoint(path: Path, *, input_size: tuple[int, int] = (8, 12), dataset: str = "kitti",

@@ -210,3 +210,38 @@ def _empty(folder: Path) -> Path:
     path = folder / "empty.yaml"
     path.write_text("")
     return path
+
+
+# every command of both CLIs with an input that does not exist: the message names it (issue 14 item 4)
+NOWHERE = {
+    "psvnet train": ["--prepared", "{x}", "--dataset", "kitti", "--method", "sne", "--labels", "100%", "--out", "{o}"],
+    "psvnet predict": ["--checkpoint", "{x}", "--input", "{tmp}", "--out", "{o}"],
+    "psvnet evaluate": ["--checkpoint", "{x}", "--prepared", "{tmp}", "--dataset", "kitti", "--out", "{o}/m.json"],
+    "psvnet report": ["--runs", "{x}", "--out", "{o}"],
+    "psvnet plan": ["--mask", "{x}", "--out", "{o}"],
+    "psvnet bench": ["--params", "{x}", "--no-naive"],
+    "psvnet export": ["onnx", "--checkpoint", "{x}", "--out", "{o}/e2.onnx"],
+    "psvnet info": ["{x}"],
+    "psvnet departures": ["--dataset", "kitti", "--out", "{o}/d.md", "--runs", "{o}", "--params", "{x}"],
+    "psvdata synth": ["kitti", "--out", "{o}", "--params", "{x}"],
+    "psvdata convert": ["kitti", "--root", "{x}", "--out", "{o}"],
+    "psvdata check": ["kitti", "{tmp}", "--params", "{x}"],
+    "psvdata prior": ["--dataset", "kitti", "--prepared", "{x}", "--out", "{o}/p.npy"],
+    "psvdata bench": ["--params", "{x}"],
+}
+
+
+def test_every_command_names_a_missing_input(tmp_path: Path) -> None:
+    from psvdata.cli import COMMANDS as PSVDATA_COMMANDS
+    from psvnet.cli import COMMANDS as PSVNET_COMMANDS
+
+    commands = {f"psvnet {c}" for c in PSVNET_COMMANDS} | {f"psvdata {c}" for c in PSVDATA_COMMANDS}
+    assert commands == set(NOWHERE)  # a new command needs its case here
+    missing = tmp_path / "nowhere"
+    for command, args in sorted(NOWHERE.items()):
+        cli, name = command.split()
+        main = psvnet_main if cli == "psvnet" else psvdata_main
+        argv = [name, *(a.format(x=missing, tmp=tmp_path, o=tmp_path / "o") for a in args)]
+        result = CliRunner().invoke(main, argv)
+        assert_clean(result, str(missing))
+        assert not (tmp_path / "o").exists(), command

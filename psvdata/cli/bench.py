@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from psvdata.cli.common import load_params, params_option, user_errors
+from psvdata.cli.common import config_from_params, params_option, user_errors
 
 
 @click.command()
@@ -22,12 +22,12 @@ def bench(repeats: int | None, threads: int | None, real_root: str | None, no_ba
           json_path: str | None, params_path: Path | None) -> None:
     """Time SNE (3 sizes), LiDAR projection, densification, whole KITTI / Cityscapes frames and convert --jobs 2."""
     from psvdata.bench import BenchConfig, format_table, machine_info, run_bench
-    from psvdata.config import build_config, merge, to_dict
+    from psvdata.config import to_dict
     from psvdata.io import write_json
 
     overrides = {"repeats": repeats, "threads": threads, "real_root": real_root,
                  "baselines": False if no_baselines else None}
-    config = build_config(BenchConfig, merge(load_params(params_path, "bench"), overrides), where="bench")
+    config = config_from_params(BenchConfig, params_path, ("bench",), overrides)
     rows = run_bench(config, progress=True)
     info = machine_info(config)
     click.echo(format_table(rows))

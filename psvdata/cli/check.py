@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from psvdata.cli.common import load_params, params_option, user_errors
+from psvdata.cli.common import comma_list, params_option, params_with_flags, user_errors
 from psvdata.convert.registry import DATASETS
 
 
@@ -26,13 +26,12 @@ def check(dataset: str, root: Path, params_path: Path | None, categories: str | 
           include_testing: bool | None, require_gt: bool | None, unknown_labels: str | None, quiet: bool) -> None:
     """Validate a raw DATASET tree at ROOT before converting it."""
     from psvdata.check import check_raw
-    from psvdata.config import merge
     from psvdata.convert.registry import make_config
 
     flags = {"depth_source": depth_source, "include_testing": include_testing, "require_gt": require_gt,
              "unknown_labels": unknown_labels,
-             "categories": [c.strip() for c in categories.split(",") if c.strip()] if categories else None}
-    config = make_config(dataset, merge(load_params(params_path, "convert", dataset), flags))
+             "categories": comma_list(categories)}
+    config = make_config(dataset, params_with_flags(params_path, ("convert", dataset), flags))
     report = check_raw(dataset, root, config, progress=not quiet)
     click.echo(report.format())
     if not report.ok:

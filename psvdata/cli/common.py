@@ -16,13 +16,14 @@ from typing import Any, TypeVar
 
 import click
 
-from psvdata.config import read_params
+from psvdata.config import build_config, merge, read_params
 from psvdata.errors import ConfigError, DataError
 from psvdata.io import missing_reason
 
 EXIT_USER_ERROR = 2
 DEFAULT_PARAMS = Path("params.yaml")
 F = TypeVar("F", bound=Callable[..., Any])
+C = TypeVar("C")
 
 
 class UserError(click.ClickException):
@@ -72,6 +73,25 @@ def load_params(params_path: Path | None, *keys: str) -> dict[str, Any]:
         return {}
     click.echo(f"parameters: {path} [{where}]", err=True)
     return read_params(path, *keys)
+
+
+def params_with_flags(params_path: Path | None, keys: tuple[str, ...], flags: dict[str, Any],
+                      base: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Section ``keys`` of the parameters file (:func:`load_params`) over ``base``, then the CLI ``flags``
+    that are set (not None): the one precedence every command uses."""
+    return merge({**(base or {}), **load_params(params_path, *keys)}, flags)
+
+
+def config_from_params(cls: type[C], params_path: Path | None, keys: tuple[str, ...], flags: dict[str, Any],
+                       base: dict[str, Any] | None = None) -> C:
+    """:func:`params_with_flags` as the typed config ``cls``; a ConfigError names the file and section."""
+    return build_config(cls, params_with_flags(params_path, keys, flags, base),
+                        where=f"{params_path or 'defaults'}:{'.'.join(keys)}")
+
+
+def comma_list(text: str | None) -> list[str] | None:
+    """``"um, umm,"`` -> ``["um", "umm"]`` (an option's comma-separated names); None when not given."""
+    return [part.strip() for part in text.split(",") if part.strip()] if text else None
 
 
 def check_device(name: str) -> str:

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import click
 
-from psvdata.cli.common import check_device, load_params, params_option, user_errors
+from psvdata.cli.common import check_device, comma_list, params_option, params_with_flags, user_errors
 from psvdata.convert.registry import DATASETS
 
 
@@ -51,13 +51,12 @@ def convert(dataset: str, root: Path, out: Path, jobs: int | None, on_error: str
     On many machines: run --shard I/N for I = 1..N with the same options (e.g. a SLURM array with
     I = $SLURM_ARRAY_TASK_ID + 1), then the same command with --merge instead of --shard.
     """
-    from psvdata.config import merge
     from psvdata.convert import ConvertInterrupted, config_class, make_config
     from psvdata.convert import convert as run
 
     flags = {"jobs": jobs, "on_error": on_error, "depth_source": depth_source, "densify": densify,
              "test_fraction": test_fraction, "split_seed": split_seed, "include_testing": include_testing,
-             "categories": [c.strip() for c in categories.split(",") if c.strip()] if categories else None,
+             "categories": comma_list(categories),
              "require_gt": require_gt, "unknown_labels": unknown_labels}
     if require_gt is not None and not _has_option(config_class(dataset), "require_gt"):
         with_gt = [d for d in DATASETS if _has_option(config_class(d), "require_gt")]
@@ -71,7 +70,7 @@ def convert(dataset: str, root: Path, out: Path, jobs: int | None, on_error: str
             raise click.BadParameter(f"expected I/N with 1 <= I <= N, e.g. 3/10, got {shard_spec!r}",
                                      param_hint="--shard")
         shard = (int(parts[0]), int(parts[1]))
-    config = make_config(dataset, merge(load_params(params_path, "convert", dataset), flags))
+    config = make_config(dataset, params_with_flags(params_path, ("convert", dataset), flags))
     try:
         result = run(dataset, root, out, config, progress=not quiet, shard=shard, merge=merge_shards,
                      device=_device(device_name))

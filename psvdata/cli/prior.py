@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from psvdata.cli.common import load_params, params_option, user_errors
+from psvdata.cli.common import config_from_params, params_option, user_errors
 from psvdata.readers import DATASETS
 
 # Built-in per-dataset defaults over PriorConfig's (equal to params.yaml's prior.<dataset>): INDOOR has no
@@ -32,13 +32,11 @@ def prior(dataset: str, prepared: Path, n: int | None, seed: int | None, alpha: 
           size: tuple[int, int] | None, split: str | None, parametric: bool | None, out: Path | None,
           params_path: Path | None) -> None:
     """Write the Net-I prior (.npy, .png preview, .json sidecar) of a prepared folder."""
-    from psvdata.config import build_config, merge
     from psvdata.prior import PriorConfig, make_prior
 
     flags = {"n": n, "seed": seed, "alpha": alpha, "size": list(size) if size else None, "split": split,
              "parametric": parametric}
-    values = {**DATASET_DEFAULTS.get(dataset, {}), **load_params(params_path, "prior", dataset)}
-    config = build_config(PriorConfig, merge(values, flags), where=f"prior.{dataset}")
+    config = config_from_params(PriorConfig, params_path, ("prior", dataset), flags, base=DATASET_DEFAULTS.get(dataset))
     result = make_prior(prepared, config, out=out, dataset=dataset)
     h, w = result.prior.shape
     mode = "parametric" if config.parametric else f"{len(result.frames)} labelled {config.split} frames"

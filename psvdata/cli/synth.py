@@ -6,8 +6,7 @@ from pathlib import Path
 
 import click
 
-from psvdata.cli.common import load_params, params_option, user_errors
-from psvdata.config import build_config, merge
+from psvdata.cli.common import config_from_params, params_option, user_errors
 from psvdata.errors import ConfigError
 from psvdata.io import write_json
 from psvdata.synth import DATASETS, generator
@@ -45,10 +44,9 @@ def synth(dataset: str | None, out: Path | None, truth: Path | None, frames: int
     if dataset is None or out is None:
         raise click.UsageError("DATASET and --out are required (or give --preview PATH)")
     cls, run = generator(dataset)
-    values = merge(load_params(params_path, "synth", dataset),
-                   {"frames": frames, "seed": seed, "jobs": jobs, "width": width, "height": height})
+    flags = {"frames": frames, "seed": seed, "jobs": jobs, "width": width, "height": height}
     try:
-        cfg = build_config(cls, values, where=f"{params_path or 'defaults'}:synth.{dataset}")
+        cfg = config_from_params(cls, params_path, ("synth", dataset), flags)
     except (ConfigError, ValueError) as exc:
         raise click.BadParameter(str(exc)) from exc
     summary = run(cfg, out, truth, progress=not quiet)

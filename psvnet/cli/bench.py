@@ -7,6 +7,7 @@ from pathlib import Path
 
 import click
 
+from psvdata.cli.common import load_params, user_errors
 from psvnet.cli.train import parse_size
 
 
@@ -27,18 +28,20 @@ from psvnet.cli.train import parse_size
               help="also time psvnet.Predictor from a raw KITTI depth frame to the mask at label size")
 @click.option("--real", "real_root", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="real sample files for --end-to-end (default ../shared/data/real; a synthetic frame if absent)")
+@user_errors
 def bench(json_path: Path | None, repeats: int, threads: int, sizes: tuple[str, ...], methods: tuple[str, ...],
           params_path: Path | None, no_naive: bool, variants: str, no_planner: bool, no_onnx: bool,
           end_to_end: bool, real_root: Path | None) -> None:
     """Renderer fwd+bwd (banded vs naive), inference fps per method, one training step per network."""
-    from psvdata.config import read_params
     from psvdata.io import write_json
     from psvnet.bench import DEMO_VARIANTS, PAPER_VARIANTS, BenchConfig, markdown_table
     from psvnet.bench import bench as run_bench
     from psvnet.methods import METHODS
 
     names = tuple(methods) or tuple(METHODS)
-    params = {m: read_params(params_path, "train", m) for m in names} if params_path else {}
+    # without --params the built-in method defaults; a given --params must exist (load_params says so)
+    train = load_params(params_path, "train") if params_path is not None else {}
+    params = {m: dict(train.get(m) or {}) for m in names} if params_path is not None else {}
     chosen = {"demo": DEMO_VARIANTS, "paper": PAPER_VARIANTS, "both": DEMO_VARIANTS + PAPER_VARIANTS}[variants]
     kwargs = {"repeats": repeats, "threads": threads, "methods": names, "params": params, "naive": not no_naive,
               "variants": tuple(v for v in chosen if v[0] in names), "planner": not no_planner,

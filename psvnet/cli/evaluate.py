@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from psvdata.cli.common import check_device, load_params, params_option, user_errors
+from psvdata.cli.common import check_device, config_from_params, params_option, user_errors
 from psvdata.readers import DATASETS
 
 
@@ -40,15 +40,13 @@ def evaluate(checkpoint: Path, prepared: Path, dataset: str, out: Path, split: s
              device: str | None,
              params_path: Path | None) -> None:
     """Score a checkpoint: metrics.json (+ per-image CSV, P/R CSV, prediction examples)."""
-    from psvdata.config import build_config, merge
     from psvnet.evaluate import EvaluateConfig
     from psvnet.evaluate import evaluate as run_evaluate
 
-    values = merge(load_params(params_path, "evaluate"), {
+    config = config_from_params(EvaluateConfig, params_path, ("evaluate",), {
         "split": split, "head": head, "fit": fit, "threshold": threshold, "batch_size": batch_size,
         "examples": examples, "kitti_bev": kitti_bev, "data_source": data_source, "diagnose": diagnose,
         "device": device,
     })
-    config = build_config(EvaluateConfig, values, where=f"{params_path or 'defaults'}:evaluate")
     check_device(config.device)
     run_evaluate(checkpoint, prepared, dataset, out, config, examples_dir=examples_dir)

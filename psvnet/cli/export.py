@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from psvdata.cli.common import check_device, user_errors
+from psvdata.cli.common import check_device, comma_list, user_errors
 from psvnet.cli.train import parse_size
 
 
@@ -36,7 +36,7 @@ def kitti_benchmark(checkpoint: Path, root: Path, out: Path, split: str, categor
     """KITTI road benchmark submission: bev/<cat>_road_<idx>.png, perspective/ maps, kitti_road_bev.zip."""
     from psvnet.export.kitti import KittiBenchmarkConfig, export_kitti_benchmark
 
-    config = KittiBenchmarkConfig(split=split, categories=tuple(c.strip() for c in categories.split(",") if c),
+    config = KittiBenchmarkConfig(split=split, categories=tuple(comma_list(categories) or ()),
                                   depth_source=depth_source, densify=densify, head=head, fit=fit,  # type: ignore[arg-type]
                                   device=check_device(device), zip=make_zip)
     result = export_kitti_benchmark(checkpoint, root, out, config)

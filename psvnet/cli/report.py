@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from psvdata.cli.common import load_params, params_option, user_errors
+from psvdata.cli.common import config_from_params, params_option, user_errors
 
 
 @click.command()
@@ -26,14 +26,12 @@ from psvdata.cli.common import load_params, params_option, user_errors
 def report(runs: tuple[Path, ...], out: Path, speed: Path | None, dataflow_checkpoint: Path | None,
            dataflow_prepared: Path | None, data_source: str | None, params_path: Path | None) -> None:
     """Write the paper's figures and tables, and reports/README.md, from evaluation metrics."""
-    from psvdata.config import build_config, merge
     from psvnet.report import ReportConfig
     from psvnet.report import report as run_report
 
     if (dataflow_checkpoint is None) != (dataflow_prepared is None):
         raise click.UsageError("the data-flow figure needs both --dataflow-checkpoint and --dataflow-prepared")
-    values = merge(load_params(params_path, "report"), {"data_source": data_source})
-    config = build_config(ReportConfig, values, where=f"{params_path or 'defaults'}:report")
+    config = config_from_params(ReportConfig, params_path, ("report",), {"data_source": data_source})
     summary = run_report(list(runs), out, config, speed=speed, dataflow_checkpoint=dataflow_checkpoint,
                          dataflow_prepared=dataflow_prepared)
     for line in summary["missing"]:
