@@ -1,5 +1,7 @@
 # The paper pipeline: raw data -> prepared inputs -> training matrix -> evaluation -> reports.
-# Every stage is one CLI command; every parameter it reads is declared under `params`.
+# Every stage is one CLI command; every parameter it reads is declared under `params`, and every file of
+# psvdata/psvnet its command imports under `deps` (a folder covers its files; tests/test_dvc_deps.py
+# derives the imports and fails on a missing one, naming it).
 # Demo profile in params.yaml (synthetic data); the paper profile is params-paper.yaml (README).
 stages:
   synth:
@@ -7,6 +9,16 @@ stages:
     do:
       cmd: psvdata synth ${item} --out data/raw/${item} --truth data/truth/${item} --quiet
       deps:
+        - psvdata/__init__.py
+        - psvdata/cli/__init__.py
+        - psvdata/cli/common.py
+        - psvdata/cli/synth.py
+        - psvdata/config.py
+        - psvdata/errors.py
+        - psvdata/io.py
+        - psvdata/labels.py
+        - psvdata/lazycli.py
+        - psvdata/readers
         - psvdata/synth
       params:
         - synth.${item}
@@ -20,17 +32,19 @@ stages:
       cmd: psvdata convert ${key} --root ${item} --out data/prepared/${key} --quiet
       deps:                   # the code it imports: psvdata/convert and what that imports, the CLI
         - ${item}
+        - psvdata/__init__.py   # __version__: part of each frame's fingerprint
+        - psvdata/cli/__init__.py
+        - psvdata/cli/common.py
+        - psvdata/cli/convert.py
+        - psvdata/config.py
         - psvdata/convert
-        - psvdata/readers
+        - psvdata/errors.py
         - psvdata/geometry
+        - psvdata/io.py
         - psvdata/labels.py
         - psvdata/layout.py
-        - psvdata/io.py
-        - psvdata/config.py
-        - psvdata/errors.py
-        - psvdata/__init__.py   # __version__: part of each frame's fingerprint
-        - psvdata/cli/convert.py
-        - psvdata/cli/common.py
+        - psvdata/lazycli.py
+        - psvdata/readers
       params:
         - convert.${key}
       outs:
@@ -42,7 +56,18 @@ stages:
       cmd: psvdata prior --dataset ${item} --prepared data/prepared/${item} --out data/priors/${item}.npy
       deps:
         - data/prepared/${item}
+        - psvdata/__init__.py
+        - psvdata/cli/__init__.py
+        - psvdata/cli/common.py
+        - psvdata/cli/prior.py
+        - psvdata/config.py
+        - psvdata/errors.py
+        - psvdata/io.py
+        - psvdata/labels.py
+        - psvdata/layout.py
+        - psvdata/lazycli.py
         - psvdata/prior.py
+        - psvdata/readers
       params:
         - prior.${item}
       outs:
@@ -54,7 +79,18 @@ stages:
     cmd: psvdata prior --dataset indoor --prepared data/prepared/indoor --parametric --out data/priors/indoor.npy
     deps:
       - data/prepared/indoor
+      - psvdata/__init__.py
+      - psvdata/cli/__init__.py
+      - psvdata/cli/common.py
+      - psvdata/cli/prior.py
+      - psvdata/config.py
+      - psvdata/errors.py
+      - psvdata/io.py
+      - psvdata/labels.py
+      - psvdata/layout.py
+      - psvdata/lazycli.py
       - psvdata/prior.py
+      - psvdata/readers
     params:
       - prior.indoor
     outs:
@@ -71,14 +107,29 @@ stages:
     deps:
       - data/prepared/${item.dataset}
       - data/priors/${item.dataset}.npy
-      - psvnet/train.py
-      - psvnet/data.py
-      - psvnet/metrics.py
+      - psvdata/__init__.py
+      - psvdata/cli/__init__.py
+      - psvdata/cli/common.py
+      - psvdata/config.py
+      - psvdata/errors.py
+      - psvdata/io.py
+      - psvdata/labels.py
+      - psvdata/layout.py
+      - psvdata/lazycli.py
+      - psvdata/prior.py
+      - psvnet/__init__.py
       - psvnet/checkpoint.py
+      - psvnet/cli/train.py
+      - psvnet/data.py
+      - psvnet/losses.py
       - psvnet/methods
+      - psvnet/metrics.py
       - psvnet/models
       - psvnet/render.py
-      - psvnet/losses.py
+      - psvnet/resample.py
+      - psvnet/train.py
+      - psvnet/train_config.py
+      - psvnet/train_monitor.py
     params:
       - train.common
       - train.${item.method}
@@ -91,14 +142,29 @@ stages:
     deps:
       - data/prepared/indoor
       - data/priors/indoor.npy
-      - psvnet/train.py
-      - psvnet/data.py
-      - psvnet/metrics.py
+      - psvdata/__init__.py
+      - psvdata/cli/__init__.py
+      - psvdata/cli/common.py
+      - psvdata/config.py
+      - psvdata/errors.py
+      - psvdata/io.py
+      - psvdata/labels.py
+      - psvdata/layout.py
+      - psvdata/lazycli.py
+      - psvdata/prior.py
+      - psvnet/__init__.py
       - psvnet/checkpoint.py
+      - psvnet/cli/train.py
+      - psvnet/data.py
+      - psvnet/losses.py
       - psvnet/methods
+      - psvnet/metrics.py
       - psvnet/models
       - psvnet/render.py
-      - psvnet/losses.py
+      - psvnet/resample.py
+      - psvnet/train.py
+      - psvnet/train_config.py
+      - psvnet/train_monitor.py
     params:
       - train.common
       - train.psv
@@ -118,15 +184,31 @@ stages:
     deps:
       - runs/${item.dataset}/${item.method}/labels_${item.labels}
       - data/prepared/${item.dataset}
-      - psvnet/evaluate.py
-      - psvnet/metrics.py
-      - psvnet/predict.py
+      - psvdata/__init__.py
+      - psvdata/cli/__init__.py
+      - psvdata/cli/common.py
+      - psvdata/config.py
+      - psvdata/errors.py
+      - psvdata/geometry
+      - psvdata/io.py
+      - psvdata/labels.py
+      - psvdata/layout.py
+      - psvdata/lazycli.py
+      - psvdata/readers
+      - psvnet/__init__.py
+      - psvnet/checkpoint.py
+      - psvnet/cli/evaluate.py
       - psvnet/data.py
       - psvnet/diagnose.py
-      - psvnet/checkpoint.py
+      - psvnet/evaluate.py
+      - psvnet/export
+      - psvnet/losses.py
       - psvnet/methods
+      - psvnet/metrics.py
       - psvnet/models
+      - psvnet/predict.py
       - psvnet/render.py
+      - psvnet/resample.py
     params:
       - evaluate
     metrics:
@@ -153,15 +235,31 @@ stages:
     deps:
       - runs/kitti/${item.method}/labels_${item.labels}
       - data/prepared/orfd
-      - psvnet/evaluate.py
-      - psvnet/metrics.py
-      - psvnet/predict.py
+      - psvdata/__init__.py
+      - psvdata/cli/__init__.py
+      - psvdata/cli/common.py
+      - psvdata/config.py
+      - psvdata/errors.py
+      - psvdata/geometry
+      - psvdata/io.py
+      - psvdata/labels.py
+      - psvdata/layout.py
+      - psvdata/lazycli.py
+      - psvdata/readers
+      - psvnet/__init__.py
+      - psvnet/checkpoint.py
+      - psvnet/cli/evaluate.py
       - psvnet/data.py
       - psvnet/diagnose.py
-      - psvnet/checkpoint.py
+      - psvnet/evaluate.py
+      - psvnet/export
+      - psvnet/losses.py
       - psvnet/methods
+      - psvnet/metrics.py
       - psvnet/models
+      - psvnet/predict.py
       - psvnet/render.py
+      - psvnet/resample.py
     params:
       - evaluate
     metrics:
@@ -187,15 +285,31 @@ stages:
       deps:
         - runs/${item}/psv/labels_0
         - data/prepared/${item}
-        - psvnet/evaluate.py
-        - psvnet/metrics.py
-        - psvnet/predict.py
+        - psvdata/__init__.py
+        - psvdata/cli/__init__.py
+        - psvdata/cli/common.py
+        - psvdata/config.py
+        - psvdata/errors.py
+        - psvdata/geometry
+        - psvdata/io.py
+        - psvdata/labels.py
+        - psvdata/layout.py
+        - psvdata/lazycli.py
+        - psvdata/readers
+        - psvnet/__init__.py
+        - psvnet/checkpoint.py
+        - psvnet/cli/evaluate.py
         - psvnet/data.py
         - psvnet/diagnose.py
-        - psvnet/checkpoint.py
+        - psvnet/evaluate.py
+        - psvnet/export
+        - psvnet/losses.py
         - psvnet/methods
+        - psvnet/metrics.py
         - psvnet/models
+        - psvnet/predict.py
         - psvnet/render.py
+        - psvnet/resample.py
       params:
         - evaluate
       metrics:
@@ -219,15 +333,31 @@ stages:
       deps:
         - runs/${item}/psv/labels_0
         - data/prepared/${item}
-        - psvnet/evaluate.py
-        - psvnet/metrics.py
-        - psvnet/predict.py
+        - psvdata/__init__.py
+        - psvdata/cli/__init__.py
+        - psvdata/cli/common.py
+        - psvdata/config.py
+        - psvdata/errors.py
+        - psvdata/geometry
+        - psvdata/io.py
+        - psvdata/labels.py
+        - psvdata/layout.py
+        - psvdata/lazycli.py
+        - psvdata/readers
+        - psvnet/__init__.py
+        - psvnet/checkpoint.py
+        - psvnet/cli/evaluate.py
         - psvnet/data.py
         - psvnet/diagnose.py
-        - psvnet/checkpoint.py
+        - psvnet/evaluate.py
+        - psvnet/export
+        - psvnet/losses.py
         - psvnet/methods
+        - psvnet/metrics.py
         - psvnet/models
+        - psvnet/predict.py
         - psvnet/render.py
+        - psvnet/resample.py
       params:
         - evaluate
       metrics:
@@ -252,15 +382,31 @@ stages:
       deps:
         - runs/${item.dataset}/psv/labels_0
         - data/prepared/${item.test}
-        - psvnet/evaluate.py
-        - psvnet/metrics.py
-        - psvnet/predict.py
+        - psvdata/__init__.py
+        - psvdata/cli/__init__.py
+        - psvdata/cli/common.py
+        - psvdata/config.py
+        - psvdata/errors.py
+        - psvdata/geometry
+        - psvdata/io.py
+        - psvdata/labels.py
+        - psvdata/layout.py
+        - psvdata/lazycli.py
+        - psvdata/readers
+        - psvnet/__init__.py
+        - psvnet/checkpoint.py
+        - psvnet/cli/evaluate.py
         - psvnet/data.py
         - psvnet/diagnose.py
-        - psvnet/checkpoint.py
+        - psvnet/evaluate.py
+        - psvnet/export
+        - psvnet/losses.py
         - psvnet/methods
+        - psvnet/metrics.py
         - psvnet/models
+        - psvnet/predict.py
         - psvnet/render.py
+        - psvnet/resample.py
       params:
         - evaluate
       metrics:
@@ -279,15 +425,31 @@ stages:
     deps:
       - runs/indoor/psv/labels_0
       - data/prepared/indoor
-      - psvnet/evaluate.py
-      - psvnet/metrics.py
-      - psvnet/predict.py
+      - psvdata/__init__.py
+      - psvdata/cli/__init__.py
+      - psvdata/cli/common.py
+      - psvdata/config.py
+      - psvdata/errors.py
+      - psvdata/geometry
+      - psvdata/io.py
+      - psvdata/labels.py
+      - psvdata/layout.py
+      - psvdata/lazycli.py
+      - psvdata/readers
+      - psvnet/__init__.py
+      - psvnet/checkpoint.py
+      - psvnet/cli/evaluate.py
       - psvnet/data.py
       - psvnet/diagnose.py
-      - psvnet/checkpoint.py
+      - psvnet/evaluate.py
+      - psvnet/export
+      - psvnet/losses.py
       - psvnet/methods
+      - psvnet/metrics.py
       - psvnet/models
+      - psvnet/predict.py
       - psvnet/render.py
+      - psvnet/resample.py
     params:
       - evaluate
     outs:
@@ -298,10 +460,40 @@ stages:
       psvnet bench --json evals/speed.json --repeats ${speed.repeats} --size ${speed.size}
       --variants ${speed.variants} --no-naive
     deps:
+      - psvdata/__init__.py
+      - psvdata/bench.py
+      - psvdata/cli/__init__.py
+      - psvdata/cli/common.py
+      - psvdata/config.py
+      - psvdata/convert
+      - psvdata/errors.py
+      - psvdata/geometry
+      - psvdata/io.py
+      - psvdata/labels.py
+      - psvdata/layout.py
+      - psvdata/lazycli.py
+      - psvdata/prior.py
+      - psvdata/readers
+      - psvdata/synth
+      - psvnet/__init__.py
+      - psvnet/api.py
       - psvnet/bench.py
+      - psvnet/checkpoint.py
+      - psvnet/cli/__init__.py
+      - psvnet/cli/bench.py
+      - psvnet/cli/train.py
+      - psvnet/data.py
+      - psvnet/export
+      - psvnet/losses.py
       - psvnet/methods
+      - psvnet/metrics.py
       - psvnet/models
+      - psvnet/planner
       - psvnet/render.py
+      - psvnet/resample.py
+      - psvnet/train.py
+      - psvnet/train_config.py
+      - psvnet/train_monitor.py
     params:
       - speed
     outs:
@@ -311,7 +503,29 @@ stages:
   plan:
     cmd: psvnet plan --route --out reports/planner --no-progress
     deps:
+      - psvdata/__init__.py
+      - psvdata/cli/__init__.py
+      - psvdata/cli/common.py
+      - psvdata/config.py
+      - psvdata/errors.py
+      - psvdata/geometry
+      - psvdata/io.py
+      - psvdata/labels.py
+      - psvdata/layout.py
+      - psvdata/lazycli.py
+      - psvdata/readers
+      - psvdata/synth
+      - psvnet/__init__.py
+      - psvnet/checkpoint.py
+      - psvnet/cli/plan.py
+      - psvnet/data.py
+      - psvnet/losses.py
+      - psvnet/methods
+      - psvnet/metrics.py
+      - psvnet/models
       - psvnet/planner
+      - psvnet/render.py
+      - psvnet/resample.py
     params:
       - planner
     outs:
@@ -323,8 +537,30 @@ stages:
       psvnet plan --route --checkpoint runs/kitti/psv/labels_0/model.pt
       --out reports/planner_predicted --no-progress
     deps:
-      - psvnet/planner
       - runs/kitti/psv/labels_0
+      - psvdata/__init__.py
+      - psvdata/cli/__init__.py
+      - psvdata/cli/common.py
+      - psvdata/config.py
+      - psvdata/errors.py
+      - psvdata/geometry
+      - psvdata/io.py
+      - psvdata/labels.py
+      - psvdata/layout.py
+      - psvdata/lazycli.py
+      - psvdata/readers
+      - psvdata/synth
+      - psvnet/__init__.py
+      - psvnet/checkpoint.py
+      - psvnet/cli/plan.py
+      - psvnet/data.py
+      - psvnet/losses.py
+      - psvnet/methods
+      - psvnet/metrics.py
+      - psvnet/models
+      - psvnet/planner
+      - psvnet/render.py
+      - psvnet/resample.py
     params:
       - planner
     outs:
@@ -339,11 +575,36 @@ stages:
       - evals
       - runs/kitti/psv/labels_0
       - data/prepared/kitti
-      - psvnet/report
       - reports/planner_route/outdoor/exact
       - reports/planner_route/outdoor/predicted
       - reports/planner_route/indoor/exact
       - reports/planner_route/indoor/predicted
+      - psvdata/__init__.py
+      - psvdata/cli/__init__.py
+      - psvdata/cli/common.py
+      - psvdata/config.py
+      - psvdata/errors.py
+      - psvdata/geometry
+      - psvdata/io.py
+      - psvdata/labels.py
+      - psvdata/layout.py
+      - psvdata/lazycli.py
+      - psvdata/readers
+      - psvnet/__init__.py
+      - psvnet/checkpoint.py
+      - psvnet/cli/report.py
+      - psvnet/data.py
+      - psvnet/diagnose.py
+      - psvnet/evaluate.py
+      - psvnet/export
+      - psvnet/losses.py
+      - psvnet/methods
+      - psvnet/metrics.py
+      - psvnet/models
+      - psvnet/predict.py
+      - psvnet/render.py
+      - psvnet/report
+      - psvnet/resample.py
     params:
       - report
     outs:
@@ -398,8 +659,29 @@ stages:
     do:
       cmd: psvnet plan --route --world ${item} --write-frames data/raw/route_${item} --no-progress
       deps:
-        - psvnet/planner
+        - psvdata/__init__.py
+        - psvdata/cli/__init__.py
+        - psvdata/cli/common.py
+        - psvdata/config.py
+        - psvdata/errors.py
+        - psvdata/geometry
+        - psvdata/io.py
+        - psvdata/labels.py
+        - psvdata/layout.py
+        - psvdata/lazycli.py
+        - psvdata/readers
         - psvdata/synth
+        - psvnet/__init__.py
+        - psvnet/checkpoint.py
+        - psvnet/cli/plan.py
+        - psvnet/data.py
+        - psvnet/losses.py
+        - psvnet/methods
+        - psvnet/metrics.py
+        - psvnet/models
+        - psvnet/planner
+        - psvnet/render.py
+        - psvnet/resample.py
       params:
         - planner
       outs:
@@ -411,9 +693,19 @@ stages:
       cmd: psvdata convert indoor --root data/raw/route_${item} --out data/prepared/route_${item} --quiet
       deps:
         - data/raw/route_${item}
+        - psvdata/__init__.py   # __version__: part of each frame's fingerprint
+        - psvdata/cli/__init__.py
+        - psvdata/cli/common.py
+        - psvdata/cli/convert.py
+        - psvdata/config.py
         - psvdata/convert
-        - psvdata/readers
+        - psvdata/errors.py
         - psvdata/geometry
+        - psvdata/io.py
+        - psvdata/labels.py
+        - psvdata/layout.py
+        - psvdata/lazycli.py
+        - psvdata/readers
       params:
         - convert.indoor
       outs:
@@ -425,7 +717,18 @@ stages:
       --out data/priors/route_indoor.npy
     deps:
       - data/prepared/route_indoor
+      - psvdata/__init__.py
+      - psvdata/cli/__init__.py
+      - psvdata/cli/common.py
+      - psvdata/cli/prior.py
+      - psvdata/config.py
+      - psvdata/errors.py
+      - psvdata/io.py
+      - psvdata/labels.py
+      - psvdata/layout.py
+      - psvdata/lazycli.py
       - psvdata/prior.py
+      - psvdata/readers
     params:
       - prior.indoor
     outs:
@@ -444,14 +747,29 @@ stages:
       deps:
         - data/prepared/route_${key}
         - ${item.prior}
-        - psvnet/train.py
-        - psvnet/data.py
-        - psvnet/metrics.py
+        - psvdata/__init__.py
+        - psvdata/cli/__init__.py
+        - psvdata/cli/common.py
+        - psvdata/config.py
+        - psvdata/errors.py
+        - psvdata/io.py
+        - psvdata/labels.py
+        - psvdata/layout.py
+        - psvdata/lazycli.py
+        - psvdata/prior.py
+        - psvnet/__init__.py
         - psvnet/checkpoint.py
+        - psvnet/cli/train.py
+        - psvnet/data.py
+        - psvnet/losses.py
         - psvnet/methods
+        - psvnet/metrics.py
         - psvnet/models
         - psvnet/render.py
-        - psvnet/losses.py
+        - psvnet/resample.py
+        - psvnet/train.py
+        - psvnet/train_config.py
+        - psvnet/train_monitor.py
       params:
         - train.common
         - train.psv
@@ -464,8 +782,29 @@ stages:
     do:
       cmd: psvnet plan --route --world ${item} --out reports/planner_route/${item}/exact --no-progress
       deps:
-        - psvnet/planner
+        - psvdata/__init__.py
+        - psvdata/cli/__init__.py
+        - psvdata/cli/common.py
+        - psvdata/config.py
+        - psvdata/errors.py
+        - psvdata/geometry
+        - psvdata/io.py
+        - psvdata/labels.py
+        - psvdata/layout.py
+        - psvdata/lazycli.py
+        - psvdata/readers
         - psvdata/synth
+        - psvnet/__init__.py
+        - psvnet/checkpoint.py
+        - psvnet/cli/plan.py
+        - psvnet/data.py
+        - psvnet/losses.py
+        - psvnet/methods
+        - psvnet/metrics.py
+        - psvnet/models
+        - psvnet/planner
+        - psvnet/render.py
+        - psvnet/resample.py
       params:
         - planner
       outs:
@@ -479,9 +818,30 @@ stages:
         psvnet plan --route --world ${item} --checkpoint runs/route_${item}/psv/labels_0/model.pt
         --out reports/planner_route/${item}/predicted --no-progress
       deps:
-        - psvnet/planner
-        - psvdata/synth
         - runs/route_${item}/psv/labels_0
+        - psvdata/__init__.py
+        - psvdata/cli/__init__.py
+        - psvdata/cli/common.py
+        - psvdata/config.py
+        - psvdata/errors.py
+        - psvdata/geometry
+        - psvdata/io.py
+        - psvdata/labels.py
+        - psvdata/layout.py
+        - psvdata/lazycli.py
+        - psvdata/readers
+        - psvdata/synth
+        - psvnet/__init__.py
+        - psvnet/checkpoint.py
+        - psvnet/cli/plan.py
+        - psvnet/data.py
+        - psvnet/losses.py
+        - psvnet/methods
+        - psvnet/metrics.py
+        - psvnet/models
+        - psvnet/planner
+        - psvnet/render.py
+        - psvnet/resample.py
       params:
         - planner
       outs:

@@ -1,0 +1,144 @@
+"""Every ``dvc.yaml`` stage depends on all the code its command imports (issue 14 item 6), so no code
+change can leave a cached output that a rerun would trust.
+
+The code a command runs is found statically, from its module in the CLI's command table:
+
+* every ``import`` / ``from ... import`` of ``psvdata`` / ``psvnet`` at any level of a module (a
+  function-level import runs when the command calls that function), with the packages above each
+  module (their ``__init__`` runs on import);
+* in modules that load by name (they import :mod:`importlib`: the method, reader and converter
+  registries), every string constant naming a ``psvdata`` / ``psvnet`` module (``"pkg.mod:attr"``);
+* except the body of a package's PEP 562 ``__getattr__`` (``psvnet.Predictor``, the re-exports of
+  ``psvdata.convert``): importing a submodule does not run it.
+
+A dependency on a folder covers every file under it.
+"""
+
+from __future__ import annotations
+
+import ast
+import re
+from functools import cache
+from pathlib import Path
+
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("psvdata", "psvnet")
+MODULE_STRING = re.compile(r"^(psvdata|psvnet)(\.\w+)+(:\w+)?$")
+
+
+def module_file(name: str) -> Path | None:
+    """The file of module ``name`` (``pkg/a/b.py`` or ``pkg/a/b/__init__.py``), None when not ours."""
+    parts = name.split(".")
+    if parts[0] not in PACKAGES:
+        return None
+    base = ROOT.joinpath(*parts)
+    for path in (base.with_suffix(".py"), base / "__init__.py"):
+        if path.is_file():
+            return path
+    return None
+
+
+def _skipped_nodes(tree: ast.Module, path: Path) -> set[int]:
+    """ids of nodes inside a package's PEP 562 ``__getattr__``."""
+    if path.name != "__init__.py":
+        return set()
+    return {id(node) for fn in tree.body if isinstance(fn, ast.FunctionDef) and fn.name == "__getattr__"
+            for node in ast.walk(fn)}
+
+
+@cache
+def direct_imports(path: Path) -> frozenset[Path]:
+    """Files of our modules that ``path`` imports (see the module docstring)."""
+    tree = ast.parse(path.read_text(), str(path))
+    skip = _skipped_nodes(tree, path)
+    names: list[str] = []
+    loads_by_name = False
+    for node in ast.walk(tree):
+        if id(node) in skip:
+            continue
+        if isinstance(node, ast.Import):
+            names += [a.name for a in node.names]
+            loads_by_name |= any(a.name == "importlib" for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            names.append(node.module)
+            names += [f"{node.module}.{a.name}" for a in node.names]  # submodules imported by name
+    if loads_by_name:
+        names += [node.value.split(":")[0] for node in ast.walk(tree)
+                  if isinstance(node, ast.Constant) and isinstance(node.value, str) and id(node) not in skip
+                  and MODULE_STRING.match(node.value)]
+    files = set()
+    for name in names:
+        parts = name.split(".")
+        for k in range(1, len(parts) + 1):  # the packages above run their __init__
+            if (f := module_file(".".join(parts[:k]))) is not None:
+                files.add(f)
+    return frozenset(files - {path})
+
+
+def import_closure(path: Path) -> set[Path]:
+    """``path`` and every file of ours it imports, transitively."""
+    seen, todo = set(), [path]
+    while todo:
+        current = todo.pop()
+        if current not in seen:
+            seen.add(current)
+            todo += direct_imports(current)
+    return seen
+
+
+def command_module(cmd: str) -> Path:
+    """``psvnet train --x ...`` -> the file of the module that implements the ``train`` command."""
+    cli, name = cmd.split()[:2]
+    table = {"psvdata": "psvdata.cli", "psvnet": "psvnet.cli"}[cli]
+    tree = ast.parse(module_file(table).read_text())
+    commands = next(ast.literal_eval(node.value) for node in tree.body
+                    if isinstance(node, ast.Assign) and getattr(node.targets[0], "id", "") == "COMMANDS")
+    return module_file(commands[name].split(":")[0])
+
+
+def stages() -> dict[str, tuple[str, list[str]]]:
+    """stage name -> (command, code dependencies), foreach stages once (their code is the same per item)."""
+    spec = yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"]
+    out = {}
+    for name, stage in spec.items():
+        body = stage.get("do", stage)
+        code = [d for d in body.get("deps", []) if d.split("/")[0] in PACKAGES]
+        out[name] = (" ".join(str(body["cmd"]).split()), code)
+    return out
+
+
+def test_every_stage_depends_on_the_code_it_imports() -> None:
+    missing = {}
+    for name, (cmd, deps) in stages().items():
+        covered = [ROOT / d for d in deps]
+        needed = import_closure(command_module(cmd))
+        lacking = sorted(str(f.relative_to(ROOT)) for f in needed
+                         if not any(f == c or c in f.parents for c in covered))
+        if lacking:
+            missing[name] = lacking
+    assert missing == {}, f"dvc.yaml stages lack code deps (stage: files): {missing}"
+
+
+def test_closure_sees_registry_strings_and_lazy_imports(tmp_path: Path) -> None:
+    train = import_closure(module_file("psvnet.cli.train"))
+    rel = {str(f.relative_to(ROOT)) for f in train}
+    # the methods are loaded by name from the registry; train imports the loop inside the command body
+    assert {"psvnet/methods/psv.py", "psvnet/methods/sne.py", "psvnet/methods/off.py", "psvnet/train.py",
+            "psvnet/train_config.py", "psvdata/prior.py", "psvnet/resample.py"} <= rel
+    # psvnet.Predictor is a PEP 562 export: training never imports the inference API or the planner
+    assert "psvnet/api.py" not in rel and not any(r.startswith("psvnet/planner/") for r in rel)
+
+
+def test_a_missing_dependency_is_reported(monkeypatch) -> None:
+    real = stages()
+    name = next(n for n, (cmd, _) in real.items() if cmd.startswith("psvnet train"))
+    cmd, deps = real[name]
+    monkeypatch.setitem(globals(), "stages", lambda: {name: (cmd, [d for d in deps if d != "psvnet/methods"])})
+    try:
+        test_every_stage_depends_on_the_code_it_imports()
+    except AssertionError as exc:
+        assert "psvnet/methods/psv.py" in str(exc)
+    else:
+        raise AssertionError("a stage without psvnet/methods passed the dependency check")
