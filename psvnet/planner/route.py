@@ -320,7 +320,8 @@ class RouteResult:
     Attributes:
         status: ``reached``, ``stopped`` (no feasible arc) or ``max_steps``.
         rows: per-frame records (keys ``CSV_COLUMNS``).
-        collisions: number of executed steps whose footprint touched non-navigable ground.
+        collisions: number of executed steps whose footprint touched non-navigable ground (one obstacle driven
+            over touches it on consecutive steps; ``summary()["collision_events"]`` counts those runs once).
         min_clearance_m: smallest footprint clearance over the run, metres.
         frames: per-frame RGB pictures (empty unless requested).
         world: the world driven in.
@@ -338,17 +339,25 @@ class RouteResult:
     def summary(self) -> dict[str, Any]:
         """JSON-ready summary of the run (clearance None when no step was driven); ``mask_source`` is
         ``truth`` or ``predicted``, ``mean_mask_iou`` the mean over frames of the used mask's IoU; the
-        predict step's time (SNE normals + predictor) is ``median_predict_ms`` (None on exact masks)."""
+        predict step's time (SNE normals + predictor) is ``median_predict_ms`` (None on exact masks), and
+        ``median_step_ms`` the median over frames of predict + plan. ``collisions`` counts the executed steps
+        whose footprint touched non-navigable ground; ``collision_events`` the runs of consecutive such steps
+        (driving over one obstacle touches it on several steps: a 4 m body over 2 m steps, up to 3)."""
         times = [r["plan_ms"] for r in self.rows]
         predict = [r["predict_ms"] for r in self.rows if r.get("predict_ms") is not None]
+        step = [r["plan_ms"] + (r.get("predict_ms") or 0.0) for r in self.rows]
         clear = self.min_clearance_m if np.isfinite(self.min_clearance_m) else None
+        hits = [bool(r["collision"]) for r in self.rows]
+        events = sum(h and (i == 0 or not hits[i - 1]) for i, h in enumerate(hits))
         return {"status": self.status, "frames": len(self.rows), "collisions": self.collisions,
+                "collision_events": events,
                 "min_clearance_m": clear, "mask_source": self.rows[0]["mask_source"] if self.rows else None,
                 "mean_mask_iou": float(np.mean([r["mask_iou"] for r in self.rows])) if self.rows else None,
                 "distance_m": float(np.sum(
                     np.linalg.norm(np.diff(self.trajectory[:, :2], axis=0), axis=1))),
                 "median_plan_ms": float(np.median(times)) if times else None,
                 "median_predict_ms": float(np.median(predict)) if predict else None,
+                "median_step_ms": float(np.median(step)) if step else None,
                 "world": self.world.kind}
 
 

@@ -47,18 +47,20 @@ def route_section(runs: list[dict[str, Any]]) -> list[str]:
     if all(r["missing"] for r in runs):
         return []
     header = ["world", "masks", "seed", "status", "collisions", "distance (m)", "min clearance (m)",
-              "mean mask IoU", "plan ms/step", "predict ms/step"]
+              "mean mask IoU", "plan ms/step", "predict ms/step", "collision events", "step ms"]
     rows = []
     for r in runs:
         if r["missing"]:
-            rows.append([r["world"], r["source"], "-", "missing", "-", "-", "-", "-", "-", "-"])
+            rows.append([r["world"], r["source"], "-", "missing", "-", "-", "-", "-", "-", "-", "-", "-"])
             continue
         ok = r["status"] == "reached" and r["collisions"] == 0
         status = r["status"] if ok else f"**failed** ({r['status']})"
         rows.append([r["world"], r["source"], "-" if r["seed"] is None else str(r["seed"]), status,
                      str(r["collisions"]), _number(r.get("distance_m"), 1), _number(r.get("min_clearance_m"), 2),
                      _number(r.get("mean_mask_iou"), 3), _number(r.get("median_plan_ms"), 1),
-                     _number(r.get("median_predict_ms"), 1)])
+                     _number(r.get("median_predict_ms"), 1),
+                     "-" if r.get("collision_events") is None else str(r["collision_events"]),
+                     _number(r.get("median_step_ms"), 1)])
     present = [r for r in runs if not r["missing"]]
     passed = sum(r["status"] == "reached" and r["collisions"] == 0 for r in present)
     return ["## Closed-loop routes (planner on predicted and exact masks)", "",
@@ -66,7 +68,9 @@ def route_section(runs: list[dict[str, Any]]) -> list[str]:
             "horizon planner on PSV-Net's predictions (0 % labels, trained on frames of the world's other seeds) "
             "and, as the control, on the exact free space. A route that does not reach its goal or collides is "
             "**failed**. Mean mask IoU: the planned-on mask against the exact free space, over the frames; "
-            "times are medians per step (prediction includes the SNE normals). GIFs: "
+            "times are medians per step (prediction includes the SNE normals; step: prediction + planning). "
+            "Collisions count the executed steps that touched an obstacle or left the road; collision events "
+            "the runs of consecutive such steps (one obstacle driven over). GIFs: "
             "`planner_route/<world>/<masks>/seed_<s>/route.gif`.", "",
             markdown_table(header, rows), f"{passed} of {len(present)} routes reached the goal without collision.",
             ""]
