@@ -98,15 +98,17 @@ class Timing:
         return out
 
 
-def median_ms(fn: Callable[[], Any], repeats: int) -> float:
-    """Median wall time of ``repeats`` calls of ``fn`` (after one warm-up call), in milliseconds."""
-    fn()
+def median_time(fn: Callable[[], Any], repeats: int, warmup: int = 1) -> float:
+    """Median wall time in seconds of ``repeats`` calls of ``fn`` after ``warmup`` untimed ones (both
+    benchmarks, ``psvdata bench`` and ``psvnet bench``, time with it)."""
+    for _ in range(warmup):
+        fn()
     times = []
     for _ in range(repeats):
         start = time.perf_counter()
         fn()
         times.append(time.perf_counter() - start)
-    return 1000.0 * statistics.median(times)
+    return statistics.median(times)
 
 
 def sne_conv2d_reference(depth: np.ndarray, K: np.ndarray, *, horizon_mask: bool = True) -> np.ndarray:
@@ -359,7 +361,7 @@ def paired_medians_ms(fn: Callable[[], Any], baseline: Callable[[], Any] | None,
     """Medians (ms) of ``repeats`` calls of ``fn`` and of ``baseline``, called alternately after one warm-up
     each, so that a change in machine load hits both alike. Without a baseline: ``(median, None)``."""
     if baseline is None:
-        return median_ms(fn, repeats), None
+        return 1000.0 * median_time(fn, repeats), None
     fn()
     baseline()
     times: tuple[list[float], list[float]] = ([], [])

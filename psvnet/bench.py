@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from psvdata.bench import median_time
 from psvnet.methods import METHODS, build_method
 from psvnet.render import auxiliary_points, close_region, render_polygon_naive, render_region
 
@@ -83,18 +84,6 @@ class BenchConfig:
     onnx: bool = True
     end_to_end: bool = False
     real_root: str | None = None
-
-
-def median_time(fn: Callable[[], Any], repeats: int, warmup: int = 1) -> float:
-    """Median wall time in seconds of ``repeats`` calls of ``fn`` after ``warmup`` untimed ones."""
-    for _ in range(warmup):
-        fn()
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
 
 
 def _polyline(size: tuple[int, int], n: int, seed: int = 0) -> torch.Tensor:

@@ -163,11 +163,13 @@ class _Prepared(Dataset):
         return part.frames[i].rgb()
 
 
-def overlay_image(rgb: np.ndarray, mask: np.ndarray, polyline: np.ndarray | None = None) -> np.ndarray:
-    """(H, W, 3) uint8 RGB with the mask tinted magenta (alpha 0.45) and the polyline drawn in yellow."""
+def overlay_image(rgb: np.ndarray, mask: np.ndarray, polyline: np.ndarray | None = None,
+                  alpha: float = 0.45) -> np.ndarray:
+    """(H, W, 3) uint8 RGB with the (H, W) bool mask tinted magenta (share ``alpha`` of the tint) and the
+    (T, 2) polyline drawn in yellow."""
     out = rgb.astype(np.float32)
     tint = np.array(NAVIGABLE_COLOUR, np.float32)
-    out[mask] = 0.55 * out[mask] + 0.45 * tint
+    out[mask] = (1.0 - alpha) * out[mask] + alpha * tint
     out = out.astype(np.uint8)
     if polyline is not None:
         pts = np.round(polyline).astype(np.int32).reshape(-1, 1, 2)

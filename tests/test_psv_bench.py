@@ -7,7 +7,8 @@ from pathlib import Path
 
 from click.testing import CliRunner
 
-from psvnet.bench import BenchConfig, bench, median_time
+from psvdata.bench import median_time
+from psvnet.bench import BenchConfig, bench
 from psvnet.cli import main
 
 

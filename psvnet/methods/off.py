@@ -9,13 +9,13 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from psvnet.methods.pixelwise import PixelwiseMethod, RgbNorm
+from psvnet.methods.pixelwise import PixelwiseConfig, PixelwiseMethod
 from psvnet.models.mit import load_mit_weights
 from psvnet.models.offnet import OFFNet
 
 
 @dataclass(frozen=True)
-class OFFConfig:
+class OFFConfig(PixelwiseConfig):
     """OFF-Net hyper-parameters (``train.off`` in ``params.yaml``); defaults are the demo profile.
 
     Paper profile: ``variant: b2`` (24.7 M parameters with the 256-channel head), trained from
@@ -29,21 +29,12 @@ class OFFConfig:
             or None (from scratch); loaded at the start of training, see :class:`OFFNetMethod`.
         embed_dim: all-MLP head width (256).
         drop_path_rate: encoder stochastic depth (SegFormer's 0.1).
-        rgb_norm: ``imagenet`` (standardise RGB with ImageNet mean/std) or ``none`` (feed [0, 1]).
-        lr, momentum, weight_decay: SGD settings.
-        lr_step_epochs, lr_gamma: StepLR period (epochs) and factor.
+        rgb_norm, lr, momentum, weight_decay, lr_step_epochs, lr_gamma: see :class:`PixelwiseConfig`.
     """
 
     variant: Literal["b0", "b1", "b2"] = "b0"
-    pretrained: str | None = None
     embed_dim: int = 256
     drop_path_rate: float = 0.1
-    rgb_norm: RgbNorm = "imagenet"
-    lr: float = 1e-3
-    momentum: float = 0.9
-    weight_decay: float = 5e-4
-    lr_step_epochs: int = 25
-    lr_gamma: float = 0.9
 
 
 class OFFNetMethod(PixelwiseMethod):

@@ -12,6 +12,7 @@ are fed as they come, in [-1, 1] (already zero-centred), in both methods.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
@@ -25,6 +26,26 @@ from psvnet.methods.base import Method
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
 RgbNorm = Literal["imagenet", "none"]
+
+
+@dataclass(frozen=True)
+class PixelwiseConfig:
+    """What both baselines' configs share (their ``Config`` subclasses this).
+
+    Attributes:
+        pretrained: local ImageNet weights file of the encoder, or None (from scratch).
+        rgb_norm: ``imagenet`` (standardise RGB with ImageNet mean/std) or ``none`` (feed [0, 1]).
+        lr, momentum, weight_decay: SGD settings (both published recipes).
+        lr_step_epochs, lr_gamma: StepLR period (epochs) and factor.
+    """
+
+    pretrained: str | None = None
+    rgb_norm: RgbNorm = "imagenet"
+    lr: float = 1e-3
+    momentum: float = 0.9
+    weight_decay: float = 5e-4
+    lr_step_epochs: int = 25
+    lr_gamma: float = 0.9
 
 
 def count_parameters(module: nn.Module) -> int:
@@ -63,9 +84,8 @@ class PixelwiseMethod(Method):
     """A supervised network mapping (rgb, normals) to 2-class logits, trained with cross-entropy.
 
     Subclasses build ``self.net`` (a module called as ``net(rgb, normals) -> (B, 2, h, w)`` logits)
-    in ``__init__``, call :meth:`_announce` and implement :meth:`load_pretrained`. Their ``Config`` must
-    have the fields ``pretrained``, ``rgb_norm``, ``lr``, ``momentum``, ``weight_decay``,
-    ``lr_step_epochs``, ``lr_gamma``.
+    in ``__init__``, call :meth:`_announce` and implement :meth:`load_pretrained`. Their ``Config``
+    subclasses :class:`PixelwiseConfig`.
     """
 
     net: nn.Module

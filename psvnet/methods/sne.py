@@ -7,13 +7,13 @@ from typing import Literal
 
 import numpy as np
 
-from psvnet.methods.pixelwise import PixelwiseMethod, RgbNorm
+from psvnet.methods.pixelwise import PixelwiseConfig, PixelwiseMethod
 from psvnet.models.resnet import load_torchvision_weights
 from psvnet.models.sne_roadseg import SNERoadSeg
 
 
 @dataclass(frozen=True)
-class SNEConfig:
+class SNEConfig(PixelwiseConfig):
     """SNE-RoadSeg hyper-parameters (``train.sne`` in ``params.yaml``); defaults are the demo profile.
 
     Paper profile: ``depth: 152`` (201 M parameters), ``pretrained``: a local torchvision
@@ -25,19 +25,10 @@ class SNEConfig:
         pretrained: path of a local torchvision-format ResNet weights file of that depth (see
             :func:`~psvnet.models.resnet.load_torchvision_weights`), or None (from scratch);
             loaded into both encoders at the start of training, see :class:`SNERoadSegMethod`.
-        rgb_norm: ``imagenet`` (standardise RGB with ImageNet mean/std) or ``none`` (feed [0, 1]).
-        lr, momentum, weight_decay: SGD settings.
-        lr_step_epochs, lr_gamma: StepLR period (epochs) and factor.
+        rgb_norm, lr, momentum, weight_decay, lr_step_epochs, lr_gamma: see :class:`PixelwiseConfig`.
     """
 
     depth: Literal[18, 34, 50, 101, 152] = 18
-    pretrained: str | None = None
-    rgb_norm: RgbNorm = "imagenet"
-    lr: float = 1e-3
-    momentum: float = 0.9
-    weight_decay: float = 5e-4
-    lr_step_epochs: int = 25
-    lr_gamma: float = 0.9
 
 
 class SNERoadSegMethod(PixelwiseMethod):

@@ -20,6 +20,7 @@ from matplotlib.figure import Figure
 from psvdata.io import atomic_path, read_png
 from psvdata.labels import IGNORE, IGNORE_COLOUR, NAVIGABLE, NAVIGABLE_COLOUR, NON_NAVIGABLE_COLOUR
 from psvnet.metrics import navigable
+from psvnet.predict import overlay_image
 from psvnet.report.collect import (
     DATASET_NAMES,
     METHOD_LETTERS,
@@ -173,12 +174,12 @@ def label_colours(label: np.ndarray) -> np.ndarray:
     return out
 
 
+FIGURE_TINT = 0.55  # the figures tint more strongly than psvnet predict's overlays (0.45): small panels
+
+
 def overlay(rgb: np.ndarray, prob: np.ndarray, threshold: float = 0.5) -> np.ndarray:
     """RGB (H, W, 3) uint8 with the predicted navigable region (:func:`psvnet.metrics.navigable`) tinted magenta."""
-    mask = navigable(prob, threshold)
-    out = rgb.astype(np.float32)
-    out[mask] = 0.45 * out[mask] + 0.55 * np.array(NAVIGABLE_COLOUR, np.float32)
-    return out.astype(np.uint8)
+    return overlay_image(rgb, navigable(prob, threshold), alpha=FIGURE_TINT)
 
 
 def _panel(image: np.ndarray) -> tuple[np.ndarray, float]:

@@ -8,7 +8,7 @@ import pandas as pd
 
 from psvnet.report.collect import DATASET_NAMES, METHOD_NAMES, PRIOR, ROW_NAMES, percent, percent_text
 from psvnet.report.paper import DOMAIN_ADAPTATION, PSV_FPS
-from psvnet.report.tables import ABLATION_COLUMNS, flag_names, markdown_table, marked, mean_std_text
+from psvnet.report.tables import ABLATION_COLUMNS, flag_names, markdown_table, marked, mean_std_text, missing_as_none
 
 DATA_SOURCE_TEXT = {
     "synthetic": "the **synthetic demo data** (`psvdata synth`, demo profile: tiny images, few epochs). These "
@@ -147,8 +147,8 @@ def readme(summary: dict[str, Any], curves: dict[str, pd.DataFrame], domain: dic
         for method in (*config.methods, PRIOR):
             ours = frame.loc[(pct, method)]
             paper = DOMAIN_ADAPTATION.get(method, {}).get(pct)
-            row.append(f"{marked(mean_std_text(_none(ours['miou_mean']), _none(ours['miou_std'])), flag_names(ours))}"
-                       f" / {'n/a' if paper is None else mean_std_text(*paper)}")
+            cell = mean_std_text(missing_as_none(ours["miou_mean"]), missing_as_none(ours["miou_std"]))
+            row.append(f"{marked(cell, flag_names(ours))} / {'n/a' if paper is None else mean_std_text(*paper)}")
         rows.append(row)
     fits = ", ".join(summary.get("domain_fits") or ["no evaluation"])
     lines += [markdown_table(header, rows),
@@ -208,7 +208,3 @@ def readme(summary: dict[str, Any], curves: dict[str, pd.DataFrame], domain: dic
     if summary["notes"]:
         lines += ["Notes:", ""] + [f"- {n}" for n in summary["notes"]] + [""]
     return "\n".join(lines)
-
-
-def _none(value: Any) -> float | None:
-    return None if value is None or pd.isna(value) else float(value)

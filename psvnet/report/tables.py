@@ -136,7 +136,8 @@ def domain_adaptation(evals: dict[RunKey, dict], methods: tuple[str, ...], fract
         cells = frame[frame["label_percent"] == percent(fraction)].set_index("method")
         for latex, out in ((False, rows), (True, latex_rows)):
             out.append([f"{percent_text(percent(fraction))}%", *[
-                marked(mean_std_text(_none(cells.loc[m, "miou_mean"]), _none(cells.loc[m, "miou_std"]), latex=latex),
+                marked(mean_std_text(missing_as_none(cells.loc[m, "miou_mean"]),
+                                     missing_as_none(cells.loc[m, "miou_std"]), latex=latex),
                        flag_names(cells.loc[m])) for m in columns]])
     caption = (f"Domain adaptation {train} -> {test}: mIoU (mean ± std over images); the prior alone does not "
                "depend on the label fraction")
@@ -144,8 +145,9 @@ def domain_adaptation(evals: dict[RunKey, dict], methods: tuple[str, ...], fract
             "latex": latex_table(header, latex_rows, caption, "tab:domain_adaptation")}
 
 
-def _none(value: Any) -> Any:
-    return None if value is None or (isinstance(value, float) and math.isnan(value)) else value
+def missing_as_none(value: Any) -> Any:
+    """A table cell's value, None where it is missing (None or NaN: not measured)."""
+    return None if value is None or pd.isna(value) else value
 
 
 def ablation(evals: dict[RunKey, dict], datasets: tuple[str, ...], fraction: float,
