@@ -107,15 +107,19 @@ def input_from_checkpoint(checkpoint: str | Path, prepared: str | Path, split: s
 
 
 def route_predictor(checkpoint: str | Path, threshold: float = 0.5) -> tuple[Predictor, dict[str, Any]]:
-    """The route's predict step with a trained method (on the CPU).
+    """The route's predict step with a trained method (on the CPU), resampled as ``psvnet predict`` does.
 
-    Each frame's RGB (H, W, 3) uint8 and normals (3, H, W) are resized bilinearly to the method's input size
-    (RGB to float [0, 1], normals clipped to [-1, 1]), batched as ``psvnet.data`` does (unlabelled: label all
-    255, ``has_label`` False, index 0), predicted, and the probability (h, w) resized bilinearly back to (H, W).
+    Each frame's RGB (H, W, 3) uint8 is area-resized to the method's input size (float [0, 1]) and its
+    normals (3, H, W) averaged over the measured ones (:func:`psvnet.resample.resize_normals`, clipped
+    to [-1, 1]), batched as ``psvnet.data`` does (unlabelled: label all 255, ``has_label`` False, index
+    0) and predicted; the prediction comes back to (H, W) by :func:`psvnet.resample.at_original_size`
+    (PSV-Net: the polyline rendered at the frame's size; other methods: the probability upsampled).
+    Torch runs on one thread: at route input sizes its intra-op threads cost more than they save
+    (measured per prediction at 128x416: 11.6 ms on 1 thread, 16.2 ms on 2).
 
     Args:
         checkpoint: ``psvnet train`` checkpoint.
-        threshold: navigable where the upsampled probability exceeds it (:func:`psvnet.metrics.navigable`).
+        threshold: navigable where the probability at (H, W) exceeds it (:func:`psvnet.metrics.navigable`).
 
     Returns:
         (predictor, source record for ``route.json``).
@@ -125,8 +129,9 @@ def route_predictor(checkpoint: str | Path, threshold: float = 0.5) -> tuple[Pre
 
     from psvdata.labels import IGNORE
     from psvnet.checkpoint import load_method
-    from psvnet.resample import resize_normals
+    from psvnet.resample import at_original_size, resize_normals
 
+    torch.set_num_threads(1)
     method, ckpt = load_method(checkpoint)
     h, w = method.input_size
 
@@ -139,8 +144,11 @@ def route_predictor(checkpoint: str | Path, threshold: float = 0.5) -> tuple[Pre
                  "label": torch.full((1, h, w), IGNORE, dtype=torch.int64),
                  "has_label": torch.tensor([False]), "index": torch.tensor([0], dtype=torch.int64)}
         with torch.no_grad():
-            prob = method.predict(batch)["prob"][0].float().cpu().numpy()
-        return navigable(cv2.resize(prob, (size[1], size[0]), interpolation=cv2.INTER_LINEAR), threshold)
+            pred = method.predict(batch)
+        prob = pred["prob"][0].float().cpu().numpy()
+        polyline = pred["polyline"][0].cpu().numpy() if "polyline" in pred else None
+        full, _ = at_original_size(method, prob, polyline, size, (h, w), "resize")
+        return navigable(full, threshold)
 
     return predict, {"checkpoint": str(checkpoint), "method": ckpt["method"], "input_size": [h, w],
                      "threshold": threshold}
