@@ -14,10 +14,11 @@ from click.testing import CliRunner
 from psvdata.errors import ConfigError
 from psvdata.io import read_json, read_png, read_png_u16
 from psvdata.labels import CITYSCAPES_LABELS
-from psvdata.synth.cityscapes import CityscapesSynthConfig, correlated_noise, synth_cityscapes
+from psvdata.synth.cityscapes import CityscapesSynthConfig, synth_cityscapes
 from psvdata.synth.indoor import IndoorSynthConfig, synth_indoor
 from psvdata.synth.kitti import KittiSynthConfig
 from psvdata.synth.orfd import OrfdSynthConfig, synth_orfd
+from psvdata.synth.sensor import correlated_noise
 
 
 def tree_digest(root: Path) -> dict[str, str]:

@@ -31,7 +31,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from psvdata.errors import ConfigError
@@ -59,6 +58,7 @@ from psvdata.synth.render import (
     timer,
     write_truth,
 )
+from psvdata.synth.sensor import blob_mask, correlated_noise
 from psvdata.synth.shading import mat
 from psvdata.synth.urban import street_scene
 
@@ -136,32 +136,11 @@ def disparity_png(depth: np.ndarray, camera_json: dict, rng: np.random.Generator
     valid = (depth > 0) & (depth < cfg.max_depth_m)
     d = np.where(valid, b * fx / np.where(valid, depth, 1.0), 0.0)
     d = d + cfg.disparity_sigma_px * correlated_noise(rng, d.shape, cfg.disparity_corr_px)
-    blobs = _blob_mask(rng, h, w, cfg.hole_fraction)
+    blobs = blob_mask(rng, h, w, cfg.hole_fraction)
     valid &= ~blobs & (d > 0)
     valid[:, : int(round(cfg.left_band * w))] = False
     p = np.where(valid, np.clip(np.round(256.0 * d + 1.0), 2, 65535), 0)
     return p.astype(np.uint16)
-
-
-def correlated_noise(rng: np.random.Generator, shape: tuple[int, int], corr_px: float) -> np.ndarray:
-    """(H, W) float64 Gaussian noise of unit std, correlated over ``corr_px`` pixels (white noise
-    blurred by a Gaussian of std ``corr_px``, rescaled to std 1; ``corr_px`` 0 = independent pixels)."""
-    noise = rng.normal(0.0, 1.0, shape)
-    if corr_px <= 0:
-        return noise
-    noise = cv2.GaussianBlur(noise, (0, 0), sigmaX=corr_px, borderType=cv2.BORDER_REFLECT)
-    return noise / max(float(noise.std()), 1e-12)
-
-
-def _blob_mask(rng: np.random.Generator, h: int, w: int, fraction: float) -> np.ndarray:
-    """(H, W) bool random smooth blobs covering about ``fraction`` of the image."""
-    if fraction <= 0:
-        return np.zeros((h, w), bool)
-    import cv2
-
-    coarse = rng.random((max(2, h // 16), max(2, w // 16))).astype(np.float32)
-    field = cv2.resize(cv2.GaussianBlur(coarse, (0, 0), 1.0), (w, h), interpolation=cv2.INTER_LINEAR)
-    return field > np.quantile(field, 1.0 - fraction)
 
 
 def _hood(scene, camera_json: dict, vehicle: np.ndarray) -> None:

@@ -30,7 +30,6 @@ from psvdata.io import write_json, write_png
 from psvdata.labels import NAVIGABLE, NON_NAVIGABLE
 from psvdata.readers.indoor import CAMERA_FILE, DEPTH_DIR, RGB_DIR
 from psvdata.synth.camera import CAM_FROM_BODY, Pinhole, body_attitude
-from psvdata.synth.cityscapes import _blob_mask, correlated_noise
 from psvdata.synth.raycast import Scene
 from psvdata.synth.render import (
     TRUTH_LAYOUT,
@@ -43,6 +42,7 @@ from psvdata.synth.render import (
     timer,
     write_truth,
 )
+from psvdata.synth.sensor import blob_mask, correlated_noise
 from psvdata.synth.shading import mat
 
 WOODS = ((0.55, 0.38, 0.22), (0.72, 0.58, 0.40), (0.35, 0.24, 0.16), (0.85, 0.85, 0.82), (0.30, 0.30, 0.33),
@@ -143,7 +143,7 @@ def make_indoor_frame(cfg: IndoorSynthConfig, sequence: str, frame: int):
     z = view.depth.astype(float)
     z = z + correlated_noise(rng, z.shape, cfg.depth_noise_corr_px) * cfg.depth_noise_k * z * z
     ok = (view.depth >= cfg.min_depth_m) & (view.depth <= cfg.max_depth_m)
-    ok &= ~_blob_mask(rng, cfg.height, cfg.width, cfg.hole_fraction)
+    ok &= ~blob_mask(rng, cfg.height, cfg.width, cfg.hole_fraction)
     depth = np.where(ok, np.clip(np.round(z * cfg.depth_scale), 1, 65535), 0).astype(np.uint16)
     label = label_from_materials(view.material, {"floor": NAVIGABLE}, NON_NAVIGABLE, NON_NAVIGABLE)
     camera_json = {"fx": cfg.fx, "fy": cfg.fx, "cx": float(K[0, 2]), "cy": float(K[1, 2]),
