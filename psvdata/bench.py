@@ -20,6 +20,9 @@ warm-up call of each, so that a change in machine load hits both alike):
 
 Longer than 350 lines on purpose: one timing table whose rows, their inputs and their naive baselines
 belong together (each is a short function); split, the table would be read across files.
+
+Length (over ~350 lines): one timed section per stage, each beside the baseline it is measured
+against in the same run; splitting them would separate a figure from its baseline.
 """
 
 from __future__ import annotations

@@ -46,6 +46,9 @@ Distributed: launched by ``torchrun`` (env ``WORLD_SIZE`` > 1) it joins a proces
 CPU, nccl on CUDA), shards frames with a DistributedSampler and wraps the method in
 DistributedDataParallel (``find_unused_parameters=True``), rebuilt whenever the set of trainable
 parameters changes (PSV-Net's Net-I freeze). Only rank 0 monitors and writes.
+
+Length (~350 lines): the loop, resume and DDP; the config is :mod:`psvnet.train_config`, what is
+monitored and recorded :mod:`psvnet.train_monitor`.
 """
 
 from __future__ import annotations

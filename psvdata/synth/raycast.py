@@ -12,6 +12,9 @@ nearest first, so a frame costs little more than its ground.
 
 Longer than 350 lines on purpose: one ray caster; every primitive's intersection updates the same
 :class:`Hits` through the same culling, so they are kept beside it.
+
+Length (over ~350 lines): one vectorised intersection routine per primitive, all serving the same
+``Scene.cast`` (camera rays, shadow rays and the planner's worlds use this one caster).
 """
 
 from __future__ import annotations

@@ -21,6 +21,9 @@ raised (a predicted mask may be wrong).
 
 :func:`render` is the flat-ground view (every pixel back-projected onto the ground plane and looked up,
 obstacles as footprints, no occlusion) used to time the planner (:mod:`psvnet.planner.bench`).
+
+Length (over ~350 lines): the world, the per-step loop and its record are one unit; the worlds with
+scenery live in :mod:`psvnet.planner.worlds`, the drive over seeds in :mod:`psvnet.planner.run`.
 """
 
 from __future__ import annotations

@@ -23,6 +23,9 @@ table whose inputs are missing says so):
 A collapsed evaluation (near-constant predictions, :func:`psvnet.metrics.collapse_reason`) or an
 unconverged one (its training record says ``converged`` False) is marked in every table cell, CSV
 (``collapsed``, ``unconverged``, ``flag_reason``) and figure, and no claim resting on one is ``holds``.
+
+Length (over ~350 lines): one function per figure/table the report declares, kept beside the list
+above so the contract and its implementation read together.
 """
 
 from __future__ import annotations
