@@ -98,3 +98,20 @@ def test_collision_events_count_consecutive_colliding_steps_once() -> None:
     result = RouteResult("reached", rows, sum(hits), 0.0, [], make_world(config), np.zeros((len(hits) + 1, 3)))
     summary = result.summary()
     assert summary["collisions"] == 5 and summary["collision_events"] == 2 and summary["median_step_ms"] == 11.0
+
+
+def test_surfaces_count_what_a_mask_calls_free_by_material() -> None:
+    from psvdata.synth.shading import MATERIAL_ID
+    from psvnet.planner.route import count_surfaces
+    from psvnet.planner.scene import View
+
+    road, sidewalk = MATERIAL_ID["road"], MATERIAL_ID["sidewalk"]
+    material = np.array([[-1, -1, -1], [sidewalk, road, sidewalk], [sidewalk, road, road]], np.int16)
+    truth = (material == road).astype(np.uint8)
+    mask = np.array([[0, 0, 0], [1, 1, 0], [1, 1, 0]], np.uint8)  # both left sidewalk pixels, one road missed
+    view = View(np.ones((3, 3), np.float32), np.zeros((3, 3), np.int16), truth, np.zeros((3, 3, 3), np.uint8),
+                material)
+    surfaces: dict[str, list[int]] = {}
+    count_surfaces(surfaces, view, mask)
+    count_surfaces(surfaces, view, truth)  # a perfect frame: adds pixels, no errors
+    assert surfaces == {"sky": [6, 0], "sidewalk": [6, 2], "free": [6, 5]}

@@ -329,6 +329,8 @@ class RouteResult:
         frames: per-frame RGB pictures (empty unless requested).
         world: the world driven in.
         trajectory: (T + 1, 3) poses.
+        surfaces: per material name of the non-navigable pixels seen, ``[pixels, of them planned on as
+            navigable]`` summed over the frames (empty for the plain world); where a wrong mask goes wrong.
     """
 
     status: str
@@ -338,6 +340,7 @@ class RouteResult:
     frames: list[np.ndarray]
     world: World
     trajectory: np.ndarray
+    surfaces: dict[str, list[int]] = dataclasses.field(default_factory=dict)
 
     def summary(self) -> dict[str, Any]:
         """JSON-ready summary of the run (clearance None when no step was driven); ``mask_source`` is
@@ -345,7 +348,9 @@ class RouteResult:
         predict step's time (SNE normals + predictor) is ``median_predict_ms`` (None on exact masks), and
         ``median_step_ms`` the median over frames of predict + plan. ``collisions`` counts the executed steps
         whose footprint touched non-navigable ground; ``collision_events`` the runs of consecutive such steps
-        (driving over one obstacle touches it on several steps: a 4 m body over 2 m steps, up to 3)."""
+        (driving over one obstacle touches it on several steps: a 4 m body over 2 m steps, up to 3).
+        ``called_free_by_surface``: per material of the non-navigable pixels, the share the used mask called
+        navigable (all frames); ``missed_free_share``: the share of navigable pixels it did not."""
         times = [r["plan_ms"] for r in self.rows]
         predict = [r["predict_ms"] for r in self.rows if r.get("predict_ms") is not None]
         step = [r["plan_ms"] + (r.get("predict_ms") or 0.0) for r in self.rows]
@@ -361,6 +366,10 @@ class RouteResult:
                 "median_plan_ms": float(np.median(times)) if times else None,
                 "median_predict_ms": float(np.median(predict)) if predict else None,
                 "median_step_ms": float(np.median(step)) if step else None,
+                "called_free_by_surface": {name: round(free / n, 4) for name, (n, free) in sorted(self.surfaces.items())
+                                           if name != "free" and n},
+                "missed_free_share": (round(1 - self.surfaces["free"][1] / self.surfaces["free"][0], 4)
+                                      if self.surfaces.get("free", [0])[0] else None),
                 "world": self.world.kind}
 
 
@@ -405,6 +414,7 @@ def run_route(planner: Planner, config: RouteConfig, *, predictor: Predictor | N
     pose = np.zeros(3)
     poses, rows, frames = [pose], [], []
     collisions, min_clear, status = 0, float("inf"), "max_steps"
+    surfaces: dict[str, list[int]] = {}
     memory = None
     bar = tqdm(range(config.max_steps), desc="route", unit="frame", disable=not progress)
     for t in bar:
@@ -418,6 +428,8 @@ def run_route(planner: Planner, config: RouteConfig, *, predictor: Predictor | N
             if predicted.shape != size:
                 raise ValueError(f"run_route: predictor returned a mask of shape {predicted.shape}, expected {size}")
             mask = predicted.astype(np.uint8)
+        if view.material is not None:
+            count_surfaces(surfaces, view, mask)
         nearest = int(np.argmin(np.linalg.norm(world.centreline - pose[:2], axis=1)))
         carrot_s = arc_of_line[nearest] + config.lookahead_m
         carrot = world.centreline[min(int(round(carrot_s / world.res)), len(world.centreline) - 1)]
@@ -457,7 +469,25 @@ def run_route(planner: Planner, config: RouteConfig, *, predictor: Predictor | N
             status = "reached"
             break
     bar.close()
-    return RouteResult(status, rows, collisions, min_clear, frames, world, np.array(poses))
+    return RouteResult(status, rows, collisions, min_clear, frames, world, np.array(poses), surfaces)
+
+
+def count_surfaces(surfaces: dict[str, list[int]], view: View, mask: np.ndarray) -> None:
+    """Add one frame to ``surfaces`` (see :class:`RouteResult`): its non-navigable pixels per material, and
+    how many of them ``mask`` calls navigable; key ``free``: the navigable pixels and how many ``mask`` keeps."""
+    from psvdata.synth.shading import MATERIALS
+
+    truth, called = view.mask.astype(bool), mask.astype(bool)
+    ids, counts = np.unique(view.material[~truth], return_counts=True)
+    wrong = dict(zip(*np.unique(view.material[~truth & called], return_counts=True), strict=True))
+    for mid, n in zip(ids, counts, strict=True):
+        name = "sky" if mid < 0 else MATERIALS[int(mid)].name
+        entry = surfaces.setdefault(name, [0, 0])
+        entry[0] += int(n)
+        entry[1] += int(wrong.get(mid, 0))
+    entry = surfaces.setdefault("free", [0, 0])
+    entry[0] += int(truth.sum())
+    entry[1] += int((truth & called).sum())
 
 
 def _route_frame(planner: Planner, world: World, poses: list[np.ndarray], rgb: np.ndarray, mask: np.ndarray,

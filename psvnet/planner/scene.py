@@ -83,12 +83,15 @@ class View:
         surface: (H, W) int16 what each pixel sees: -1 sky, 0 ground, k + 1 obstacle k.
         mask: (H, W) uint8 truth mask, 1 navigable (module docstring).
         rgb: (H, W, 3) uint8 shaded picture.
+        material: (H, W) int16 material id (:data:`psvdata.synth.shading.MATERIAL_ID`) of the nearest hit,
+            -1 sky; None for the plain world (flat-shaded, no materials).
     """
 
     depth: np.ndarray
     surface: np.ndarray
     mask: np.ndarray
     rgb: np.ndarray
+    material: np.ndarray | None = None
 
 
 def scene_from_vehicle(pose: np.ndarray) -> np.ndarray:

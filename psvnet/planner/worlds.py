@@ -253,4 +253,5 @@ def render_world_view(world: World, pose: np.ndarray, rays: Rays, rng: np.random
     xz = route_point(points).reshape(h, w, 2)
     mask = (ground & (world.lookup(np.where(ground[..., None], xz, 0.0)) == 1)).astype(np.uint8)
     surface = np.where(hits.hit, hits.obj, -1).reshape(h, w).astype(np.int16)
-    return View(view.depth, surface, mask, view.rgb)
+    material = np.where(hits.hit, hits.material, -1).reshape(h, w).astype(np.int16)
+    return View(view.depth, surface, mask, view.rgb, material)

@@ -63,6 +63,11 @@ def route_section(runs: list[dict[str, Any]]) -> list[str]:
                      _number(r.get("median_step_ms"), 1)])
     present = [r for r in runs if not r["missing"]]
     passed = sum(r["status"] == "reached" and r["collisions"] == 0 for r in present)
+    wrong = [f"- {r['world']} seed {r['seed']}: " + ", ".join(
+                 f"{name} {share:.2f}" for name, share in sorted(r["called_free_by_surface"].items(),
+                                                                 key=lambda kv: -kv[1]) if share >= 0.05)
+             + f"; navigable pixels missed {r['missed_free_share']:.2f}"
+             for r in present if r["source"] == "predicted" and r.get("called_free_by_surface")]
     return ["## Closed-loop routes (planner on predicted and exact masks)", "",
             "Each test route (seeds of `planner.route.<world>.seeds`, never trained on) driven by the receding-"
             "horizon planner on PSV-Net's predictions (0 % labels, trained on frames of the world's other seeds) "
@@ -73,4 +78,5 @@ def route_section(runs: list[dict[str, Any]]) -> list[str]:
             "the runs of consecutive such steps (one obstacle driven over). GIFs: "
             "`planner_route/<world>/<masks>/seed_<s>/route.gif`.", "",
             markdown_table(header, rows), f"{passed} of {len(present)} routes reached the goal without collision.",
-            ""]
+            ""] + (["Where the predicted masks go wrong: per surface, the share of its (non-navigable) pixels "
+                    "called navigable over all frames (shares >= 0.05):", "", *wrong, ""] if wrong else [])
