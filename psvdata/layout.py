@@ -34,7 +34,7 @@ from psvdata.errors import DataError
 from psvdata.io import read_json, read_png, read_png_u16
 
 INDEX_FILE = "index.csv"
-PARTIAL_INDEX_FILE = "index.partial.csv"  # frames finished by a failed conversion (resume only)
+PARTIAL_INDEX_FILE = "index.partial.csv"  # frames finished by an unfinished conversion (resume only)
 MANIFEST_FILE = "manifest.json"
 DEPTH_SCALE = 256.0  # prepared depth PNG: metres = value / DEPTH_SCALE
 MODALITIES = ("rgb", "depth", "normals", "label", "calib")
@@ -60,7 +60,8 @@ def load_index(root: str | Path, split: str | None = None) -> pd.DataFrame:
     if not path.is_file():
         found = "no index file"
         if (root / PARTIAL_INDEX_FILE).is_file():
-            found += f" but {PARTIAL_INDEX_FILE}: the last conversion failed (see {MANIFEST_FILE})"
+            found += (f" but {PARTIAL_INDEX_FILE}: the last conversion did not finish (it failed, was interrupted "
+                      f"or is still running; see {MANIFEST_FILE}); rerun `psvdata convert` to resume")
         raise DataError(path, f"a prepared dataset folder with {INDEX_FILE} (run `psvdata convert`)", found)
     index = pd.read_csv(path, dtype={"frame": str, "category": str, "sequence": str}, keep_default_na=False)
     missing = [c for c in INDEX_COLUMNS if c not in index.columns]

@@ -180,7 +180,7 @@ def test_bad_kitti_input_fail_and_skip(tmp_path, what):
         convert("kitti", tree, out, make_config("kitti", FAST), progress=False)
     assert str(broken) in str(info.value)  # the error names the file
     assert _no_temp_files(out) == []
-    with pytest.raises(DataError, match="last conversion failed"):
+    with pytest.raises(DataError, match="last conversion did not finish"):
         load_index(out)  # a failed run cannot be loaded as a dataset
     partial = pd.read_csv(out / PARTIAL_INDEX_FILE, dtype=str)
     assert list(partial.frame) == ["um_000000"]  # finished frames only, kept for the rerun
