@@ -323,16 +323,22 @@ stages:
         - evals/${item}/psv_net1/labels_0/metrics_pr.csv
         - evals/${item}/psv_net1/labels_0/metrics_examples
 
-  evaluate-init:              # where Net-II starts: its initial polyline (the prior's 0.5 level line) rendered
-    foreach: [kitti, cityscapes]
+  evaluate-reference:         # training-free heads of the 0 % run, no network: init = where Net-II starts (its
+    # initial polyline, the prior's 0.5 level line, rendered); geometric = the prior's 0.5 region minus the
+    # non-flat measured normals (what the normals and the prior tell Net-I at best: flat sidewalks look like road)
+    foreach:
+      kitti-init: {dataset: kitti, head: init}
+      cityscapes-init: {dataset: cityscapes, head: init}
+      kitti-geometric: {dataset: kitti, head: geometric}
+      cityscapes-geometric: {dataset: cityscapes, head: geometric}
     do:
       cmd: >-
-        psvnet evaluate --checkpoint runs/${item}/psv/labels_0/model.pt --head init
-        --prepared data/prepared/${item} --dataset ${item}
-        --out evals/${item}/psv_init/labels_0/metrics.json
+        psvnet evaluate --checkpoint runs/${item.dataset}/psv/labels_0/model.pt --head ${item.head}
+        --prepared data/prepared/${item.dataset} --dataset ${item.dataset}
+        --out evals/${item.dataset}/psv_${item.head}/labels_0/metrics.json
       deps:
-        - runs/${item}/psv/labels_0
-        - data/prepared/${item}
+        - runs/${item.dataset}/psv/labels_0
+        - data/prepared/${item.dataset}
         - psvdata/__init__.py
         - psvdata/cli/__init__.py
         - psvdata/cli/common.py
@@ -361,13 +367,13 @@ stages:
       params:
         - evaluate
       metrics:
-        - evals/${item}/psv_init/labels_0/metrics.json:
+        - evals/${item.dataset}/psv_${item.head}/labels_0/metrics.json:
             cache: false
       outs:
-        - evals/${item}/psv_init/labels_0/metrics_per_image.csv
-        - evals/${item}/psv_init/labels_0/metrics_pr.csv
-        - evals/${item}/psv_init/labels_0/metrics_history.csv
-        - evals/${item}/psv_init/labels_0/metrics_examples
+        - evals/${item.dataset}/psv_${item.head}/labels_0/metrics_per_image.csv
+        - evals/${item.dataset}/psv_${item.head}/labels_0/metrics_pr.csv
+        - evals/${item.dataset}/psv_${item.head}/labels_0/metrics_history.csv
+        - evals/${item.dataset}/psv_${item.head}/labels_0/metrics_examples
 
   evaluate-prior:             # the trivial reference: the Net-I prior thresholded at 0.5 (no network)
     foreach:

@@ -1,7 +1,8 @@
 """``psvnet departures``: the effect of each of our departures from the paper's PSV-Net, one at a time.
 
 Every row trains PSV-Net at 0 % labels with the profile's settings (``params.yaml``) except one
-departure restored to the paper's literal form (or to the alternative the paper leaves open), and
+departure restored to the paper's literal form (or to the alternative the paper leaves open, or a
+measured alternative of ours that was not adopted), and
 scores Net-I (the pseudo label) and Net-II (E2, the default head) on the test split, beside the
 prior alone (the Net-I prior thresholded by :func:`psvnet.metrics.navigable`). The gain over the
 prior is what the self-supervision adds. Rows are means over ``seeds``.
@@ -30,6 +31,8 @@ DEPARTURES: dict[str, dict[str, Any]] = {
     "decoder kernel 3 instead of 1": {"decoder_kernel": 3},
     "likelihood over every pixel, missing-depth normals included": {"masked_likelihood": False},
     "Net-II input RGB (paper: the image) instead of normals": {"net2_input": "rgb"},
+    "Net-II trained against the pseudo label itself (paper) instead of its column runs": {"net2_target": "pseudo"},
+    "non-navigable class a mixture of 2 decoder colours (not adopted; paper: one colour)": {"nonnav_components": 2},
 }
 
 

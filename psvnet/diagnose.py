@@ -10,13 +10,13 @@ A self-supervised head can score a fair mIoU while predicting nearly the same re
   with the prior's 0.5 region (1.0 = Net-I learnt nothing beyond its prior).
 - ``obstacles_in_prior_navigable``: the share of *obstacle* pixels inside the prior's 0.5 region that
   the evaluated head calls navigable; obstacle = GT non-navigable with a measured normal more than
-  ``OBSTACLE_ANGLE_DEG`` from vertical (0, -1, 0) (cars, walls, kerbs' faces; the surface normals
-  show them, so a head that uses the normals should not call them navigable).
+  ``OBSTACLE_ANGLE_DEG`` from vertical (0, -1, 0) (:func:`psvnet.methods.psv.non_flat`: cars, walls,
+  kerbs' faces; the surface normals show them, so a head that uses the normals should not call them
+  navigable).
 """
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
@@ -24,10 +24,8 @@ import torch
 
 from psvdata.labels import IGNORE, NAVIGABLE, NON_NAVIGABLE
 from psvnet.methods.base import Method
-from psvnet.methods.psv import observed_normals
+from psvnet.methods.psv import OBSTACLE_ANGLE_DEG, non_flat
 from psvnet.metrics import navigable
-
-OBSTACLE_ANGLE_DEG = 20.0
 
 
 def _iou(a: np.ndarray, b: np.ndarray) -> float | None:
@@ -60,12 +58,10 @@ class Diagnostics:
         labels = batch["label"].cpu().numpy()
         keep = [i for i in range(labels.shape[0]) if (labels[i] != IGNORE).any()]
         pred = navigable(prob.detach().float().cpu().numpy())
-        normals = batch["normals"].float().cpu().numpy()
-        measured = observed_normals(batch["normals"].float())[:, 0].bool().cpu().numpy()
+        steep = non_flat(batch["normals"].float()).cpu().numpy()
         net1 = None
         if self.prior_region is not None and "net1" in self.method.heads:
             net1 = navigable(self.method.predict(batch, head="net1")["prob"].float().cpu().numpy())
-        cos = math.cos(math.radians(OBSTACLE_ANGLE_DEG))
         for i in keep:
             self.pred.append(pred[i] & (labels[i] != IGNORE))
             self.gt.append(labels[i] == NAVIGABLE)
@@ -73,7 +69,7 @@ class Diagnostics:
                 continue
             if net1 is not None and (v := _iou(net1[i], self.prior_region)) is not None:
                 self.overlap.append(v)
-            obstacle = (labels[i] == NON_NAVIGABLE) & measured[i] & (-normals[i, 1] < cos) & self.prior_region
+            obstacle = (labels[i] == NON_NAVIGABLE) & steep[i] & self.prior_region
             self.obstacles[0] += int(np.count_nonzero(obstacle & pred[i]))
             self.obstacles[1] += int(np.count_nonzero(obstacle))
 

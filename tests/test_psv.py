@@ -223,3 +223,74 @@ def test_init_head_renders_the_initial_polyline_for_every_frame() -> None:
     assert torch.equal(out["polyline"][0], method.net2.init) and torch.equal(out["polyline"][0], out["polyline"][1])
     assert torch.equal(out["prob"], method.render(out["polyline"], hard=True))
     assert method.required_inputs("init") == ("normals",)
+
+
+def test_geometric_head_is_the_prior_region_minus_the_steep_normals() -> None:
+    method = _method().eval()
+    h, w = SIZE
+    normals = torch.tensor([0.0, -1.0, 0.0]).view(1, 3, 1, 1).repeat(1, 1, h, w)  # flat ground everywhere
+    normals[:, :, h - 4:, w // 2 - 2: w // 2 + 2] = torch.tensor([1.0, 0.0, 0.0]).view(1, 3, 1, 1)  # a wall
+    tilt = math.radians(15.0)  # a ramp 15 degrees off vertical: still ground (the cut is 20 degrees)
+    normals[:, :, h - 4:, w // 4: w // 4 + 2] = torch.tensor([math.sin(tilt), -math.cos(tilt), 0.0]).view(1, 3, 1, 1)
+    normals[:, :, h - 2:, 3 * w // 4 - 2:] = torch.tensor([0.0, 0.0, -1.0]).view(1, 3, 1, 1)  # missing depth
+    prob = method.predict({"normals": normals}, head="geometric")["prob"][0]
+    expected = torch.from_numpy(_prior() > 0.5)
+    expected[h - 4:, w // 2 - 2: w // 2 + 2] = False  # only the wall leaves the prior's region
+    assert torch.equal(prob.bool(), expected)
+    assert method.required_inputs("geometric") == ("normals",)
+    with pytest.raises(ValueError, match="geometric"):
+        method.predict({"normals": normals}, head="nope")
+
+
+def test_a_mixture_non_navigable_class_starts_at_the_prior_and_decodes_every_component() -> None:
+    from psvnet.models.neti import NetI
+    prior = torch.from_numpy(_prior())
+    net = NetI(prior, base=4, levels=2, nonnav_components=3)
+    final = [m for m in net.encoder.modules() if isinstance(m, torch.nn.Conv2d)][-1]
+    torch.nn.init.zeros_(final.weight)
+    torch.nn.init.zeros_(final.bias)  # E1 outputs 0: q is the prior, split evenly over the 3 colours
+    x = torch.nn.functional.normalize(torch.randn(2, 3, *SIZE), dim=1)
+    logits, q, recons = net(x, temperature=1.0, samples=2)
+    assert logits.shape == (2, 2, *SIZE) and recons.shape == (2, 2, 3, *SIZE)
+    assert torch.allclose(q[:, 1], prior.clamp(1e-4, 1 - 1e-4).expand(2, *SIZE), atol=1e-6)
+    assert torch.allclose(net.component_logits(x)[:, :3].softmax(1), torch.full((2, 3, *SIZE), 1 / 3), atol=1e-6)
+    assert net.decoder.in_channels == 4
+
+
+def test_column_runs_keep_the_first_run_from_the_bottom_of_each_column() -> None:
+    from psvnet.methods.psv import column_runs
+    # columns read bottom -> top: [0,1,0,1,0] (a car-free stripe ahead of an obstacle, an island behind it),
+    # [0,0,1,1,1] (non-navigable bottom rows, e.g. the ego hood, then road), [1,1,1,0,0] (road, then a wall)
+    mask = torch.tensor([[0, 1, 0], [1, 1, 0], [0, 1, 1], [1, 0, 1], [0, 0, 1]], dtype=torch.bool)[None]
+    expected = torch.tensor([[0, 1, 0], [0, 1, 0], [0, 1, 1], [1, 0, 1], [0, 0, 1]], dtype=torch.bool)[None]
+    assert torch.equal(column_runs(mask), expected)
+
+
+def test_net2_learns_the_column_runs_of_the_pseudo_label_and_rejects_bad_settings(monkeypatch) -> None:
+    import psvnet.methods.psv as psv
+    from psvnet.methods.psv import column_runs
+
+    seen = []
+    real = psv.l2_loss
+    monkeypatch.setattr(psv, "l2_loss", lambda target, render, *a: seen.append(target) or real(target, render, *a))
+    batch = _batch()
+    h, w = SIZE
+    pseudo = torch.zeros(2, h, w, dtype=torch.bool)
+    pseudo[:, h // 2:] = True
+    pseudo[:, h - 6: h - 3, 10:20] = False  # Net-I cut a car out of the road ...
+    pseudo[:, 4:8, 30:40] = True  # ... and found an island up in the image
+    logits = torch.stack([(~pseudo).float(), pseudo.float()], 1)
+    expected = pseudo.clone()
+    expected[:, : h - 3, 10:20] = False
+    expected[:, 4:8, 30:40] = False
+    assert torch.equal(column_runs(pseudo), expected)
+    for mode, target in (("columns", expected), ("pseudo", pseudo)):
+        method = _method(net2_target=mode)
+        method.on_epoch_start(epoch=10, epochs=10)  # Net-I frozen: the pseudo label is E1's argmax
+        monkeypatch.setattr(method.net1, "encode", lambda x: logits)
+        method(batch, epoch=10)
+        assert torch.equal(seen.pop().bool(), target)
+    with pytest.raises(ConfigError, match="nonnav_components"):
+        _method(nonnav_components=0)
+    with pytest.raises(ConfigError, match="net2_target"):
+        _method(net2_target="raw")

@@ -34,6 +34,13 @@ Decisions (model-spec [decide] items; the numbers were chosen on the synthetic s
   :mod:`psvnet.render`), tau = 1 px at the network input size, 3 auxiliary bottom points placed
   ``render_margin`` px outside the image (the end vertices slide on vertical lines as far outside).
 * Net-II's loss is applied to the polyline after the second move, plus a small edge-length term.
+* Net-II's target at 0 % labels: the pseudo label's :func:`column_runs` (per column, the run of
+  navigable pixels met first from the bottom border up), not I_q itself (the paper). A polyline region
+  holds exactly one such run per column, so the holes Net-I cuts for obstacles and the islands behind
+  them are targets it cannot fit, and the L2 pulls the boundary to a compromise. Measured (demo, 0 %,
+  seeds 0-2, test split): KITTI Net-II 0.702 vs 0.693 mean mIoU, every seed up; Cityscapes 0.746 vs
+  0.745; the outdoor route world's E2 mask IoU 0.714-0.728 vs 0.587-0.596 (README "Departures").
+  GT labels, where a frame has them, stay Net-II's target as they are.
 * Net-II's vertices keep their x within +-0.45 of the initial spacing and y is hard-clamped to the
   image (see :class:`psvnet.models.netii.NetII`); each IFE level's samples pass a LayerNorm.
 
@@ -46,6 +53,7 @@ is the prior minus the non-flat pixels (README, "Results on the synthetic demo")
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -56,12 +64,14 @@ from psvdata.errors import ConfigError
 from psvdata.labels import IGNORE
 from psvnet.losses import l2_loss, neti_loss
 from psvnet.methods.base import Method
+from psvnet.metrics import navigable
 from psvnet.models.neti import NetI
 from psvnet.models.netii import NetII, initial_polyline
 from psvnet.render import render_region
 
 Net2Input = Literal["normals", "rgb", "both"]
 MIN_NET1_STEPS = 100  # optimiser steps Net-I needs before it freezes (measured on the synthetic demo)
+OBSTACLE_ANGLE_DEG = 20.0  # a measured normal this far from vertical is an obstacle's (cars, walls, kerb faces)
 
 
 @dataclass(frozen=True)
@@ -95,6 +105,13 @@ class PSVConfig:
             (the prior's log-odds added to the logits, the KL divided by J like the reconstruction,
             the likelihood over measured normals only); False restores the literal form, for the
             measurement of each departure (README, "Departures").
+        net2_target: Net-II's target where a frame has no label: ``columns`` (the pseudo label's
+            :func:`column_runs`, what a polyline region can hold) or ``pseudo`` (I_q itself, the paper).
+        nonnav_components: M colours of D1 for the non-navigable class (1 = the paper: one per class). With
+            M > 1, E1 outputs M + 1 logits whose M non-navigable ones are summed (log-sum-exp) into the
+            class, the KL and the pseudo label use the two classes, and D1 decodes the (M + 1)-way sample:
+            the non-navigable class becomes a mixture (flat sidewalks + walls), measured and not adopted
+            (README, "Departures": fewer obstacles called navigable, no mIoU gain).
     """
 
     vertices: int = 30
@@ -126,6 +143,8 @@ class PSVConfig:
     prior_offset: bool = True
     kl_per_pixel: bool = True
     masked_likelihood: bool = True
+    nonnav_components: int = 1
+    net2_target: Literal["pseudo", "columns"] = "columns"
 
 
 def observed_normals(normals: torch.Tensor, tol: float = 1e-3) -> torch.Tensor:
@@ -134,6 +153,22 @@ def observed_normals(normals: torch.Tensor, tol: float = 1e-3) -> torch.Tensor:
     without this mask the VAE's most salient binary split is "measured vs missing", not road."""
     missing = (normals - normals.new_tensor([0.0, 0.0, -1.0]).view(1, 3, 1, 1)).abs().amax(1, keepdim=True) <= tol
     return (~missing).float()
+
+
+def column_runs(mask: torch.Tensor) -> torch.Tensor:
+    """(B, H, W) bool -> the part a polyline region can hold: per column, the first run of ``True``
+    pixels met from the bottom border up (rows below it skipped, everything above its end dropped)."""
+    up = mask.flip(1)
+    started = up.int().cummax(1).values.bool()
+    ended = (started & ~up).int().cummax(1).values.bool()
+    return (up & ~ended).flip(1)
+
+
+def non_flat(normals: torch.Tensor, angle_deg: float = OBSTACLE_ANGLE_DEG) -> torch.Tensor:
+    """(B, H, W) bool: measured normals more than ``angle_deg`` from vertical (0, -1, 0), the pixels
+    the geometry alone shows to be no ground (missing-depth pixels are not counted)."""
+    measured = observed_normals(normals)[:, 0].bool()
+    return measured & (-normals[:, 1] < math.cos(math.radians(angle_deg)))
 
 
 class PSVMethod(Method):
@@ -147,7 +182,7 @@ class PSVMethod(Method):
 
     name = "psv"
     Config = PSVConfig
-    heads = ("net2", "net1", "prior", "init")
+    heads = ("net2", "net1", "prior", "init", "geometric")
     default_head = "net2"
     renders_polyline = True
 
@@ -161,11 +196,13 @@ class PSVMethod(Method):
         if not 0.0 < config.freeze_net1_at <= 1.0:
             raise ConfigError(f"psv: freeze_net1_at is a share of the run's epochs in (0, 1], "
                               f"got {config.freeze_net1_at}")
+        if config.nonnav_components < 1:
+            raise ConfigError(f"psv: nonnav_components must be >= 1, got {config.nonnav_components}")
         if config.vertices < 2 or config.n_aux < 2:
             raise ConfigError(f"psv: need vertices >= 2 and n_aux >= 2, got {config.vertices}, {config.n_aux}")
         self.register_buffer("prior", torch.from_numpy(prior.copy()))
         self.net1 = NetI(self.prior, config.net1_base, config.net1_levels, config.decoder_kernel,
-                         config.prior_offset)
+                         config.prior_offset, config.nonnav_components)
         channels = 6 if config.net2_input == "both" else 3
         init = initial_polyline(config.vertices, self.input_size, prior, config.render_margin)
         self.net2 = NetII(channels, self.input_size, init, config.net2_base, config.gcn_hidden, config.gcn_blocks,
@@ -179,7 +216,7 @@ class PSVMethod(Method):
 
     def required_inputs(self, head: str | None = None) -> tuple[str, ...]:
         """Batch keys :meth:`predict` reads for ``head`` (image folders must provide them)."""
-        if head in ("net1", "prior", "init"):
+        if head in ("net1", "prior", "init", "geometric"):
             return ("normals",)
         return {"normals": ("normals",), "rgb": ("rgb",), "both": ("rgb", "normals")}[self.config.net2_input]
 
@@ -248,6 +285,8 @@ class PSVMethod(Method):
                 loss1 = loss1 + c.ce_weight * ce
                 out["ce"] = ce.detach()
             pseudo = q.detach().argmax(1)
+        if c.net2_target == "columns":
+            pseudo = column_runs(pseudo.bool()).long()
         target = torch.where(valid, label, pseudo).float()
         polyline = self.net2(self.net2_image(batch))[-1]
         loss2 = l2_loss(target, self.render(polyline), c.lambda_ssim, c.lambda_mse).mean()
@@ -275,7 +314,10 @@ class PSVMethod(Method):
         ``polyline`` (B, T, 2) the vertices in input pixels. ``head="net1"``: ``prob`` = q(navigable).
         ``head="prior"``: ``prob`` = the Net-I prior itself (the floor every pseudo label starts from).
         ``head="init"``: Net-II's initial polyline (the prior's 0.5 level line) rendered, the same for every
-        frame: where Net-II starts, which the trained E2 must not end below."""
+        frame: where Net-II starts, which the trained E2 must not end below. ``head="geometric"``: the
+        prior's 0.5 region minus the :func:`non_flat` pixels, no training: the pseudo label of a perfect
+        obstacle detector on the normals, i.e. what the normals and the prior tell Net-I at best (flat
+        sidewalks and terrain look like road)."""
         if head in (None, "net2"):
             polyline = self.net2(self.net2_image(batch))[-1]
             return {"prob": self.render(polyline, hard=True).float(), "polyline": polyline}
@@ -286,4 +328,7 @@ class PSVMethod(Method):
         if head == "init":
             polyline = self.net2.init.expand(batch["normals"].shape[0], *self.net2.init.shape).clone()
             return {"prob": self.render(polyline, hard=True).float(), "polyline": polyline}
-        raise ValueError(f"psv: unknown head {head!r}; choose 'net2', 'net1', 'prior' or 'init'")
+        if head == "geometric":
+            region = navigable(self.prior)[None] & ~non_flat(batch["normals"].float())
+            return {"prob": region.float()}
+        raise ValueError(f"psv: unknown head {head!r}; choose one of {', '.join(self.heads)}")

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -26,25 +28,40 @@ class NetI(nn.Module):
         decoder_kernel: kernel size of the one-layer decoder D1 (2 -> 3 channels).
         prior_offset: add the prior's log-odds to the logits (False: plain U-Net logits, the paper's
             literal reading; measured in the README's departures table).
+        nonnav_components: M decoder colours of the non-navigable class (1 = the paper; see
+            :class:`psvnet.methods.psv.PSVConfig`); its prior ``1 - pi`` is split evenly over them.
     """
 
     def __init__(self, prior: torch.Tensor, base: int = 16, levels: int = 4, decoder_kernel: int = 1,
-                 prior_offset: bool = True) -> None:
+                 prior_offset: bool = True, nonnav_components: int = 1) -> None:
         super().__init__()
-        self.encoder = UNet(3, 2, base, levels)
-        self.decoder = nn.Conv2d(2, 3, decoder_kernel, padding=decoder_kernel // 2)
+        m = int(nonnav_components)
+        self.components = m
+        self.encoder = UNet(3, m + 1, base, levels)
+        self.decoder = nn.Conv2d(m + 1, 3, decoder_kernel, padding=decoder_kernel // 2)
         nn.init.zeros_(self.decoder.weight)  # R1 starts at 0, not at a random colour far from any normal
         nn.init.zeros_(self.decoder.bias)
         prior = prior.float().clamp(1e-4, 1 - 1e-4)
-        logits = torch.stack([torch.log1p(-prior), torch.log(prior)])[None]
+        logits = torch.stack([torch.log1p(-prior) - math.log(m)] * m + [torch.log(prior)])[None]
         self.register_buffer("prior_logits", logits if prior_offset else torch.zeros_like(logits))
 
-    def encode(self, x: torch.Tensor) -> torch.Tensor:
-        """(B, 3, H, W) normals -> (B, 2, H, W) logits (channel 1 = navigable)."""
+    def component_logits(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, 3, H, W) normals -> (B, M + 1, H, W) logits: M non-navigable components, then navigable."""
         if x.shape[-2:] != self.prior_logits.shape[-2:]:
             raise ValueError(f"Net-I expects inputs of size {tuple(self.prior_logits.shape[-2:])}, "
                              f"got {tuple(x.shape[-2:])}")
         return self.encoder(x) + self.prior_logits
+
+    def aggregate(self, logits: torch.Tensor) -> torch.Tensor:
+        """(B, M + 1, H, W) component logits -> (B, 2, H, W) class logits (log-sum-exp of the M
+        non-navigable components; channel 1 = navigable)."""
+        if self.components == 1:
+            return logits
+        return torch.cat([logits[:, :-1].logsumexp(1, keepdim=True), logits[:, -1:]], 1)
+
+    def encode(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, 3, H, W) normals -> (B, 2, H, W) logits (channel 1 = navigable)."""
+        return self.aggregate(self.component_logits(x))
 
     def forward(self, x: torch.Tensor, temperature: float, samples: int = 1
                 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -53,8 +70,9 @@ class NetI(nn.Module):
         Returns:
             logits (B, 2, H, W), q probabilities (B, 2, H, W), reconstructions (K, B, 3, H, W).
         """
-        logits = self.encode(x)
-        z = torch.stack([F.gumbel_softmax(logits, tau=temperature, hard=True, dim=1) for _ in range(samples)])
+        components = self.component_logits(x)
+        logits = self.aggregate(components)
+        z = torch.stack([F.gumbel_softmax(components, tau=temperature, hard=True, dim=1) for _ in range(samples)])
         k, b = z.shape[:2]
         recons = self.decoder(z.flatten(0, 1)).view(k, b, 3, *x.shape[-2:])
         return logits, logits.softmax(1), recons
