@@ -31,4 +31,9 @@ def test_departures_train_each_setting_and_write_the_table(tmp_path: Path) -> No
     assert abs(table["rows"][0]["net1_gain"] - (table["rows"][0]["net1"] - table["prior_miou"])) < 1e-12
     undone = json.loads((tmp_path / "runs" / "kitti" / "1" / "seed0" / "config.json").read_text())
     assert undone["method_params"]["prior_offset"] is False
-    assert "| setting |" in out.with_suffix(".md").read_text()
+    row = table["rows"][0]
+    net2 = json.loads((tmp_path / "runs" / "kitti" / "0" / "seed0" / "eval_net2.json").read_text())
+    assert row["net2_pairwise_iou"] == net2["diagnostics"]["pairwise_iou_pred"]
+    assert row["net1_obstacles_navigable"] is None or 0.0 <= row["net1_obstacles_navigable"] <= 1.0
+    markdown = out.with_suffix(".md").read_text()
+    assert "| setting |" in markdown and "Net-II pairwise" in markdown

@@ -17,7 +17,8 @@ Decisions (model-spec [decide] items; the numbers were chosen on the synthetic s
   against the prior's log-odds of up to +-2.4: with sigma 0.5 (0.8 nats) Net-I keeps 94 % of the
   obstacle pixels inside the prior's region navigable on synthetic KITTI, with 0.3 (2.2 nats) 74 %.
   Demo, 0 % labels, seed 0, the test split (`psvnet departures`, README "Departures"): KITTI Net-I
-  0.708 vs 0.691 and Net-II 0.687 vs 0.682 at sigma 0.5; Cityscapes Net-I 0.708 vs 0.701, Net-II 0.743 both. 0.25
+  0.708 vs 0.691 and Net-II 0.701 vs 0.682 at sigma 0.5; Cityscapes Net-I 0.708 vs 0.701, Net-II 0.748 vs
+  0.745. 0.25
   carves more but lets flat sidewalks in (overlap with the prior 0.85), 0.2 falls below the prior.
 * K = 2 Monte-Carlo samples, KL weight 1 without warm-up (the prior is what makes channel 1 mean
   "navigable"; a warm-up would let the label flip; a linear warm-up over half of Net-I's steps
@@ -39,7 +40,8 @@ Decisions (model-spec [decide] items; the numbers were chosen on the synthetic s
   holds exactly one such run per column, so the holes Net-I cuts for obstacles and the islands behind
   them are targets it cannot fit, and the L2 pulls the boundary to a compromise. Measured (demo, 0 %,
   seeds 0-2, test split): KITTI Net-II 0.702 vs 0.693 mean mIoU, every seed up; Cityscapes 0.746 vs
-  0.745; the outdoor route world's E2 mask IoU 0.714-0.728 vs 0.587-0.596 (README "Departures").
+  0.745 (seeds 0-2: a one-off script of `train` + `evaluate`; seed 0 is in README "Departures"); the
+  outdoor route world's E2 mask IoU 0.714-0.728 vs 0.587-0.596 (`reports/planner_route`).
   GT labels, where a frame has them, stay Net-II's target as they are.
 * Net-II's vertices keep their x within +-0.45 of the initial spacing and y is hard-clamped to the
   image (see :class:`psvnet.models.netii.NetII`); each IFE level's samples pass a LayerNorm.
