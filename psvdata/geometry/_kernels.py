@@ -24,20 +24,29 @@ _JIT = {"cache": True, "nogil": True, "error_model": "numpy"}  # numpy error mod
 SNE_NEIGHBOURS = np.array([(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)], np.int64)
 
 
-@numba.njit("void(f4[:, ::1], f4, f4, f4, f4, b1, i8, f4[:, ::1], f4[:, ::1], f4[:, :, ::1], f4[:, :, ::1])", **_JIT)
-def sne_candidates(depth, fx, fy, cx, cy, horizon_mask, r0, nx, ny, nz, sq):
-    """SNE steps 1-5 up to the square roots, for the rows ``r0 .. r0+n-1`` of ``depth``.
+@numba.njit("i8(f4[:, ::1], f4, f4, f4, f4, b1, i8, i8, i4[::1], f4[::1], f4[::1], f4[::1], f4[::1], f4[::1])", **_JIT)
+def sne_candidates(depth, fx, fy, cx, cy, horizon_mask, r0, n, live, nx, ny, ratio, nz, sq):
+    """SNE steps 1-5 up to the square roots, for the rows ``r0 .. r0+n-1`` of ``depth``, kept only at the
+    pixels that can be valid.
+
+    A pixel whose 3x3 window of the inverse depth holds an infinity has NaN gradients (the published
+    ``F.conv2d`` multiplies ``inf * 0``), so its normal is invalid whatever follows; the others ("live")
+    are written in scan order to the first ``count`` entries of the outputs.
 
     Args:
         depth: (H,W) float32 Z-depth in metres, 0 = invalid (NaN allowed); rows ``r0-1 .. r0+n`` are read.
         fx, fy, cx, cy: float32 intrinsics. horizon_mask: step 2's KITTI mask.
-        r0: first image row of the band.
-        nx, ny: (n,W) float32 outputs ``fx Gu``, ``fy Gv``; NaN where the 3x3 window of the inverse
-            depth holds an infinity (as the published ``F.conv2d`` gives).
-        nz, sq: (8,n,W) float32 outputs per neighbour: ``nz_q`` and ``nx^2 + ny^2 + nz_q^2``.
+        r0, n: the band's first image row and its number of rows.
+        live: (n*W,) int32 output: flat index ``r * W + j`` in the band of each live pixel.
+        nx, ny: (n*W,) float32 outputs ``fx Gu``, ``fy Gv``; ratio: (n*W,) ``ny / nx`` (phi's atan argument).
+        nz, sq: (8*n*W,) float32 outputs, 8 per live pixel in the neighbour order: ``nz_q`` and
+            ``nx^2 + ny^2 + nz_q^2`` (whose square roots torch takes: its float32 sqrt is the published one,
+            which is not always the correctly rounded value that numba would give).
+
+    Returns:
+        count: the number of live pixels.
     """
     h, w = depth.shape
-    n = nx.shape[0]
     a = max(0, r0 - 1)
     m = min(h, r0 + n + 1) - a
     # X, Y, Z, inverse depth of image rows a .. a+m-1, zero-padded by one pixel (padded row = row - r0 + 1)
@@ -67,86 +76,92 @@ def sne_candidates(depth, fx, fy, cx, cy, horizon_mask, r0, nx, ny, nz, sq):
             Z[i, j + 1] = z
             D[i, j + 1] = d
             bad[i, j + 1] = np.uint8(abs(d) == np.inf)
-    nan = np.float32(np.nan)
+    count = 0
     for r in range(n):
         i = r + 1
         for j in range(w):
             c = j + 1
-            poisoned = (bad[i - 1, c - 1] | bad[i - 1, c] | bad[i - 1, c + 1] | bad[i, c - 1] | bad[i, c]
-                        | bad[i, c + 1] | bad[i + 1, c - 1] | bad[i + 1, c] | bad[i + 1, c + 1])
-            gx = (D[i, c + 1] - D[i, c - 1]) * fx
-            gy = (D[i + 1, c] - D[i - 1, c]) * fy
-            nx[r, j] = nan if poisoned else gx
-            ny[r, j] = nan if poisoned else gy
-    for q in range(8):
-        di = SNE_NEIGHBOURS[q, 0]
-        dj = SNE_NEIGHBOURS[q, 1]
-        for r in range(n):
-            i = r + 1
-            for j in range(w):
-                c = j + 1
-                px = nx[r, j]
-                py = ny[r, j]
-                num = px * (X[i, c] - X[i + di, c + dj]) + py * (Y[i, c] - Y[i + di, c + dj])
-                z = num / (Z[i, c] - Z[i + di, c + dj])
-                nz[q, r, j] = z
-                sq[q, r, j] = (px * px + py * py) + z * z
+            if (bad[i - 1, c - 1] | bad[i - 1, c] | bad[i - 1, c + 1] | bad[i, c - 1] | bad[i, c]
+                    | bad[i, c + 1] | bad[i + 1, c - 1] | bad[i + 1, c] | bad[i + 1, c + 1]):
+                continue
+            px = (D[i, c + 1] - D[i, c - 1]) * fx
+            py = (D[i + 1, c] - D[i - 1, c]) * fy
+            pxy = px * px + py * py
+            for q in range(8):  # the neighbours in the order of the published difference kernels
+                di = SNE_NEIGHBOURS[q, 0]
+                dj = SNE_NEIGHBOURS[q, 1]
+                dz = Z[i, c] - Z[i + di, c + dj]
+                z = (px * (X[i, c] - X[i + di, c + dj]) + py * (Y[i, c] - Y[i + di, c + dj])) / dz
+                nz[8 * count + q] = z
+                sq[8 * count + q] = pxy + z * z
+            live[count] = r * w + j
+            nx[count] = px
+            ny[count] = py
+            ratio[count] = py / px
+            count += 1
+    return count
 
 
-@numba.njit("void(f4[:, ::1], f4[:, ::1], f4[:, :, ::1], f4[:, :, ::1], f4[:, ::1], f4[:, ::1], f4[:, ::1])", **_JIT)
+@numba.njit("void(f4[::1], f4[::1], f4[::1], f4[::1], f4[::1], f4[::1], f4[::1])", **_JIT)
 def sne_sums(nx, ny, nz, norm, sum_x, sum_y, sum_z):
     """SNE step 5: sum over the 8 neighbours of the unit candidates ``(nx, ny, nz_q) / norm_q``, NaN -> 0.
 
     Args:
-        nx, ny: (n,W) float32. nz, norm: (8,n,W) float32. sum_x, sum_y, sum_z: (n,W) float32 outputs.
+        nx, ny: (count,) float32. nz, norm: (8*count,) float32, 8 per pixel. sum_x, sum_y, sum_z: (count,)
+            float32 outputs.
     """
     zero = np.float32(0.0)
-    sum_x[:] = zero
-    sum_y[:] = zero
-    sum_z[:] = zero
-    n, w = nx.shape
-    for q in range(8):
-        for r in range(n):
-            for j in range(w):
-                d = norm[q, r, j]
-                ux = nx[r, j] / d
-                uy = ny[r, j] / d
-                uz = nz[q, r, j] / d
-                sum_x[r, j] += zero if ux != ux else ux
-                sum_y[r, j] += zero if uy != uy else uy
-                sum_z[r, j] += zero if uz != uz else uz
+    for k in range(nx.shape[0]):
+        sx = zero
+        sy = zero
+        sz = zero
+        for q in range(8):
+            d = norm[8 * k + q]
+            ux = nx[k] / d
+            uy = ny[k] / d
+            uz = nz[8 * k + q] / d
+            sx += zero if ux != ux else ux
+            sy += zero if uy != uy else uy
+            sz += zero if uz != uz else uz
+        sum_x[k] = sx
+        sum_y[k] = sy
+        sum_z[k] = sz
 
 
-@numba.njit("void(f4[:, ::1], f4[:, ::1], f4[:, ::1], f4[:, ::1], f4[:, ::1], f4[:, ::1])", **_JIT)
+@numba.njit("void(f4[::1], f4[::1], f4[::1], f4[::1], f4[::1], f4[::1])", **_JIT)
 def sne_tangent(sum_x, sum_y, sum_z, cos_phi, sin_phi, out):
-    """SNE step 6: ``out = (Sx cos(phi) + Sy sin(phi)) / Sz`` (the argument of theta's atan); all (n,W)."""
-    n, w = out.shape
-    for r in range(n):
-        for j in range(w):
-            out[r, j] = (sum_x[r, j] * cos_phi[r, j] + sum_y[r, j] * sin_phi[r, j]) / sum_z[r, j]
+    """SNE step 6: ``out = (Sx cos(phi) + Sy sin(phi)) / Sz`` (the argument of theta's atan); all (count,)."""
+    for k in range(out.shape[0]):
+        out[k] = (sum_x[k] * cos_phi[k] + sum_y[k] * sin_phi[k]) / sum_z[k]
 
 
-@numba.njit("void(f4[:, ::1], f4[:, ::1], f4[:, ::1], f4[:, ::1], f4[:, :, :])", **_JIT)
-def sne_finish(sin_t, cos_t, cos_phi, sin_phi, out):
+@numba.njit("void(i4[::1], f4[::1], f4[::1], f4[::1], f4[::1], f4[:, :, :])", **_JIT)
+def sne_finish(live, sin_t, cos_t, cos_phi, sin_phi, out):
     """SNE steps 6-7: ``n = (sin t cos p, sin t sin p, cos t)``, NaN -> (0, 0, -1), flipped where ``ny > 0``.
 
     Args:
-        sin_t, cos_t, cos_phi, sin_phi: (n,W) float32. out: (3,n,W) float32 output.
+        live: (count,) int32 flat band index of each live pixel (:func:`sne_sums`).
+        sin_t, cos_t, cos_phi, sin_phi: (count,) float32 at the live pixels.
+        out: (3,n,W) float32 output; every pixel that is not live is invalid, ``(0, 0, -1)``.
     """
-    n, w = sin_t.shape
+    w = out.shape[2]
     zero = np.float32(0.0)
     one = np.float32(1.0)
-    for r in range(n):
-        for j in range(w):
-            cz = cos_t[r, j]
-            invalid = cz != cz
-            cx = zero if invalid else sin_t[r, j] * cos_phi[r, j]
-            cy = zero if invalid else sin_t[r, j] * sin_phi[r, j]
-            cz = -one if invalid else cz
-            sign = -one if cy > zero else one
-            out[0, r, j] = cx * sign
-            out[1, r, j] = cy * sign
-            out[2, r, j] = cz * sign
+    out[0] = zero
+    out[1] = zero
+    out[2] = -one
+    for k in range(live.shape[0]):
+        r = live[k] // w
+        j = live[k] - r * w
+        cz = cos_t[k]
+        invalid = cz != cz
+        cx = zero if invalid else sin_t[k] * cos_phi[k]
+        cy = zero if invalid else sin_t[k] * sin_phi[k]
+        cz = -one if invalid else cz
+        sign = -one if cy > zero else one
+        out[0, r, j] = cx * sign
+        out[1, r, j] = cy * sign
+        out[2, r, j] = cz * sign
 
 
 @numba.njit("void(i4[:, ::1], i8[::1], i8[::1], f4[::1], f4[:, ::1])", **_JIT)

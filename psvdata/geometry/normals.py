@@ -98,7 +98,9 @@ def _sne_banded(
 
     On CPU the image is cut into bands of rows run on ``torch.get_num_threads()`` threads; per band the
     fused numba kernels of :mod:`psvdata.geometry._kernels` do the arithmetic and torch the square roots
-    and angles (the float32 functions of the published estimator). Each band's arrays stay in the CPU
+    and angles (the float32 functions of the published estimator), both only at the "live" pixels: a pixel
+    whose 3x3 window holds an invalid depth has NaN gradients in the published estimator and ends as
+    ``(0, 0, -1)`` whatever follows (about half of a KITTI frame, above the horizon and the LiDAR's reach). Each band's arrays stay in the CPU
     cache and its torch tensors are below torch's intra-op grain size (no OpenMP barriers, which thrash
     when the cores are shared). The estimator is a 3x3 stencil, so the result is bit-identical to the
     whole image in one piece (tested).
@@ -115,18 +117,23 @@ def _sne_banded(
     def run(task: tuple[int, int]) -> None:
         i, r0 = task
         n = min(h, r0 + band) - r0
-        nx, ny, sx, sy, sz = (np.empty((n, w), np.float32) for _ in range(5))
-        nz, sq = np.empty((8, n, w), np.float32), np.empty((8, n, w), np.float32)
-        _kernels.sne_candidates(z[i, 0], k[0][i], k[1][i], k[2][i], k[3][i], horizon_mask, r0, nx, ny, nz, sq)
-        for q in torch.from_numpy(sq):  # one neighbour at a time: below the grain size, no nested OpenMP
-            torch.sqrt(q, out=q)
-        _kernels.sne_sums(nx, ny, nz, sq, sx, sy, sz)
-        ratio = torch.from_numpy(ny).div_(torch.from_numpy(nx))
-        phi = torch.atan(ratio).add_(_PI32)
+        live = np.empty(n * w, np.int32)
+        nx, ny, ratio = (np.empty(n * w, np.float32) for _ in range(3))
+        nz, sq = np.empty(8 * n * w, np.float32), np.empty(8 * n * w, np.float32)
+        count = _kernels.sne_candidates(z[i, 0], k[0][i], k[1][i], k[2][i], k[3][i], horizon_mask, r0, n, live, nx,
+                                        ny, ratio, nz, sq)
+        # torch's float32 functions (the published ones) at the live pixels only: the others are invalid anyway
+        norm = sq[:8 * count]
+        for part in torch.from_numpy(norm).split(_BAND_ELEMENTS):  # each below the grain size: no nested OpenMP
+            torch.sqrt_(part)
+        sx, sy, sz = (np.empty(count, np.float32) for _ in range(3))
+        _kernels.sne_sums(nx[:count], ny[:count], nz[:8 * count], norm, sx, sy, sz)
+        phi = torch.atan(torch.from_numpy(ratio[:count])).add_(_PI32)
         cos_phi, sin_phi = torch.cos(phi).numpy(), torch.sin(phi).numpy()
         _kernels.sne_tangent(sx, sy, sz, cos_phi, sin_phi, sx)
         theta = torch.atan(torch.from_numpy(sx)).neg_()
-        _kernels.sne_finish(torch.sin(theta).numpy(), torch.cos(theta).numpy(), cos_phi, sin_phi, out[i, :, r0:r0 + n])
+        _kernels.sne_finish(live[:count], torch.sin(theta).numpy(), torch.cos(theta).numpy(), cos_phi, sin_phi,
+                            out[i, :, r0:r0 + n])
 
     workers = min(torch.get_num_threads(), len(tasks))
     if workers <= 1:
