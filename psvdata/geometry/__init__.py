@@ -2,28 +2,41 @@
 
 Shapes are in each docstring and checked at entry; a wrong shape raises a ValueError naming the
 expected and actual shapes.
+
+The names below are imported from their modules on first use (PEP 562): a command that needs only the
+BEV grid or the normals does not pay for scipy's triangulation or every numba kernel (about 1.4 s of
+the start of each ``psvnet evaluate`` before).
 """
 
 from __future__ import annotations
 
-from psvdata.geometry.bev import BevPixelMap, bev_pixel_map, road_homography, to_bev
-from psvdata.geometry.densify import densify_depth
-from psvdata.geometry.disparity import disparity_to_depth, resize_disparity
-from psvdata.geometry.normals import backproject, pca_normals, sne_normals
-from psvdata.geometry.projection import lidar_to_depth, project_points, velo_to_image_matrix
+import importlib
+from typing import Any
 
-__all__ = [
-    "BevPixelMap",
-    "backproject",
-    "bev_pixel_map",
-    "densify_depth",
-    "disparity_to_depth",
-    "lidar_to_depth",
-    "pca_normals",
-    "project_points",
-    "resize_disparity",
-    "road_homography",
-    "sne_normals",
-    "to_bev",
-    "velo_to_image_matrix",
-]
+_MODULE_OF = {
+    "BevPixelMap": "bev",
+    "backproject": "normals",
+    "bev_pixel_map": "bev",
+    "densify_depth": "densify",
+    "disparity_to_depth": "disparity",
+    "lidar_to_depth": "projection",
+    "pca_normals": "normals",
+    "project_points": "projection",
+    "resize_disparity": "disparity",
+    "road_homography": "bev",
+    "sne_normals": "normals",
+    "to_bev": "bev",
+    "velo_to_image_matrix": "projection",
+}
+
+__all__ = sorted(_MODULE_OF)
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _MODULE_OF:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return getattr(importlib.import_module(f"{__name__}.{_MODULE_OF[name]}"), name)
+
+
+def __dir__() -> list[str]:
+    return __all__

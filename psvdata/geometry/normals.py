@@ -100,10 +100,10 @@ def _sne_banded(
     fused numba kernels of :mod:`psvdata.geometry._kernels` do the arithmetic and torch the square roots
     and angles (the float32 functions of the published estimator), both only at the "live" pixels: a pixel
     whose 3x3 window holds an invalid depth has NaN gradients in the published estimator and ends as
-    ``(0, 0, -1)`` whatever follows (about half of a KITTI frame, above the horizon and the LiDAR's reach). Each band's arrays stay in the CPU
-    cache and its torch tensors are below torch's intra-op grain size (no OpenMP barriers, which thrash
-    when the cores are shared). The estimator is a 3x3 stencil, so the result is bit-identical to the
-    whole image in one piece (tested).
+    ``(0, 0, -1)`` whatever follows (about half of a KITTI frame, above the horizon and the LiDAR's
+    reach). Each band's arrays stay in the CPU cache and its torch tensors are below torch's intra-op
+    grain size (no OpenMP barriers, which thrash when the cores are shared). The estimator is a 3x3
+    stencil, so the result is bit-identical to the whole image in one piece (tested).
     """
     b, _, h, w = depth.shape
     if depth.device.type != "cpu":
