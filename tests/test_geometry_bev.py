@@ -80,3 +80,22 @@ def test_real_calib_and_gt(real_data):
     road = to_bev(gt[..., 2] > 0, pm)
     # the ego lane straight ahead is road in the BEV
     assert road[600:780, 190:210].mean() > 0.9
+
+
+def test_geometry_package_imports_its_modules_on_first_use():
+    """Importing the BEV grid pulls in neither the triangulation (scipy.spatial) nor the numba kernels;
+    the package's names still resolve, and an unknown one is an AttributeError."""
+    import subprocess
+    import sys
+
+    code = ("import sys; import psvdata.geometry.bev; "
+            "print(sorted(m for m in ('psvdata.geometry.densify', 'psvdata.geometry._kernels', 'scipy.spatial') "
+            "if m in sys.modules)); "
+            "from psvdata.geometry import densify_depth, sne_normals; print(densify_depth.__module__)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split("\n")
+    assert out[0] == "[]", out
+    assert out[1] == "psvdata.geometry.densify", out
+    import psvdata.geometry as geometry
+
+    with pytest.raises(AttributeError, match="no attribute 'no_such_function'"):
+        geometry.no_such_function  # noqa: B018
