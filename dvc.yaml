@@ -497,6 +497,7 @@ stages:
       - psvnet/planner
       - psvnet/render.py
       - psvnet/resample.py
+      - psvnet/resample_numba.py
       - psvnet/train.py
       - psvnet/train_config.py
       - psvnet/train_monitor.py

@@ -7,7 +7,8 @@ predictor's device), batched or single. One call runs the whole inference path o
    with the KITTI horizon mask when the training data used it);
 2. the fed box (``fit``: whole image, or the bottom band) resized to the network input size as
    :class:`psvnet.data.PreparedDataset` resizes the training frames: normals as the area mean of the
-   measured normals (:func:`psvnet.resample.resize_normals_batch`), RGB by exact area weights rounded to
+   measured normals (:func:`psvnet.resample.resize_normals_batch`; on CPU its one-pass numba kernel
+   :func:`psvnet.resample_numba.resize_normals_cpu`), RGB by exact area weights rounded to
    8-bit levels (``cv2.INTER_AREA`` on the 8-bit image; bilinear along an axis that is enlarged), on the
    predictor's device;
 3. the method's forward pass (PSV-Net: only E2);
@@ -22,6 +23,8 @@ Example::
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 from pathlib import Path
 from typing import Any, Literal
 
@@ -34,6 +37,7 @@ from psvnet.checkpoint import load_method
 from psvnet.methods.base import Method
 from psvnet.metrics import navigable
 from psvnet.resample import area_resize, crop_box, resize_normals_batch
+from psvnet.resample_numba import resize_normals_cpu
 
 Fit = Literal["resize", "bottom_crop"]
 HORIZON_MASK_DATASETS = ("kitti",)  # psvdata convert's default: the SNE horizon mask is on for KITTI only
@@ -41,6 +45,29 @@ HORIZON_MASK_DATASETS = ("kitti",)  # psvdata convert's default: the SNE horizon
 
 def _as_tensor(x: Any, device: torch.device) -> torch.Tensor:
     return (x if torch.is_tensor(x) else torch.from_numpy(np.ascontiguousarray(x))).to(device)
+
+
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3  # glibc mallopt parameters (malloc.h)
+_MMAP_THRESHOLD_MAX = 32 << 20  # glibc's largest mmap threshold on 64-bit systems
+
+
+def keep_freed_memory() -> bool:
+    """Make glibc keep freed memory for reuse instead of handing it back to the kernel (**decision**, issue 13).
+
+    By default glibc serves each allocation above its (adaptive) mmap threshold with fresh pages and trims
+    the heap top when it frees, so every frame's tensors are page-faulted in again: ~7,000 minor faults and
+    ~20 ms of a 375x1242 -> 192x624 PSV-Net frame on a 2-core VM (measured, issue 13's closing note).
+    Fixing the mmap threshold at glibc's maximum (32 MiB) and never trimming removes them; the process
+    keeps its peak heap (the resident size it reached anyway). Process-wide; called by a CPU
+    :class:`Predictor` unless ``reuse_freed_memory=False``. Returns whether the C library took both
+    settings (False off glibc, where it does nothing).
+    """
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        mallopt = libc.mallopt
+    except (OSError, AttributeError):
+        return False
+    return bool(mallopt(_M_MMAP_THRESHOLD, _MMAP_THRESHOLD_MAX)) and bool(mallopt(_M_TRIM_THRESHOLD, 2**31 - 1))
 
 
 def training_horizon_mask(ckpt: dict[str, Any]) -> bool:
@@ -61,13 +88,17 @@ class Predictor:
         fit: ``resize`` (whole image) or ``bottom_crop`` (see :func:`psvnet.resample.crop_box`).
         horizon_mask: SNE's KITTI horizon mask (Y <= 0 invalid), as the training data was converted.
         metadata: what the checkpoint records besides the weights (:func:`from_checkpoint` fills it).
+        reuse_freed_memory: on CPU, call :func:`keep_freed_memory` (process-wide: glibc reuses freed memory).
     """
 
     def __init__(self, method: Method, device: str | torch.device = "cpu", *, head: str | None = None,
-                 fit: Fit = "resize", horizon_mask: bool = False, metadata: dict[str, Any] | None = None) -> None:
+                 fit: Fit = "resize", horizon_mask: bool = False, metadata: dict[str, Any] | None = None,
+                 reuse_freed_memory: bool = True) -> None:
         if fit not in ("resize", "bottom_crop"):
             raise ValueError(f"fit must be 'resize' or 'bottom_crop', got {fit!r}")
         self.device = torch.device(device)
+        if reuse_freed_memory and self.device.type == "cpu":
+            keep_freed_memory()
         self.method = method.to(self.device).eval()
         self.head = head
         self.fit = fit
@@ -79,7 +110,8 @@ class Predictor:
 
     @classmethod
     def from_checkpoint(cls, path: str | Path, device: str | torch.device = "cpu", *, head: str | None = None,
-                        fit: Fit = "resize", horizon_mask: bool | None = None) -> Predictor:
+                        fit: Fit = "resize", horizon_mask: bool | None = None,
+                        reuse_freed_memory: bool = True) -> Predictor:
         """Load ``model.pt`` of ``psvnet train``.
 
         Args:
@@ -90,7 +122,8 @@ class Predictor:
         if horizon_mask is None:
             horizon_mask = training_horizon_mask(ckpt)
         metadata = {k: v for k, v in ckpt.items() if k not in ("state_dict", "optimizers", "schedulers", "rng")}
-        return cls(method, device, head=head, fit=fit, horizon_mask=horizon_mask, metadata=metadata)
+        return cls(method, device, head=head, fit=fit, horizon_mask=horizon_mask, metadata=metadata,
+                   reuse_freed_memory=reuse_freed_memory)
 
     def normals(self, depth: Any, K: Any) -> torch.Tensor:
         """SNE normals of a batch: depth (B, 1, H, W) metres (0 = none), K (3, 3) or (B, 3, 3) -> (B, 3, H, W)."""
@@ -149,8 +182,9 @@ class Predictor:
         b, _, h, w = normals.shape
         top, bottom, left, right = crop_box(h, w, self.input_size, self.fit)
         size = self.input_size
-        batch = {"normals": resize_normals_batch(normals[:, :, top:bottom, left:right].to(self.device),
-                                                 size).clamp_(-1.0, 1.0)}
+        fed = normals[:, :, top:bottom, left:right].to(self.device)
+        resize = resize_normals_cpu if fed.device.type == "cpu" else resize_normals_batch
+        batch = {"normals": resize(fed, size).clamp_(-1.0, 1.0)}
         if rgb is not None:
             batch["rgb"] = area_resize(rgb[:, :, top:bottom, left:right].float().to(self.device), size)
         else:

@@ -4,6 +4,8 @@ a TUM RGB-D frame (640x480, depth uint16 / 5000) in the INDOOR layout through ch
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import cv2
@@ -56,6 +58,39 @@ def test_predictor_equals_the_predict_path(checkpoint: Path) -> None:
     assert mask.shape == FRAME and mask.dtype == bool and polyline.shape == (12, 2)
     assert np.abs(polyline - ref_poly).max() < 1e-4
     assert (mask != ref_mask).sum() == 0
+
+
+# one torch resize of a 375x1242 frame per iteration; prints the median minor page faults of the later ones
+_FAULTS_SCRIPT = """
+import resource, statistics, sys
+import numpy as np
+import torch
+torch.set_num_threads(1)
+from psvnet.api import keep_freed_memory
+from psvnet.resample import resize_normals_batch
+if sys.argv[1] == "keep":
+    assert keep_freed_memory()
+x = torch.from_numpy(np.random.default_rng(0).random((1, 3, 375, 1242), dtype=np.float32))
+faults = []
+for _ in range(8):
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    resize_normals_batch(x, (192, 624))
+    faults.append(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
+print(int(statistics.median(faults[3:])))
+"""
+
+
+def test_keep_freed_memory_stops_the_per_frame_page_faults() -> None:
+    """glibc's default hands a frame's large temporaries back to the kernel and faults them in again the
+    next frame (hundreds to thousands of faults per resize here); after :func:`psvnet.api.keep_freed_memory`
+    (what a CPU Predictor calls) the freed memory is reused: no faults once warm. Separate processes: the
+    setting is process-wide."""
+    def faults(mode: str) -> int:
+        out = subprocess.run([sys.executable, "-c", _FAULTS_SCRIPT, mode], capture_output=True, text=True, check=True)
+        return int(out.stdout.strip())
+
+    assert faults("keep") < 50
+    assert faults("default") > 200  # the behaviour it removes (so this test can fail)
 
 
 def test_predictor_batches_numpy_and_torch(checkpoint: Path) -> None:

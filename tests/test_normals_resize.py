@@ -73,6 +73,16 @@ def test_area_taps_are_the_non_zero_area_weights(n_in: int, n_out: int) -> None:
     assert np.array_equal(dense, area_weights(n_in, n_out).astype(np.float32))
 
 
+def _holey_kitti_map(seed: int) -> np.ndarray:
+    """(3, 375, 1242) float32 noisy road normals, 30 % random holes, none above row 120 (the horizon)."""
+    rng = np.random.default_rng(seed)
+    normals = (np.array([0.0, -1.0, 0.0])[:, None, None] + rng.normal(0, 0.4, (3, 375, 1242))).astype(np.float32)
+    normals /= np.linalg.norm(normals, axis=0, keepdims=True)
+    normals[:, rng.random((375, 1242)) < 0.3] = np.array([0, 0, -1], np.float32)[:, None]
+    normals[:, :120] = np.array([0, 0, -1], np.float32)[:, None, None]
+    return normals
+
+
 @pytest.mark.parametrize("size", [(192, 624), (384, 1248), (64, 208), (20, 40)])
 def test_batch_version_equals_the_dense_area_matrices_at_the_network_sizes(size: tuple[int, int]) -> None:
     """The banded batch path (weighted gathers) equals the numpy one (dense matrix products) on a KITTI-sized
@@ -81,13 +91,52 @@ def test_batch_version_equals_the_dense_area_matrices_at_the_network_sizes(size:
 
     from psvnet.resample import resize_normals_batch
 
-    rng = np.random.default_rng(4)
-    normals = (np.array([0.0, -1.0, 0.0])[:, None, None] + rng.normal(0, 0.4, (3, 375, 1242))).astype(np.float32)
-    normals /= np.linalg.norm(normals, axis=0, keepdims=True)
-    normals[:, rng.random((375, 1242)) < 0.3] = np.array([0, 0, -1], np.float32)[:, None]
-    normals[:, :120] = np.array([0, 0, -1], np.float32)[:, None, None]  # no depth above the horizon
+    normals = _holey_kitti_map(4)
     batch = resize_normals_batch(torch.from_numpy(normals)[None], size)[0].numpy()
     ref = resize_normals(normals, size)
     assert np.abs(batch - ref).max() < 1e-5
     sentinel = np.array([0, 0, -1], np.float32)[:, None, None]
     assert np.array_equal(np.all(batch == sentinel, 0), np.all(ref == sentinel, 0))
+
+
+@pytest.mark.parametrize("size", [(192, 624), (384, 1248), (64, 208), (20, 40), (375, 1242)])
+def test_cpu_kernel_equals_the_torch_and_numpy_versions(size: tuple[int, int]) -> None:
+    """The one-pass numba kernel of the Predictor (issue 13) pools with the torch version's taps in its order:
+    equal to float32 round-off (torch's square root is not always correctly rounded), the same missing cells,
+    the numpy (training) version to 1e-5; one thread or two, batch of two frames or one, the same bits."""
+    import torch
+
+    from psvnet.resample import resize_normals_batch
+    from psvnet.resample_numba import resize_normals_cpu
+
+    frames = np.stack([_holey_kitti_map(5), _holey_kitti_map(6)])
+    ours = resize_normals_cpu(torch.from_numpy(frames), size).numpy()
+    assert ours.shape == (2, 3, *size) and ours.dtype == np.float32
+    ref = resize_normals_batch(torch.from_numpy(frames), size).numpy()
+    assert np.abs(ours - ref).max() <= 2.5e-7
+    sentinel = np.array([0, 0, -1], np.float32)[:, None, None]
+    for i in range(2):
+        assert np.array_equal(np.all(ours[i] == sentinel, 0), np.all(ref[i] == sentinel, 0))
+        assert np.abs(ours[i] - resize_normals(frames[i], size)).max() < 1e-5
+    threads = torch.get_num_threads()
+    try:
+        torch.set_num_threads(1)
+        one = resize_normals_cpu(torch.from_numpy(frames[1:]), size).numpy()
+    finally:
+        torch.set_num_threads(threads)
+    assert np.array_equal(one[0], ours[1])
+
+
+def test_cpu_kernel_applies_the_measured_share_rule() -> None:
+    import torch
+
+    from psvnet.resample_numba import resize_normals_cpu
+
+    normals = np.zeros((3, 10, 10), np.float32)
+    normals[2] = -1.0
+    normals[:, :4, :] = np.array([0.0, -1.0, 0.0], np.float32)[:, None, None]  # 40 % measured
+    batch = torch.from_numpy(normals)[None]
+    assert np.array_equal(resize_normals_cpu(batch, (1, 1))[0, :, 0, 0].numpy(), [0, 0, -1])
+    assert np.allclose(resize_normals_cpu(batch, (1, 1), min_share=0.3)[0, :, 0, 0].numpy(), [0, -1, 0])
+    with pytest.raises(ValueError, match=r"\(B, 3, H, W\)"):
+        resize_normals_cpu(batch[0], (1, 1))
