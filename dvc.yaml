@@ -44,6 +44,7 @@ stages:
         - psvdata/labels.py
         - psvdata/layout.py
         - psvdata/lazycli.py
+        - psvdata/memory.py
         - psvdata/readers
       params:
         - convert.${key}
@@ -478,6 +479,7 @@ stages:
       - psvdata/labels.py
       - psvdata/layout.py
       - psvdata/lazycli.py
+      - psvdata/memory.py
       - psvdata/prior.py
       - psvdata/readers
       - psvdata/synth
@@ -712,6 +714,7 @@ stages:
         - psvdata/labels.py
         - psvdata/layout.py
         - psvdata/lazycli.py
+        - psvdata/memory.py
         - psvdata/readers
       params:
         - convert.indoor

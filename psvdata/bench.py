@@ -18,11 +18,11 @@ warm-up call of each, so that a change in machine load hits both alike):
 - ``convert_kitti_jobs2``: ``psvdata convert kitti`` of a synthetic tree with 2 worker processes, in ms
   per frame; baseline: the same with ``--jobs 1`` (the speed-up is the throughput scaling).
 
+The process keeps freed memory (:func:`psvdata.memory.keep_freed_memory`), as the conversion's processes
+do, so neither ours nor a baseline pays page faults for the arrays the previous call freed.
+
 Longer than 350 lines on purpose: one timing table whose rows, their inputs and their naive baselines
 belong together (each is a short function); split, the table would be read across files.
-
-Length (over ~350 lines): one timed section per stage, each beside the baseline it is measured
-against in the same run; splitting them would separate a figure from its baseline.
 """
 
 from __future__ import annotations
@@ -288,8 +288,10 @@ def _run(config: BenchConfig, progress: bool) -> list[Timing]:
     from tqdm import tqdm
 
     from psvdata.geometry import densify_depth, lidar_to_depth, sne_normals, velo_to_image_matrix
+    from psvdata.memory import keep_freed_memory
     from psvdata.synth.kitti import KittiSynthConfig, make_kitti_frame, write_kitti_frame
 
+    keep_freed_memory()  # as psvdata convert's processes do: every measurement (ours and baselines) runs so
     data = _inputs(Path(config.real_root) if config.real_root else DEFAULT_REAL_ROOT)
     n = config.repeats
     points, (p2, r0, tr) = data["points"], data["calib"]

@@ -23,8 +23,6 @@ Example::
 
 from __future__ import annotations
 
-import ctypes
-import ctypes.util
 from pathlib import Path
 from typing import Any, Literal
 
@@ -33,6 +31,7 @@ import torch
 import torch.nn.functional as F
 
 from psvdata.geometry.normals import sne_normals
+from psvdata.memory import keep_freed_memory
 from psvnet.checkpoint import load_method
 from psvnet.methods.base import Method
 from psvnet.metrics import navigable
@@ -45,29 +44,6 @@ HORIZON_MASK_DATASETS = ("kitti",)  # psvdata convert's default: the SNE horizon
 
 def _as_tensor(x: Any, device: torch.device) -> torch.Tensor:
     return (x if torch.is_tensor(x) else torch.from_numpy(np.ascontiguousarray(x))).to(device)
-
-
-_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3  # glibc mallopt parameters (malloc.h)
-_MMAP_THRESHOLD_MAX = 32 << 20  # glibc's largest mmap threshold on 64-bit systems
-
-
-def keep_freed_memory() -> bool:
-    """Make glibc keep freed memory for reuse instead of handing it back to the kernel (**decision**, issue 13).
-
-    By default glibc serves each allocation above its (adaptive) mmap threshold with fresh pages and trims
-    the heap top when it frees, so every frame's tensors are page-faulted in again: ~7,000 minor faults and
-    ~20 ms of a 375x1242 -> 192x624 PSV-Net frame on a 2-core VM (measured, issue 13's closing note).
-    Fixing the mmap threshold at glibc's maximum (32 MiB) and never trimming removes them; the process
-    keeps its peak heap (the resident size it reached anyway). Process-wide; called by a CPU
-    :class:`Predictor` unless ``reuse_freed_memory=False``. Returns whether the C library took both
-    settings (False off glibc, where it does nothing).
-    """
-    try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
-        mallopt = libc.mallopt
-    except (OSError, AttributeError):
-        return False
-    return bool(mallopt(_M_MMAP_THRESHOLD, _MMAP_THRESHOLD_MAX)) and bool(mallopt(_M_TRIM_THRESHOLD, 2**31 - 1))
 
 
 def training_horizon_mask(ckpt: dict[str, Any]) -> bool:
@@ -88,7 +64,8 @@ class Predictor:
         fit: ``resize`` (whole image) or ``bottom_crop`` (see :func:`psvnet.resample.crop_box`).
         horizon_mask: SNE's KITTI horizon mask (Y <= 0 invalid), as the training data was converted.
         metadata: what the checkpoint records besides the weights (:func:`from_checkpoint` fills it).
-        reuse_freed_memory: on CPU, call :func:`keep_freed_memory` (process-wide: glibc reuses freed memory).
+        reuse_freed_memory: on CPU, call :func:`psvdata.memory.keep_freed_memory` (process-wide: glibc reuses
+            freed memory instead of faulting each frame's tensors in again).
     """
 
     def __init__(self, method: Method, device: str | torch.device = "cpu", *, head: str | None = None,

@@ -66,7 +66,7 @@ import resource, statistics, sys
 import numpy as np
 import torch
 torch.set_num_threads(1)
-from psvnet.api import keep_freed_memory
+from psvdata.memory import keep_freed_memory
 from psvnet.resample import resize_normals_batch
 if sys.argv[1] == "keep":
     assert keep_freed_memory()
@@ -82,9 +82,9 @@ print(int(statistics.median(faults[3:])))
 
 def test_keep_freed_memory_stops_the_per_frame_page_faults() -> None:
     """glibc's default hands a frame's large temporaries back to the kernel and faults them in again the
-    next frame (hundreds to thousands of faults per resize here); after :func:`psvnet.api.keep_freed_memory`
-    (what a CPU Predictor calls) the freed memory is reused: no faults once warm. Separate processes: the
-    setting is process-wide."""
+    next frame (hundreds to thousands of faults per resize here); after
+    :func:`psvdata.memory.keep_freed_memory` (what psvdata convert and a CPU Predictor call) the freed memory
+    is reused: no faults once warm. Separate processes: the setting is process-wide."""
     def faults(mode: str) -> int:
         out = subprocess.run([sys.executable, "-c", _FAULTS_SCRIPT, mode], capture_output=True, text=True, check=True)
         return int(out.stdout.strip())

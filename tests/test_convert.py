@@ -360,3 +360,48 @@ def test_rgb_copied_when_rgb8_else_reencoded(tmp_path):
     again = cv2.imread(str(tmp_path / "p/train/rgb/s_000001.png"), cv2.IMREAD_UNCHANGED)
     assert again.shape == (48, 64, 3)
     np.testing.assert_array_equal(again, rgba[..., :3])
+
+
+# A stand-in frame job: five 8 MiB arrays live at once (a frame's temporaries), three frames' worth; prints the
+# largest number of minor page faults of a later frame, run by the conversion's runner or directly.
+_FRAME_FAULTS_SCRIPT = '''
+import resource, sys
+import numpy as np
+from psvdata.convert.workers import run_jobs
+
+
+def frame(job):
+    faults = []
+    for _ in range(3):
+        before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+        arrays = [np.ones(1 << 20) for _ in range(5)]
+        del arrays
+        faults.append(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
+    return "ok", max(faults[1:])
+
+
+if __name__ == "__main__":
+    if sys.argv[1] == "direct":
+        print(frame(0)[1])
+    else:
+        print(max(result for _, _, result in run_jobs(frame, [0, 1, 2, 3], int(sys.argv[1]), stop=lambda: False)))
+'''
+
+
+def test_conversion_processes_keep_freed_memory(tmp_path):
+    """The conversion's processes (the workers with --jobs 2, the process itself with --jobs 1) keep freed
+    memory (psvdata.memory.keep_freed_memory): a frame's large arrays are not faulted in again each frame.
+    Run directly, without the runner, the same frame faults (so this test can fail)."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "frames.py"
+    script.write_text(_FRAME_FAULTS_SCRIPT)
+
+    def faults(mode: str) -> int:
+        out = subprocess.run([sys.executable, str(script), mode], capture_output=True, text=True, check=True)
+        return int(out.stdout.strip())
+
+    assert faults("1") < 100
+    assert faults("2") < 100
+    assert faults("direct") > 500

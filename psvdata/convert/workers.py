@@ -1,7 +1,8 @@
 """Running frame jobs: in this process or in a pool of worker processes, and stopping on SIGINT / SIGTERM.
 
-Workers are forked from a forkserver, take one torch thread each, leave SIGINT to the parent and exit by
-themselves when the parent dies (kill -9), so no process outlives a run.
+Workers are forked from a forkserver, take one torch thread each, keep freed memory for the next frame
+(:func:`psvdata.memory.keep_freed_memory`, as the process itself does with one job), leave SIGINT to the
+parent and exit by themselves when the parent dies (kill -9), so no process outlives a run.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from typing import Any
 
 from psvdata.convert.frame import FrameJob
 from psvdata.convert.registry import CONVERTERS
+from psvdata.memory import keep_freed_memory
 
 
 def _pool_context() -> Any:
@@ -50,6 +52,7 @@ def _init_worker(parent_alive: Connection) -> None:
     import torch
 
     torch.set_num_threads(1)
+    keep_freed_memory()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     sys.stderr = _OrphanQuiet(sys.stderr, parent_alive)
 
@@ -96,6 +99,7 @@ def run_jobs(work: Callable[[FrameJob], tuple[str, Any]], todo: list[FrameJob], 
     and the frames already started are still yielded. Closing the generator early (an exception in the
     caller, an interrupt) terminates the workers."""
     if jobs == 1 or len(todo) <= 1:
+        keep_freed_memory()
         for job in todo:
             if stop():
                 return
