@@ -11,7 +11,8 @@ predictor's device), batched or single. One call runs the whole inference path o
    :func:`psvnet.resample_numba.resize_normals_cpu`), RGB by exact area weights rounded to
    8-bit levels (``cv2.INTER_AREA`` on the 8-bit image; bilinear along an axis that is enlarged), on the
    predictor's device;
-3. the method's forward pass (PSV-Net: only E2);
+3. the method's forward pass (PSV-Net: only E2, in PyTorch or, with ``engine="onnxruntime"``, in an
+   onnxruntime session of the graph ``psvnet export onnx`` writes);
 4. PSV-Net's polyline mapped to the image's pixels and rendered there as the hard mask (other methods:
    the probability upsampled bilinearly and thresholded by :func:`psvnet.metrics.navigable`, ``p > 0.5``).
 
@@ -23,6 +24,7 @@ Example::
 
 from __future__ import annotations
 
+import tempfile
 from pathlib import Path
 from typing import Any, Literal
 
@@ -39,11 +41,25 @@ from psvnet.resample import area_resize, crop_box, resize_normals_batch
 from psvnet.resample_numba import resize_normals_cpu
 
 Fit = Literal["resize", "bottom_crop"]
+Engine = Literal["torch", "onnxruntime"]
 HORIZON_MASK_DATASETS = ("kitti",)  # psvdata convert's default: the SNE horizon mask is on for KITTI only
 
 
 def _as_tensor(x: Any, device: torch.device) -> torch.Tensor:
     return (x if torch.is_tensor(x) else torch.from_numpy(np.ascontiguousarray(x))).to(device)
+
+
+def _e2_session(method: Method, device: torch.device, head: str | None) -> Any:
+    """An onnxruntime CPU session of PSV-Net's E2 at its input size (exported into a temporary file)."""
+    if device.type != "cpu" or not method.renders_polyline or head not in (None, "net2"):
+        raise ValueError(f"engine 'onnxruntime' runs PSV-Net's E2 (head net2) on CPU; got method "
+                         f"{method.name!r}, head {head!r}, device {device}")
+    from psvnet.export.onnx import onnx_session, save_e2
+
+    with tempfile.TemporaryDirectory(prefix="psvnet-e2-") as folder:
+        path = Path(folder) / "e2.onnx"
+        save_e2(method, path)
+        return onnx_session(path, torch.get_num_threads())
 
 
 def training_horizon_mask(ckpt: dict[str, Any]) -> bool:
@@ -66,13 +82,18 @@ class Predictor:
         metadata: what the checkpoint records besides the weights (:func:`from_checkpoint` fills it).
         reuse_freed_memory: on CPU, call :func:`psvdata.memory.keep_freed_memory` (process-wide: glibc reuses
             freed memory instead of faulting each frame's tensors in again).
+        engine: ``torch``, or ``onnxruntime`` for PSV-Net's E2 (head ``net2``) on CPU: E2 is exported as
+            ``psvnet export onnx`` does when the predictor is built (seconds) and run in an onnxruntime
+            session on ``torch.get_num_threads()`` threads; its vertices equal PyTorch's to ~1e-5 pixels.
     """
 
     def __init__(self, method: Method, device: str | torch.device = "cpu", *, head: str | None = None,
                  fit: Fit = "resize", horizon_mask: bool = False, metadata: dict[str, Any] | None = None,
-                 reuse_freed_memory: bool = True) -> None:
+                 reuse_freed_memory: bool = True, engine: Engine = "torch") -> None:
         if fit not in ("resize", "bottom_crop"):
             raise ValueError(f"fit must be 'resize' or 'bottom_crop', got {fit!r}")
+        if engine not in ("torch", "onnxruntime"):
+            raise ValueError(f"engine must be 'torch' or 'onnxruntime', got {engine!r}")
         self.device = torch.device(device)
         if reuse_freed_memory and self.device.type == "cpu":
             keep_freed_memory()
@@ -84,11 +105,13 @@ class Predictor:
         self.metadata = dict(metadata or {})
         needs = method.required_inputs(head)
         self.needs_rgb = "rgb" in needs
+        self.engine = engine
+        self._session = _e2_session(self.method, self.device, head) if engine == "onnxruntime" else None
 
     @classmethod
     def from_checkpoint(cls, path: str | Path, device: str | torch.device = "cpu", *, head: str | None = None,
                         fit: Fit = "resize", horizon_mask: bool | None = None,
-                        reuse_freed_memory: bool = True) -> Predictor:
+                        reuse_freed_memory: bool = True, engine: Engine = "torch") -> Predictor:
         """Load ``model.pt`` of ``psvnet train``.
 
         Args:
@@ -100,7 +123,7 @@ class Predictor:
             horizon_mask = training_horizon_mask(ckpt)
         metadata = {k: v for k, v in ckpt.items() if k not in ("state_dict", "optimizers", "schedulers", "rng")}
         return cls(method, device, head=head, fit=fit, horizon_mask=horizon_mask, metadata=metadata,
-                   reuse_freed_memory=reuse_freed_memory)
+                   reuse_freed_memory=reuse_freed_memory, engine=engine)
 
     def normals(self, depth: Any, K: Any) -> torch.Tensor:
         """SNE normals of a batch: depth (B, 1, H, W) metres (0 = none), K (3, 3) or (B, 3, 3) -> (B, 3, H, W)."""
@@ -166,7 +189,12 @@ class Predictor:
             batch["rgb"] = area_resize(rgb[:, :, top:bottom, left:right].float().to(self.device), size)
         else:
             batch["rgb"] = batch["normals"].new_zeros((b, 3, *size))
-        pred = self.method.predict(batch, self.head)
+        if self._session is not None:
+            from psvnet.export.onnx import run_onnx
+
+            pred = {"polyline": torch.from_numpy(run_onnx(self._session, self.method.net2_image(batch).numpy()))}
+        else:
+            pred = self.method.predict(batch, self.head)
         prob = torch.zeros((b, h, w), dtype=torch.float32, device=self.device)
         polyline = pred.get("polyline")
         if polyline is not None and self.method.renders_polyline:

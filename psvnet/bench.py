@@ -277,12 +277,13 @@ def bench_end_to_end(config: BenchConfig) -> list[dict[str, Any]]:
     KITTI ``depth_u16`` frame (uint16 millimetres, in memory, as a driver hands it over; the real
     um_000000, else a synthetic road) -> metres -> SNE normals at full resolution with the KITTI horizon
     mask -> resized to the input size as the training frames are -> E2 (the polyline) -> the polyline
-    rendered as the hard mask at the label size. Runs round-robin over the ``psv`` variants at every size,
-    so load changes hit all alike; each round also times the two halves of the path on their own.
+    rendered as the hard mask at the label size. E2 runs in PyTorch and, in a second predictor, in
+    onnxruntime (``engine="onnxruntime"``). Runs round-robin over the ``psv`` variants, both engines and
+    every size, so load changes hit all alike; each round also times the two halves of the path on their own.
 
     Returns:
-        One row per (variant, size): ``label``, ``size`` "HxW", ``label_size`` "HxW", ``input`` (which
-        frame), ``median_s``, ``fps`` (of the whole path), ``stages_ms`` (medians: ``sne`` = metres +
+        One row per (variant, engine, size): ``label``, ``engine``, ``size`` "HxW", ``label_size`` "HxW",
+        ``input`` (which frame), ``median_s``, ``fps`` (of the whole path), ``stages_ms`` (medians: ``sne`` = metres +
         :meth:`~psvnet.api.Predictor.normals`, ``network`` = resize + E2 + render,
         :meth:`~psvnet.api.Predictor.predict_normals`).
     """
@@ -309,21 +310,23 @@ def bench_end_to_end(config: BenchConfig) -> list[dict[str, Any]]:
         for h, w in config.sizes:
             torch.manual_seed(0)
             method = build_method(name, dict(params), (h, w), _prior((h, w)))
-            built.append((label, (h, w), Predictor(method, "cpu", horizon_mask=True),
-                          {"total": [], "sne": [], "network": []}))
+            for engine in ("torch", "onnxruntime"):
+                built.append((label, engine, (h, w), Predictor(method, "cpu", horizon_mask=True, engine=engine),
+                              {"total": [], "sne": [], "network": []}))
     with torch.inference_mode():
         for r in range(config.warmup + config.repeats):
-            for _, _, predictor, times in built:
+            for _, _, _, predictor, times in built:
                 for key, fn in (("total", whole), ("sne", sne), ("network", network)):
                     start = time.perf_counter()
                     fn(predictor)
                     if r >= config.warmup:
                         times[key].append(time.perf_counter() - start)
     rows = []
-    for label, (h, w), _, times in built:
+    for label, engine, (h, w), _, times in built:
         median = statistics.median(times["total"])
-        rows.append({"label": label, "size": f"{h}x{w}", "label_size": f"{raw.shape[0]}x{raw.shape[1]}",
-                     "input": source, "median_s": median, "fps": 1.0 / median,
+        rows.append({"label": label, "engine": engine, "size": f"{h}x{w}",
+                     "label_size": f"{raw.shape[0]}x{raw.shape[1]}", "input": source, "median_s": median,
+                     "fps": 1.0 / median,
                      "stages_ms": {k: 1000.0 * statistics.median(times[k]) for k in ("sne", "network")}})
     return rows
 

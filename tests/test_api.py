@@ -108,6 +108,33 @@ def test_predictor_batches_numpy_and_torch(checkpoint: Path) -> None:
         predictor(np.zeros((1, 1, 1, *FRAME), np.float32), K)
 
 
+def test_onnxruntime_engine_equals_pytorch(checkpoint: Path, tmp_path: Path) -> None:
+    """``engine="onnxruntime"`` runs E2 from the exported graph: the same vertices to 1e-4 px and the same masks,
+    for a batch of normals and for an E2 that reads RGB and normals (the graph's 6 channels in E2's order)."""
+    flat, tilted = ground_depth(FRAME, K), ground_depth(FRAME, K, height=1.0, far=12.0)
+    depths, ks = np.stack([flat, tilted]), np.stack([K, K])
+    reference = psvnet.Predictor.from_checkpoint(checkpoint)(depths, ks)
+    onnx = psvnet.Predictor.from_checkpoint(checkpoint, engine="onnxruntime")
+    assert onnx.engine == "onnxruntime"
+    masks, polys = onnx(depths, ks)
+    assert np.abs(polys - reference[1]).max() < 1e-4 and (masks != reference[0]).sum() == 0
+
+    def no_pytorch_e2(*_args):
+        raise AssertionError("the onnxruntime engine ran PyTorch's E2")
+
+    onnx.method.net2.forward = no_pytorch_e2
+    assert np.array_equal(onnx(depths, ks)[1], polys)
+    both = write_tiny_psv(tmp_path / "both.pt", SIZE, params={"net2_input": "both"})
+    rgb = np.random.default_rng(1).integers(0, 255, (*FRAME, 3), dtype=np.uint8)
+    ours = psvnet.Predictor.from_checkpoint(both, engine="onnxruntime")(flat, K, rgb)
+    theirs = psvnet.Predictor.from_checkpoint(both)(flat, K, rgb)
+    assert np.abs(ours[1] - theirs[1]).max() < 1e-4 and (ours[0] != theirs[0]).sum() == 0
+    with pytest.raises(ValueError, match="engine 'onnxruntime' runs PSV-Net's E2"):
+        psvnet.Predictor.from_checkpoint(checkpoint, head="net1", engine="onnxruntime")
+    with pytest.raises(ValueError, match="engine must be"):
+        psvnet.Predictor.from_checkpoint(checkpoint, engine="tensorrt")
+
+
 def test_predictor_bottom_crop_and_rgb_inputs(tmp_path: Path) -> None:
     path = write_tiny_psv(tmp_path / "rgb.pt", SIZE, dataset="indoor", params={"net2_input": "rgb"})
     predictor = psvnet.Predictor.from_checkpoint(path, fit="bottom_crop")

@@ -67,7 +67,8 @@ def bench(json_path: Path | None, repeats: int, threads: int, sizes: tuple[str, 
                    f"{row['max_error_px']:.1e} px")
     for row in result.get("end_to_end", []):
         stages = ", ".join(f"{k} {v:.1f}" for k, v in row["stages_ms"].items())
-        click.echo(f"end to end, {row['label']} at {row['size']} (mask at {row['label_size']}, {row['input']}): "
+        click.echo(f"end to end, {row['label']}, E2 in {row['engine']}, at {row['size']} (mask at {row['label_size']}, "
+                   f"{row['input']}): "
                    f"{row['fps']:.1f} fps; median ms of its parts: {stages}")
     if json_path is not None:
         write_json(json_path, result)
