@@ -254,10 +254,15 @@ def _add_metadata(path: Path, values: dict[str, str]) -> None:
 
 
 def onnx_session(path: str | Path, threads: int | None = None) -> Any:
-    """An onnxruntime CPU session of an exported graph (``threads``: intra-op threads, None = default)."""
+    """An onnxruntime CPU session of an exported graph (``threads``: intra-op threads, None = default).
+
+    Its threads sleep between runs instead of spinning (onnxruntime's default busy-waits after each run,
+    which takes the cores from whatever runs next in the process: SNE, rendering, PyTorch in a comparison).
+    """
     import onnxruntime as ort
 
     options = ort.SessionOptions()
+    options.add_session_config_entry("session.intra_op.allow_spinning", "0")
     if threads is not None:
         options.intra_op_num_threads = int(threads)
         options.inter_op_num_threads = 1
