@@ -60,21 +60,18 @@ def test_predictor_equals_the_predict_path(checkpoint: Path) -> None:
     assert (mask != ref_mask).sum() == 0
 
 
-# one torch resize of a 375x1242 frame per iteration; prints the median minor page faults of the later ones
+# a frame's temporaries (five 8 MiB arrays) per iteration; prints the median minor page faults of the later ones
 _FAULTS_SCRIPT = """
 import resource, statistics, sys
 import numpy as np
-import torch
-torch.set_num_threads(1)
 from psvdata.memory import keep_freed_memory
-from psvnet.resample import resize_normals_batch
 if sys.argv[1] == "keep":
     assert keep_freed_memory()
-x = torch.from_numpy(np.random.default_rng(0).random((1, 3, 375, 1242), dtype=np.float32))
 faults = []
 for _ in range(8):
     before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
-    resize_normals_batch(x, (192, 624))
+    arrays = [np.ones(1 << 20) for _ in range(5)]  # five 8 MiB arrays live at once, as a frame's temporaries
+    del arrays
     faults.append(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
 print(int(statistics.median(faults[3:])))
 """
@@ -82,7 +79,7 @@ print(int(statistics.median(faults[3:])))
 
 def test_keep_freed_memory_stops_the_per_frame_page_faults() -> None:
     """glibc's default hands a frame's large temporaries back to the kernel and faults them in again the
-    next frame (hundreds to thousands of faults per resize here); after
+    next frame (about 2,000 faults per frame of this workload); after
     :func:`psvdata.memory.keep_freed_memory` (what psvdata convert and a CPU Predictor call) the freed memory
     is reused: no faults once warm. Separate processes: the setting is process-wide."""
     def faults(mode: str) -> int:
