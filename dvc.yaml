@@ -721,34 +721,38 @@ stages:
       outs:
         - data/prepared/route_${item}
 
-  route-prior-indoor:         # the outdoor world uses the KITTI prior (data/priors/kitti.npy, stage prior@kitti)
-    cmd: >-
-      psvdata prior --dataset indoor --prepared data/prepared/route_indoor --parametric
-      --out data/priors/route_indoor.npy
-    deps:
-      - data/prepared/route_indoor
-      - psvdata/__init__.py
-      - psvdata/cli/__init__.py
-      - psvdata/cli/common.py
-      - psvdata/cli/prior.py
-      - psvdata/config.py
-      - psvdata/errors.py
-      - psvdata/io.py
-      - psvdata/labels.py
-      - psvdata/layout.py
-      - psvdata/lazycli.py
-      - psvdata/prior.py
-      - psvdata/readers
-    params:
-      - prior.indoor
-    outs:
-      - data/priors/route_indoor.npy
-      - data/priors/route_indoor.png
-      - data/priors/route_indoor.json
+  route-prior:                # parametric, no labels: the INDOOR shape, and the outdoor world's (prior.route_outdoor)
+    foreach:
+      indoor: {section: indoor}
+      outdoor: {section: route_outdoor}
+    do:
+      cmd: >-
+        psvdata prior --dataset indoor --section ${item.section} --prepared data/prepared/route_${key} --parametric
+        --out data/priors/route_${key}.npy
+      deps:
+        - data/prepared/route_${key}
+        - psvdata/__init__.py
+        - psvdata/cli/__init__.py
+        - psvdata/cli/common.py
+        - psvdata/cli/prior.py
+        - psvdata/config.py
+        - psvdata/errors.py
+        - psvdata/io.py
+        - psvdata/labels.py
+        - psvdata/layout.py
+        - psvdata/lazycli.py
+        - psvdata/prior.py
+        - psvdata/readers
+      params:
+        - prior.${item.section}
+      outs:
+        - data/priors/route_${key}.npy
+        - data/priors/route_${key}.png
+        - data/priors/route_${key}.json
 
   route-train:                # dataset: the params section (input size, vertices) the run takes
     foreach:
-      outdoor: {dataset: kitti, prior: data/priors/kitti.npy}
+      outdoor: {dataset: route_outdoor, prior: data/priors/route_outdoor.npy}
       indoor: {dataset: indoor, prior: data/priors/route_indoor.npy}
     do:
       cmd: >-

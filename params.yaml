@@ -24,6 +24,9 @@ prior:                        # psvdata prior: the Net-I prior
   kitti: {n: 10, seed: 0, alpha: 1.0, split: train}
   cityscapes: {n: 10, seed: 0, alpha: 1.0, split: train}
   indoor: {parametric: true, size: [96, 128], horizon: 0.45, top_width: 0.15, bottom_width: 0.5, softness: 0.03}
+  # the outdoor route world (no labels): the KITTI camera's horizon (cy / H), an 8 m road's width at the
+  # bottom row (z = 5.9 m); pseudo-count 3: a guessed shape, held less surely than 10 agreeing labels
+  route_outdoor: {parametric: true, n: 3, horizon: 0.46, top_width: 0.02, bottom_width: 0.39, softness: 0.03}
 
 datasets:                     # per-dataset training inputs: `psvnet train --dataset D` needs no other path
   kitti: {prepared: data/prepared/kitti, prior: data/priors/kitti.npy, input_size: [64, 208], runs: runs,
@@ -32,6 +35,8 @@ datasets:                     # per-dataset training inputs: `psvnet train --dat
                runs: runs, psv: {vertices: 50}}
   indoor: {prepared: data/prepared/indoor, prior: data/priors/indoor.npy, input_size: [96, 128], runs: runs,
            psv: {vertices: 30}}
+  route_outdoor: {prepared: data/prepared/route_outdoor, prior: data/priors/route_outdoor.npy, input_size: [96, 312],
+                  runs: runs, psv: {vertices: 50, nonnav_components: 4}}   # deployment in the outdoor route world (issue 12; README)
 
 train:                        # psvnet train (psvnet/train.py: the budget rule, validation, monitoring)
   # One budget for every method and label fraction: `steps` optimiser steps of `batch_size` frames
@@ -114,7 +119,7 @@ planner:                      # psvnet plan (SEDF + motion primitives); no publi
     train_seeds: []           # routes whose frames make the unlabelled training set (never a test seed)
     frame_jitter_deg: 0.0
     depth_scale: 1000.0
-    outdoor:                  # a road between curbs, raised verges, bushes, walls, parked cars, bollards
+    outdoor:                  # a road between curbs, raised verges under shrubs, walls, parked cars, posts
       planner: {arc_length_m: 12.0}   # the KITTI camera of the planner section
       image_size: [128, 416]
       road_width_m: 8.0
@@ -124,9 +129,10 @@ planner:                      # psvnet plan (SEDF + motion primitives); no publi
       second_bend_deg: -35.0
       n_obstacles: 3
       obstacle_radius_m: [0.3, 0.5]
-      obstacle_height_m: [0.9, 1.2]
+      obstacle_height_m: [1.9, 2.5]
       obstacle_offset_m: [1.0, 1.5]
       n_parked: 3
+      feature_every_m: 0.35
       wall_height_m: [2.0, 5.0]
       max_steps: 80
       seeds: [0, 1, 2]

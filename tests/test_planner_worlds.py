@@ -36,8 +36,8 @@ INDOOR = {"route": {"indoor": {
 OUTDOOR = {"route": {"outdoor": {
     "planner": {"arc_length_m": 12.0, "n_samples": 24}, "image_size": [64, 208], "road_width_m": 8.0,
     "straight_m": 8.0, "bend_deg": 30.0, "bend_length_m": 12.0, "n_obstacles": 1, "obstacle_radius_m": [0.3, 0.5],
-    "obstacle_height_m": [0.9, 1.2], "obstacle_offset_m": [1.0, 1.5], "n_parked": 1, "max_steps": 30,
-    "seeds": [0], "train_seeds": [100], "depth_scale": 256.0}}}
+    "obstacle_height_m": [1.9, 2.5], "obstacle_offset_m": [1.0, 1.5], "n_parked": 1, "feature_every_m": 0.35,
+    "max_steps": 30, "seeds": [0], "train_seeds": [100], "depth_scale": 256.0}}}
 
 
 def configs(section: dict, world: str):
@@ -68,6 +68,28 @@ def test_outdoor_curbs_and_walls_are_visible_to_the_sne_normals() -> None:
     assert (view.mask == 0)[:, :5].all() or (view.mask[:, :5] == 0).mean() > 0.9  # the left verge is not free
     horizon = int(rays.K[1, 2])  # walls taller than the camera close the sides at the horizon (nothing beyond)
     assert (view.depth[horizon, :10] > 0).all() and (view.depth[horizon, -10:] > 0).all()
+
+
+def test_outdoor_verges_are_bumpy_and_posts_hide_the_ground_behind_them() -> None:
+    """What lets the normals see the outdoor free space (worlds.py decision): the verge beyond the curb is
+    shrubs, not flat, and a post taller than the camera leaves no free pixel above its base in its columns."""
+    from psvnet.methods.psv import OBSTACLE_ANGLE_DEG
+
+    planner_config, config = configs(OUTDOOR, "outdoor")
+    config = dataclasses.replace(config, image_size=(96, 312))
+    world = make_world(config)
+    assert world.heights.min() > planner_config.camera_height_m
+    rays = Rays.from_camera(make_planner(planner_config, config.image_size).camera)
+    view = view_of(world, np.zeros(3), rays, 0, 0)
+    up = -sne_normals(view.depth, rays.K)[1]
+    flat = up > np.cos(np.radians(OBSTACLE_ANGLE_DEG))
+    verge = np.isin(view.material, [mat("sidewalk"), mat("grass"), mat("bush")])  # all beyond the curb but walls
+    assert verge.sum() > 500 and flat[verge].mean() < 0.35  # most of what is seen beyond the curb is no ground (0.25; flat paving: 0.48)
+    pole = view.material == mat("pole")
+    assert pole.sum() > 20
+    for c in np.flatnonzero(pole.any(0)):
+        base = np.flatnonzero(pole[:, c]).max()
+        assert not view.mask[:base, c].any()  # nothing free above the post's base: a notch, not a hole
 
 
 def test_indoor_world_truth_is_the_corridor_floor() -> None:

@@ -13,6 +13,7 @@ from psvdata.readers import DATASETS
 # labels, so its prior is the parametric shape.
 DATASET_DEFAULTS: dict[str, dict] = {
     "indoor": {"parametric": True, "size": [96, 128], "horizon": 0.45, "top_width": 0.15, "bottom_width": 0.5},
+    "route_outdoor": {"parametric": True, "n": 3, "horizon": 0.46, "top_width": 0.02, "bottom_width": 0.39},
 }
 
 
@@ -26,17 +27,20 @@ DATASET_DEFAULTS: dict[str, dict] = {
 @click.option("--split", help="prepared split the frames come from (default train)")
 @click.option("--parametric/--from-labels", default=None, help="parametric lower-middle prior (no labels needed)")
 @click.option("--out", type=click.Path(path_type=Path), help="output .npy (default <prepared>/prior.npy)")
+@click.option("--section", help="params section prior.<section> to read (default: the dataset's), e.g. the "
+              "parametric shape of a deployment world seen with another camera")
 @params_option("prior.<dataset>")
 @user_errors
 def prior(dataset: str, prepared: Path, n: int | None, seed: int | None, alpha: float | None,
           size: tuple[int, int] | None, split: str | None, parametric: bool | None, out: Path | None,
-          params_path: Path | None) -> None:
+          section: str | None, params_path: Path | None) -> None:
     """Write the Net-I prior (.npy, .png preview, .json sidecar) of a prepared folder."""
     from psvdata.prior import PriorConfig, make_prior
 
     flags = {"n": n, "seed": seed, "alpha": alpha, "size": list(size) if size else None, "split": split,
              "parametric": parametric}
-    config = config_from_params(PriorConfig, params_path, ("prior", dataset), flags, base=DATASET_DEFAULTS.get(dataset))
+    config = config_from_params(PriorConfig, params_path, ("prior", section or dataset), flags,
+                                base=DATASET_DEFAULTS.get(section or dataset))
     result = make_prior(prepared, config, out=out, dataset=dataset)
     h, w = result.prior.shape
     mode = "parametric" if config.parametric else f"{len(result.frames)} labelled {config.split} frames"

@@ -67,7 +67,8 @@ class RouteConfig:
         bend_length_m: arc length of the bend, metres.
         n_obstacles: obstacles along the route (alternately left and right).
         obstacle_radius_m: (min, max) obstacle radius, metres.
-        obstacle_height_m: (min, max) obstacle height, metres (below the camera keeps the tops in view).
+        obstacle_height_m: (min, max) obstacle height, metres (above the camera's height, an obstacle hides all
+            the ground behind it, and the free space keeps one run per image column).
         obstacle_offset_m: (min, max) lateral offset of an obstacle centre from the centreline, metres.
         step_m: distance driven per frame along the chosen arc, metres.
         lookahead_m: distance of the goal point ahead along the centreline, metres.
@@ -77,17 +78,17 @@ class RouteConfig:
         check_every_m: collision-check spacing along each executed step, metres.
         seed: obstacle placement seed (the run's route when ``seeds`` is empty).
         world: ``plain`` (a painted road on a flat plain, flat colours), ``outdoor`` (a road between curbs,
-            raised verges, bushes, walls and hedges, parked cars) or ``indoor`` (a corridor between walls with
+            raised verges under shrubs, walls and hedges, parked cars, posts) or ``indoor`` (a corridor between walls with
             doorways, furniture, people); :mod:`psvnet.planner.worlds`.
         second_bend_deg: heading change of a second bend (0: none) after a middle straight of ``straight_m``
             (negative with a positive ``bend_deg``: the route bends both ways).
         curb_height_m: (min, max) height of the raised verge beside the road (outdoor), metres.
-        verge_width_m: width of the raised verge (outdoor: paving, then bushes up to the wall), metres.
+        verge_width_m: width of the raised verge (outdoor: grass under shrubs; the wall stands 1.6 m further), metres.
         wall_height_m: (min, max) height of the walls, hedges and buildings bounding the world, metres.
         n_parked: boxes standing against the road edge / wall (outdoor: parked cars, indoor: furniture).
         parked_size_m: (depth across, length along, height) of those boxes, metres (each scaled by a seeded
             factor in [0.8, 1.0]).
-        feature_every_m: spacing of the bushes (outdoor) or doorways (indoor) along each side, metres.
+        feature_every_m: spacing of the shrubs (outdoor) or doorways (indoor) along each side, metres.
         seeds: the route seeds a multi-seed run drives (the test routes; ``psvnet plan --route --seeds``).
         train_seeds: the route seeds whose frames make the unlabelled training set (never the test seeds).
         frame_jitter_deg: heading jitter (uniform +-) of the training frames around the driven poses, degrees.

@@ -6,12 +6,15 @@ Decision (how the worlds are built): the route centreline of :func:`psvnet.plann
 one ground plane ``z = 0`` (material ``road`` / ``floor``), placed along the centreline in segments (boxes
 turned to the local heading, overlapping so that no gap opens on the outside of a bend):
 
-- ``outdoor``: on each side a raised verge (a paved box ``curb_height_m`` high and ``verge_width_m`` wide,
-  its inner face the curb), then a grass strip at the same height with bushes (ellipsoids every
-  ``feature_every_m``, bumpy vegetation), then a boundary of walls, hedges or building fronts
-  (``wall_height_m``, taller than the camera so that nothing beyond them is seen); parked cars (boxes
-  ``parked_size_m``) against the curbs; bollards (cylinders) standing in the way; a wall across the road
-  beyond the goal.
+- ``outdoor``: on each side a raised verge (a grass box ``curb_height_m`` high reaching ``verge_width_m`` + 1.6 m
+  from the road, its inner face the curb) covered in shrubs (ellipsoids every ``feature_every_m``, bumpy
+  vegetation), then a boundary of walls, hedges or building fronts (``wall_height_m``, taller than the camera
+  so that nothing beyond them is seen); parked cars (boxes ``parked_size_m``) against the curbs; posts
+  (cylinders, taller than the camera) standing in the way; a wall across the road beyond the goal.
+  Decision (issue 12): no flat paved verge and no obstacle lower than the camera. A flat verge is as flat as
+  the road for the normals (only its curb face differs), and the road seen above a low bollard makes a hole
+  in the free space that one polygon from the bottom border cannot hold; both made the predicted loop
+  collide (README, "Navigating a new world", the previous world's figures).
 - ``indoor``: walls ``wall_height_m`` high with doorways every ``feature_every_m`` on average (a recessed
   door behind a 3 cm sill), a ceiling, furniture (boxes ``parked_size_m``) against the walls, people
   (cylinders ``obstacle_radius_m`` x ``obstacle_height_m``) standing in the way; a wall beyond the goal.
@@ -43,6 +46,7 @@ if TYPE_CHECKING:
     from psvnet.planner.route import RouteConfig, World
 
 GROUND_MATERIAL = {"outdoor": "road", "indoor": "floor"}
+VERGE_GRASS_M = 1.6  # outdoor: the vegetated verge reaches this far past verge_width_m, to the boundary
 SEGMENT_M = {"outdoor": 2.0, "indoor": 0.5}  # length of the boxes that follow the centreline
 OVERLAP_M = {"outdoor": 0.4, "indoor": 0.15}  # each box extends this far past its segment at both ends
 FACADES = ((0.78, 0.70, 0.58), (0.70, 0.45, 0.36), (0.62, 0.62, 0.64), (0.86, 0.82, 0.72), (0.55, 0.50, 0.46))
@@ -172,20 +176,17 @@ def make_scene_world(config: RouteConfig, margin_m: float = 12.0) -> World:
 
 def _outdoor_sides(scene: Scene, frames: _Frames, s0: float, s1: float, half: float, config: RouteConfig,
                    rng: np.random.Generator) -> None:
-    """Raised verges (curb faces), grass with bushes, and walls / hedges / facades on both sides."""
+    """Raised vegetated verges (curb faces, grass covered in shrubs), and walls / hedges / facades on both sides."""
     curb = rng.uniform(*config.curb_height_m)
     verge = config.verge_width_m
     for side in (-1.0, 1.0):
-        inner, paving, grass = side * half, side * (half + verge), side * (half + verge + 1.6)
-        _side_boxes(scene, frames, s0, s1, min(inner, paving), max(inner, paving), -1.0, curb, mat("sidewalk"),
-                    "outdoor")
-        _side_boxes(scene, frames, s0, s1, min(paving, grass), max(paving, grass), -1.0, curb + 0.02, mat("grass"),
-                    "outdoor")
+        inner, grass = side * half, side * (half + verge + VERGE_GRASS_M)
+        _side_boxes(scene, frames, s0, s1, min(inner, grass), max(inner, grass), -1.0, curb, mat("grass"), "outdoor")
         for s in np.arange(s0 + rng.uniform(0, config.feature_every_m), s1, config.feature_every_m):
             p, _, r = frames.at(s)
-            off = side * (half + verge + rng.uniform(0.3, 1.2))
+            off = side * (half + rng.uniform(0.15, verge + VERGE_GRASS_M - 0.2))
             X, Y, _ = scene_point(p + off * r)
-            radii = (rng.uniform(0.35, 0.8), rng.uniform(0.35, 0.7), rng.uniform(0.25, 0.7))
+            radii = (rng.uniform(0.3, 0.7), rng.uniform(0.3, 0.7), rng.uniform(0.2, 0.6))
             scene.ellipsoid((X, Y, curb), radii, mat("bush"), tuple(rng.uniform(0.8, 1.2, 3)))
         a = s0
         while a < s1:  # the boundary: facades, hedges and garden walls of seeded lengths
