@@ -37,7 +37,7 @@ datasets:
   indoor: {prepared: data/prepared/indoor, prior: data/priors/indoor.npy, input_size: [384, 512], runs: runs,
            psv: {vertices: 30}}
   route_outdoor: {prepared: data/prepared/route_outdoor, prior: data/priors/route_outdoor.npy, input_size: [96, 312],
-                  runs: runs, psv: {vertices: 50, nonnav_components: 4}}   # deployment in the outdoor route world (issue 12; README)
+                  runs: runs, psv: {vertices: 50, nonnav_components: 4, render_tau: 2.0}}   # deployment in the outdoor route world (README)
 
 train:                        # psvnet/train.py: budget rule, validation split, monitoring
   # The paper: PSV-Net 15 epochs, batch 1 ("the same batch size 1" for PSV-Net and SNE-RoadSeg "to permit a

@@ -36,7 +36,7 @@ datasets:                     # per-dataset training inputs: `psvnet train --dat
   indoor: {prepared: data/prepared/indoor, prior: data/priors/indoor.npy, input_size: [96, 128], runs: runs,
            psv: {vertices: 30}}
   route_outdoor: {prepared: data/prepared/route_outdoor, prior: data/priors/route_outdoor.npy, input_size: [96, 312],
-                  runs: runs, psv: {vertices: 50, nonnav_components: 4}}   # deployment in the outdoor route world (issue 12; README)
+                  runs: runs, psv: {vertices: 50, nonnav_components: 4, render_tau: 2.0}}   # deployment in the outdoor route world (README)
 
 train:                        # psvnet train (psvnet/train.py: the budget rule, validation, monitoring)
   # One budget for every method and label fraction: `steps` optimiser steps of `batch_size` frames

@@ -97,3 +97,26 @@ def test_make_prior_outputs_and_cli(tmp_path):
     res = runner.invoke(main, ["prior", "--dataset", "kitti", "--prepared", str(root), "--n", "9",
                                "--params", str(params)])
     assert res.exit_code == 2 and "at least n=9" in res.output
+
+
+def test_section_reads_another_parametric_shape(tmp_path):
+    """``--section S`` reads ``prior.S`` (the outdoor route world's shape for its INDOOR-layout frames); without
+    it the dataset's section applies, and the two priors differ as their shapes do."""
+    root = _prepared(tmp_path / "p", [np.ones((2, 3), np.uint8)])
+    params = tmp_path / "params.yaml"
+    params.write_text("prior:\n  indoor: {parametric: true, horizon: 0.45, top_width: 0.15, bottom_width: 0.5}\n"
+                      "  wide: {parametric: true, n: 3, horizon: 0.2, top_width: 0.4, bottom_width: 0.5}\n")
+    runner = CliRunner()
+    outs = {}
+    for section in (None, "wide"):
+        out = tmp_path / f"{section}.npy"
+        args = ["prior", "--dataset", "indoor", "--prepared", str(root), "--size", "40", "60", "--out", str(out),
+                "--params", str(params)] + (["--section", section] if section else [])
+        res = runner.invoke(main, args)
+        assert res.exit_code == 0, res.output
+        outs[section] = np.load(out)
+    expected = parametric_prior((40, 60), PriorConfig(parametric=True, n=3, horizon=0.2, top_width=0.4,
+                                                      bottom_width=0.5))
+    np.testing.assert_allclose(outs["wide"], expected, rtol=1e-6)
+    assert outs["wide"].max() == pytest.approx(4 / 5, rel=1e-4)  # n 3: (3 + 1) / (3 + 2)
+    assert outs[None][10, 30] < 0.2 < outs["wide"][10, 30]  # above the indoor horizon, below the wide one's
