@@ -35,8 +35,11 @@ datasets:                     # per-dataset training inputs: `psvnet train --dat
                runs: runs, psv: {vertices: 50}}
   indoor: {prepared: data/prepared/indoor, prior: data/priors/indoor.npy, input_size: [96, 128], runs: runs,
            psv: {vertices: 30}}
+  # Deployment in the outdoor route world (no baseline drives it; README "Navigating a new world" lists what
+  # was tried): the frames' 128x416 area-halved to 96x312, a mixture of 4 non-navigable colours in Net-I, no
+  # edge-length term and a 2 px renderer temperature in Net-II (a notch down to a post's base), 800 steps.
   route_outdoor: {prepared: data/prepared/route_outdoor, prior: data/priors/route_outdoor.npy, input_size: [96, 312],
-                  runs: runs, psv: {vertices: 50, nonnav_components: 4, render_tau: 2.0}}   # deployment in the outdoor route world (README)
+                  runs: runs, steps: 800, psv: {vertices: 50, nonnav_components: 4, render_tau: 2.0, edge_weight: 0.0}}
 
 train:                        # psvnet train (psvnet/train.py: the budget rule, validation, monitoring)
   # One budget for every method and label fraction: `steps` optimiser steps of `batch_size` frames

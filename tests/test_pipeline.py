@@ -52,7 +52,7 @@ OVERRIDES: dict[str, Any] = {
         "kitti": {"input_size": [32, 96], "psv": {"vertices": 8}},
         "cityscapes": {"input_size": [32, 64], "psv": {"vertices": 8}},
         "indoor": {"input_size": [24, 32], "psv": {"vertices": 8}},
-        "route_outdoor": {"input_size": [24, 78], "psv": {"vertices": 8}},
+        "route_outdoor": {"input_size": [24, 78], "steps": 2, "psv": {"vertices": 8}},
     },
     "train": {
         "common": {"steps": None, "epochs": 1, "batch_size": 2, "monitor_frames": 1},
