@@ -84,7 +84,8 @@ def test_outdoor_verges_are_bumpy_and_posts_hide_the_ground_behind_them() -> Non
     up = -sne_normals(view.depth, rays.K)[1]
     flat = up > np.cos(np.radians(OBSTACLE_ANGLE_DEG))
     verge = np.isin(view.material, [mat("sidewalk"), mat("grass"), mat("bush")])  # all beyond the curb but walls
-    assert verge.sum() > 500 and flat[verge].mean() < 0.35  # most of what is seen beyond the curb is no ground (0.25; flat paving: 0.48)
+    # most of what is seen beyond the curb is no ground (0.25 here; the flat paving of the first world: 0.48)
+    assert verge.sum() > 500 and flat[verge].mean() < 0.35
     pole = view.material == mat("pole")
     assert pole.sum() > 20
     for c in np.flatnonzero(pole.any(0)):

@@ -78,8 +78,8 @@ class RouteConfig:
         check_every_m: collision-check spacing along each executed step, metres.
         seed: obstacle placement seed (the run's route when ``seeds`` is empty).
         world: ``plain`` (a painted road on a flat plain, flat colours), ``outdoor`` (a road between curbs,
-            raised verges under shrubs, walls and hedges, parked cars, posts) or ``indoor`` (a corridor between walls with
-            doorways, furniture, people); :mod:`psvnet.planner.worlds`.
+            raised verges under shrubs, walls and hedges, parked cars, posts) or ``indoor`` (a corridor between
+            walls with doorways, furniture, people); :mod:`psvnet.planner.worlds`.
         second_bend_deg: heading change of a second bend (0: none) after a middle straight of ``straight_m``
             (negative with a positive ``bend_deg``: the route bends both ways).
         curb_height_m: (min, max) height of the raised verge beside the road (outdoor), metres.
