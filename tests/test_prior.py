@@ -120,3 +120,6 @@ def test_section_reads_another_parametric_shape(tmp_path):
     np.testing.assert_allclose(outs["wide"], expected, rtol=1e-6)
     assert outs["wide"].max() == pytest.approx(4 / 5, rel=1e-4)  # n 3: (3 + 1) / (3 + 2)
     assert outs[None][10, 30] < 0.2 < outs["wide"][10, 30]  # above the indoor horizon, below the wide one's
+    res = runner.invoke(main, ["prior", "--dataset", "indoor", "--prepared", str(root), "--section", "wdie",
+                               "--params", str(params)])
+    assert res.exit_code == 2 and "prior.wdie" in res.output and "indoor, wide" in res.output  # a typo, named

@@ -6,7 +6,9 @@ from pathlib import Path
 
 import click
 
-from psvdata.cli.common import config_from_params, params_option, user_errors
+from psvdata.cli.common import DEFAULT_PARAMS, config_from_params, params_option, user_errors
+from psvdata.config import read_params
+from psvdata.errors import ConfigError
 from psvdata.readers import DATASETS
 
 # Built-in per-dataset defaults over PriorConfig's (equal to params.yaml's prior.<dataset>): INDOOR has no
@@ -39,6 +41,11 @@ def prior(dataset: str, prepared: Path, n: int | None, seed: int | None, alpha: 
 
     flags = {"n": n, "seed": seed, "alpha": alpha, "size": list(size) if size else None, "split": split,
              "parametric": parametric}
+    if section is not None and section not in DATASET_DEFAULTS:
+        path = params_path or DEFAULT_PARAMS
+        if not read_params(path, "prior", section):
+            raise ConfigError(f"--section {section}: expected a section prior.{section} in {path}, found none "
+                              f"(sections: {', '.join(sorted(read_params(path, 'prior'))) or 'none'})")
     config = config_from_params(PriorConfig, params_path, ("prior", section or dataset), flags,
                                 base=DATASET_DEFAULTS.get(section or dataset))
     result = make_prior(prepared, config, out=out, dataset=dataset)
