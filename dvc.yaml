@@ -138,6 +138,45 @@ stages:
     outs:
       - runs/${item.dataset}/${item.method}/labels_${item.labels}
 
+  train-ours:                 # "PSV-Net, ours" (method psvx): train.psv plus the scene departures of train.psvx
+    matrix:
+      dataset: [kitti, cityscapes]
+      labels: [0, 1, 30, 100]
+    cmd: psvnet train --dataset ${item.dataset} --method psvx --labels ${item.labels}%
+    deps:
+      - data/prepared/${item.dataset}
+      - data/priors/${item.dataset}.npy
+      - psvdata/__init__.py
+      - psvdata/cli/__init__.py
+      - psvdata/cli/common.py
+      - psvdata/config.py
+      - psvdata/errors.py
+      - psvdata/io.py
+      - psvdata/labels.py
+      - psvdata/layout.py
+      - psvdata/lazycli.py
+      - psvdata/prior.py
+      - psvnet/__init__.py
+      - psvnet/checkpoint.py
+      - psvnet/cli/train.py
+      - psvnet/data.py
+      - psvnet/losses.py
+      - psvnet/methods
+      - psvnet/metrics.py
+      - psvnet/models
+      - psvnet/render.py
+      - psvnet/resample.py
+      - psvnet/train.py
+      - psvnet/train_config.py
+      - psvnet/train_monitor.py
+    params:
+      - train.common
+      - train.psv
+      - train.psvx
+      - datasets.${item.dataset}
+    outs:
+      - runs/${item.dataset}/psvx/labels_${item.labels}
+
   train-indoor:
     cmd: psvnet train --dataset indoor --method psv --labels 0%
     deps:
@@ -176,7 +215,7 @@ stages:
   evaluate:
     matrix:
       dataset: [kitti, cityscapes]
-      method: [psv, sne, "off"]
+      method: [psv, sne, "off", psvx]
       labels: [0, 1, 30, 100]
     cmd: >-
       psvnet evaluate --checkpoint runs/${item.dataset}/${item.method}/labels_${item.labels}/model.pt
@@ -227,7 +266,7 @@ stages:
 
   cross-evaluate:
     matrix:
-      method: [psv, sne, "off"]
+      method: [psv, sne, "off", psvx]
       labels: [0, 1, 30, 100]
     cmd: >-
       psvnet evaluate --checkpoint runs/kitti/${item.method}/labels_${item.labels}/model.pt
@@ -276,62 +315,67 @@ stages:
       - evals/kitti_to_orfd/${item.method}/labels_${item.labels}/metrics_pr.csv
       - evals/kitti_to_orfd/${item.method}/labels_${item.labels}/metrics_examples
 
-  ablation:
-    foreach: [kitti, cityscapes]
-    do:
-      cmd: >-
-        psvnet evaluate --checkpoint runs/${item}/psv/labels_0/model.pt --head net1
-        --prepared data/prepared/${item} --dataset ${item}
-        --out evals/${item}/psv_net1/labels_0/metrics.json
-      deps:
-        - runs/${item}/psv/labels_0
-        - data/prepared/${item}
-        - psvdata/__init__.py
-        - psvdata/cli/__init__.py
-        - psvdata/cli/common.py
-        - psvdata/config.py
-        - psvdata/errors.py
-        - psvdata/geometry
-        - psvdata/io.py
-        - psvdata/labels.py
-        - psvdata/layout.py
-        - psvdata/lazycli.py
-        - psvdata/readers
-        - psvnet/__init__.py
-        - psvnet/checkpoint.py
-        - psvnet/cli/evaluate.py
-        - psvnet/data.py
-        - psvnet/diagnose.py
-        - psvnet/evaluate.py
-        - psvnet/export
-        - psvnet/losses.py
-        - psvnet/methods
-        - psvnet/metrics.py
-        - psvnet/models
-        - psvnet/predict.py
-        - psvnet/render.py
-        - psvnet/resample.py
-      params:
-        - evaluate
-      metrics:
-        - evals/${item}/psv_net1/labels_0/metrics.json:
-            cache: false
-      plots:
-        - evals/${item}/psv_net1/labels_0/metrics_history.csv:
-            cache: false
-      outs:
-        - evals/${item}/psv_net1/labels_0/metrics_per_image.csv
-        - evals/${item}/psv_net1/labels_0/metrics_pr.csv
-        - evals/${item}/psv_net1/labels_0/metrics_examples
+  ablation:                   # Net-I of each PSV-Net variant's 0 % run (its Net-II is the evaluate stage's)
+    matrix:
+      dataset: [kitti, cityscapes]
+      method: [psv, psvx]
+    cmd: >-
+      psvnet evaluate --checkpoint runs/${item.dataset}/${item.method}/labels_0/model.pt --head net1
+      --prepared data/prepared/${item.dataset} --dataset ${item.dataset}
+      --out evals/${item.dataset}/${item.method}_net1/labels_0/metrics.json
+    deps:
+      - runs/${item.dataset}/${item.method}/labels_0
+      - data/prepared/${item.dataset}
+      - psvdata/__init__.py
+      - psvdata/cli/__init__.py
+      - psvdata/cli/common.py
+      - psvdata/config.py
+      - psvdata/errors.py
+      - psvdata/geometry
+      - psvdata/io.py
+      - psvdata/labels.py
+      - psvdata/layout.py
+      - psvdata/lazycli.py
+      - psvdata/readers
+      - psvnet/__init__.py
+      - psvnet/checkpoint.py
+      - psvnet/cli/evaluate.py
+      - psvnet/data.py
+      - psvnet/diagnose.py
+      - psvnet/evaluate.py
+      - psvnet/export
+      - psvnet/losses.py
+      - psvnet/methods
+      - psvnet/metrics.py
+      - psvnet/models
+      - psvnet/predict.py
+      - psvnet/render.py
+      - psvnet/resample.py
+    params:
+      - evaluate
+    metrics:
+      - evals/${item.dataset}/${item.method}_net1/labels_0/metrics.json:
+          cache: false
+    plots:
+      - evals/${item.dataset}/${item.method}_net1/labels_0/metrics_history.csv:
+          cache: false
+    outs:
+      - evals/${item.dataset}/${item.method}_net1/labels_0/metrics_per_image.csv
+      - evals/${item.dataset}/${item.method}_net1/labels_0/metrics_pr.csv
+      - evals/${item.dataset}/${item.method}_net1/labels_0/metrics_examples
 
   evaluate-reference:         # training-free heads of the 0 % run, no network: init = where Net-II starts (its
     # initial polyline, the prior's 0.5 level line, rendered); geometric = the prior's 0.5 region minus the
-    # non-flat measured normals (what the normals and the prior tell Net-I at best: flat sidewalks look like road)
+    # non-flat measured normals (what the normals and the prior tell Net-I at best: flat sidewalks look like road);
+    # barrier = the flat ground reachable from the bottom border without crossing a non-flat pixel (the cue of
+    # "PSV-Net, ours", train.psvx: what its Net-II must beat to have learnt anything)
     foreach:
       kitti-init: {dataset: kitti, head: init}
       cityscapes-init: {dataset: cityscapes, head: init}
       kitti-geometric: {dataset: kitti, head: geometric}
       cityscapes-geometric: {dataset: cityscapes, head: geometric}
+      kitti-barrier: {dataset: kitti, head: barrier}
+      cityscapes-barrier: {dataset: cityscapes, head: barrier}
     do:
       cmd: >-
         psvnet evaluate --checkpoint runs/${item.dataset}/psv/labels_0/model.pt --head ${item.head}

@@ -56,6 +56,9 @@ train:                        # psvnet train (psvnet/train.py: the budget rule, 
         gumbel_start: 1.0, gumbel_end: 0.5, sigma: 0.3, mc_samples: 2, kl_weight: 1.0, ce_weight: 1.0,
         lambda_ssim: 0.8, lambda_mse: 0.2, render_mode: polygon, render_tau: 1.0, render_band: 8.0,
         render_margin: 3.0}
+  # "PSV-Net, ours" (method psvx): every train.psv value, then these departures, adopted on validation
+  # (`psvnet departures`, evals/departures/; README "Departures"). The paper-faithful row stays `psv`.
+  psvx: {prior_mode: barrier, barrier_weight: 0.8, barrier_floor: 0.2, barrier_dilate: 1}
   # Baselines: their published recipes keep the checkpoint of the best validation score (select: best_val).
   sne: {epochs: null, batch_size: null, select: best_val, depth: 18, pretrained: null, rgb_norm: imagenet, lr: 0.001, momentum: 0.9, weight_decay: 0.0005,
         lr_step_epochs: 25, lr_gamma: 0.9}
@@ -65,7 +68,7 @@ train:                        # psvnet train (psvnet/train.py: the budget rule, 
 evaluate: {split: test, head: null, fit: resize, threshold: 0.5, batch_size: 4, examples: 3, kitti_bev: true,
            device: cpu, data_source: synthetic, diagnose: true}   # data_source: synthetic | real (stated in the reports)
 
-report: {methods: [sne, "off", psv], fractions: [0.0, 0.01, 0.3, 1.0], curve_datasets: [kitti, cityscapes],
+report: {methods: [sne, "off", psv, psvx], fractions: [0.0, 0.01, 0.3, 1.0], curve_datasets: [kitti, cityscapes],
          domain_train: kitti, domain_test: orfd, ablation_datasets: [kitti, cityscapes], ablation_fraction: 0.0,
          ablation_reduction: pooled, qualitative_frames: 3, indoor_frames: 3, dataflow_split: test,
          dataflow_frame: null, dataflow_method: psv, dpi: 110, data_source: synthetic}

@@ -1,14 +1,18 @@
-"""``psvnet departures``: the effect of each of our departures from the paper's PSV-Net, one at a time.
+"""``psvnet departures``: the effect of each departure from the paper's PSV-Net, one at a time, on validation.
 
-Every row trains PSV-Net at 0 % labels with the profile's settings (``params.yaml``) except one
-departure restored to the paper's literal form (or to the alternative the paper leaves open, or a
-measured alternative of ours that was not adopted), and
-scores Net-I (the pseudo label) and Net-II (E2, the default head) on the test split, beside the
-prior alone (the Net-I prior thresholded by :func:`psvnet.metrics.navigable`). The gain over the
-prior is what the self-supervision adds. Rows are means over ``seeds``.
+Every row trains PSV-Net at 0 % labels with the profile's ``train.psv`` settings (the ``paper`` row: the
+paper's method with the implementation decisions documented in :mod:`psvnet.methods.psv`) changed in one
+way: an earlier decision restored to the paper's literal form, or one of the scene departures added
+(``prior_mode: barrier``, ``prior_temperature``) or combined with another. Each is scored on the run's
+**validation frames** (the seeded ``val_fraction`` of the labelled training frames that training holds out,
+:func:`psvnet.data.validation_subset`), never on the test split; the labels this consumes are stated in the
+table. Beside Net-I and Net-II the table gives the training-free references (the prior's 0.5 region, the
+``geometric`` and ``barrier`` cues, Net-II's ``init``ial polyline) and, per row, the mean pairwise IoU
+between Net-II masks of different frames (:mod:`psvnet.diagnose`). Rows are means over ``seeds`` (the
+training seed; the label seed, hence the validation frames, stays fixed).
 
-Outputs: ``out`` (JSON: rows with per-seed values) and ``out`` with suffix ``.md`` (the table the
-README quotes).
+Outputs: ``out`` (JSON: rows with per-seed values and the per-stage diagnostics of each run) and ``out`` with
+suffix ``.md`` (the table the README quotes).
 """
 
 from __future__ import annotations
@@ -18,31 +22,36 @@ from typing import Any
 
 import numpy as np
 
-from psvdata.io import write_json, write_text
+from psvdata.io import read_json, write_json, write_text
 from psvnet.evaluate import EvaluateConfig, evaluate
 from psvnet.train import train
 from psvnet.train_config import load_train_config
 
+PAPER = "paper (the profile's train.psv)"
 DEPARTURES: dict[str, dict[str, Any]] = {
-    "ours (the profile's settings)": {},
+    PAPER: {},
     "no prior log-odds in Net-I's logits (paper: plain U-Net logits)": {"prior_offset": False},
     "KL summed over the pixels beside a per-pixel reconstruction (the spec's literal loss)": {"kl_per_pixel": False},
-    "sigma 0.5 (our earlier choice) instead of 0.3": {"sigma": 0.5},
+    "sigma 0.5 instead of 0.3": {"sigma": 0.5},
     "decoder kernel 3 instead of 1": {"decoder_kernel": 3},
     "likelihood over every pixel, missing-depth normals included": {"masked_likelihood": False},
     "Net-II input RGB (paper: the image) instead of normals": {"net2_input": "rgb"},
     "Net-II trained against the pseudo label itself (paper) instead of its column runs": {"net2_target": "pseudo"},
-    "non-navigable class a mixture of 2 decoder colours (not adopted; paper: one colour)": {"nonnav_components": 2},
+    "non-navigable class a mixture of 2 decoder colours": {"nonnav_components": 2},
+    "scene: prior temperature 2 (the fixed prior flattened)": {"prior_temperature": 2.0},
+    "scene: barrier prior (per-frame prior from the flat region reached from the bottom)": {"prior_mode": "barrier"},
+    "scene: barrier prior, weight 0.5 instead of 0.8": {"prior_mode": "barrier", "barrier_weight": 0.5},
+    "scene: barrier prior + Net-II input normals and RGB": {"prior_mode": "barrier", "net2_input": "both"},
 }
+REFERENCES = ("prior", "geometric", "barrier", "init")  # training-free heads, scored once (seed 0's run)
 
 
 def _miou(metrics: dict[str, Any]) -> float:
     return float(metrics["per_image"]["iou"]["mean"])
 
 
-def _diagnostic(metrics: dict[str, Any], key: str) -> float | None:
-    value = (metrics.get("diagnostics") or {}).get(key)
-    return None if value is None else float(value)
+def _diagnostic(metrics: dict[str, Any], key: str) -> Any:
+    return (metrics.get("diagnostics") or {}).get(key)
 
 
 def _mean(values: list[float | None]) -> float | None:
@@ -54,14 +63,16 @@ def run_departures(params_path: str | Path | None, dataset: str, out: str | Path
     """Train and score every departure (or those whose name contains one of ``only``); write ``out``.
 
     Returns:
-        ``{"dataset", "seeds", "prior_miou", "gt_pairwise_iou", "rows": [{"departure", "override", "net1",
-        "net2", "net1_gain", "net2_gain", "net1_obstacles_navigable", "net2_pairwise_iou", "per_seed":
-        [...]}]}`` (mIoU on the test split; the two diagnostics of :mod:`psvnet.diagnose`: the share of
-        obstacle pixels inside the prior's region Net-I calls navigable, the mean IoU between Net-II's
-        masks of different test frames, beside the GT masks' ``gt_pairwise_iou``).
+        ``{"dataset", "seeds", "split", "val_frames", "labels_consumed", "references": {head: {"miou",
+        "pairwise_iou"}}, "gt_pairwise_iou", "rows": [{"departure", "override", "net1", "net2", "net1_gain",
+        "net2_gain", "net1_obstacles_navigable", "net2_pairwise_iou", "stages", "per_seed": [...]}]}`` (mIoU on
+        the validation frames; gains over the prior's; ``stages``: seed-mean per-stage IoU and pairwise IoU).
     """
     out, runs = Path(out), Path(runs)
-    rows, prior, gt_pairwise = [], None, None
+    rows: list[dict[str, Any]] = []
+    references: dict[str, dict[str, float | None]] = {}
+    val_frames: list[str] = []
+    gt_pairwise = None
     for name, override in DEPARTURES.items():
         if only and not any(o in name for o in only):
             continue
@@ -71,43 +82,69 @@ def run_departures(params_path: str | Path | None, dataset: str, out: str | Path
             config = load_train_config(params_path, {"dataset": dataset, "method": "psv", "labels": 0.0,
                                                      "seed": seed, "out": str(run)}, override)
             train(config)
-            scores = {}
-            for head in ("prior", "net1", "net2") if prior is None else ("net1", "net2"):
+            val_frames = list(read_json(run / "config.json")["val_frames"])
+            heads = ("net1", "net2") + (REFERENCES if not references else ())
+            scores: dict[str, Any] = {"seed": seed}
+            for head in heads:
                 metrics = evaluate(run / "model.pt", config.prepared, dataset, run / f"eval_{head}.json",
-                                   EvaluateConfig(split="test", head=head, kitti_bev=False))
+                                   EvaluateConfig(split=config.split, frames=tuple(val_frames), head=head,
+                                                  kitti_bev=False, examples=0))
+                if head in REFERENCES:
+                    references[head] = {"miou": _miou(metrics),
+                                        "pairwise_iou": _diagnostic(metrics, "pairwise_iou_pred")}
+                    continue
                 scores[head] = _miou(metrics)
                 if head == "net1":
                     scores["net1_obstacles_navigable"] = _diagnostic(metrics, "obstacles_in_prior_navigable")
-                if head == "net2":
+                else:
                     scores["net2_pairwise_iou"] = _diagnostic(metrics, "pairwise_iou_pred")
+                    scores["stages"] = _diagnostic(metrics, "stages")
                     gt_pairwise = _diagnostic(metrics, "pairwise_iou_gt")
-            prior = scores.pop("prior", prior)
-            per_seed.append({"seed": seed, **scores})
+            per_seed.append(scores)
+        prior = references["prior"]["miou"]
         net1 = float(np.mean([s["net1"] for s in per_seed]))
         net2 = float(np.mean([s["net2"] for s in per_seed]))
+        stages = {stage: {key: _mean([s["stages"][stage][key] for s in per_seed]) for key in ("iou", "pairwise_iou")}
+                  for stage in per_seed[0]["stages"]}
         rows.append({"departure": name, "override": override, "net1": net1, "net2": net2,
                      "net1_gain": net1 - prior, "net2_gain": net2 - prior,
                      "net1_obstacles_navigable": _mean([s["net1_obstacles_navigable"] for s in per_seed]),
-                     "net2_pairwise_iou": _mean([s["net2_pairwise_iou"] for s in per_seed]), "per_seed": per_seed})
-    result = {"dataset": dataset, "seeds": list(seeds), "prior_miou": prior, "gt_pairwise_iou": gt_pairwise,
-              "rows": rows}
+                     "net2_pairwise_iou": _mean([s["net2_pairwise_iou"] for s in per_seed]),
+                     "stages": stages, "per_seed": per_seed})
+    result = {"dataset": dataset, "seeds": list(seeds), "split": "validation", "val_frames": val_frames,
+              "labels_consumed": len(val_frames), "references": references, "prior_miou": references["prior"]["miou"],
+              "gt_pairwise_iou": gt_pairwise, "rows": rows}
     write_json(out, result)
     write_text(out.with_suffix(".md"), departures_markdown(result))
     return result
 
 
-def departures_markdown(result: dict[str, Any]) -> str:
-    """The table of :func:`run_departures` as Markdown (mIoU, gain over the prior alone)."""
-    def cell(value: float | None) -> str:
-        return "n/a" if value is None else f"{value:.3f}"
+def _cell(value: float | None) -> str:
+    return "n/a" if value is None else f"{value:.3f}"
 
-    lines = [f"PSV-Net, 0 % labels, {result['dataset']} test split, mean over seeds {result['seeds']}; "
-             f"the prior alone: {result['prior_miou']:.3f} mIoU. Obstacles: share of the obstacle pixels "
-             "inside the prior's 0.5 region that Net-I calls navigable; pairwise: mean IoU between Net-II's "
-             f"masks of different test frames (the GT masks': {cell(result.get('gt_pairwise_iou'))}).", "",
-             "| setting | Net-I mIoU | Net-I - prior | Net-II mIoU | Net-II - prior | Net-I obstacles | "
-             "Net-II pairwise |", "|---|---|---|---|---|---|---|"]
+
+def departures_markdown(result: dict[str, Any]) -> str:
+    """The tables of :func:`run_departures` as Markdown: the rows (mIoU, gain over the prior, pairwise
+    IoU), the training-free references, and the per-stage diagnostics of the paper and the best row."""
+    refs = result["references"]
+    lines = [f"PSV-Net, 0 % labels, {result['dataset']}: the {result['labels_consumed']} validation frames "
+             f"(labels consumed by these choices: {result['labels_consumed']}, beside the prior's 10), mean over "
+             f"seeds {result['seeds']}. Obstacles: share of the obstacle pixels inside the prior's 0.5 region that "
+             "Net-I calls navigable; pairwise: mean IoU between Net-II's masks of different frames (the GT masks': "
+             f"{_cell(result.get('gt_pairwise_iou'))}).", "",
+             "| training-free reference | mIoU | pairwise |", "|---|---|---|"]
+    lines += [f"| {head} | {_cell(v['miou'])} | {_cell(v['pairwise_iou'])} |" for head, v in refs.items()]
+    lines += ["", "| setting | Net-I mIoU | Net-I - prior | Net-II mIoU | Net-II - prior | Net-I obstacles | "
+              "Net-II pairwise |", "|---|---|---|---|---|---|---|"]
     lines += [f"| {r['departure']} | {r['net1']:.3f} | {r['net1_gain']:+.3f} | {r['net2']:.3f} | "
-              f"{r['net2_gain']:+.3f} | {cell(r.get('net1_obstacles_navigable'))} | "
-              f"{cell(r.get('net2_pairwise_iou'))} |" for r in result["rows"]]
+              f"{r['net2_gain']:+.3f} | {_cell(r.get('net1_obstacles_navigable'))} | "
+              f"{_cell(r.get('net2_pairwise_iou'))} |" for r in result["rows"]]
+    shown = [r for r in result["rows"] if r["departure"] == PAPER]
+    best = max(result["rows"], key=lambda r: r["net2"])
+    shown += [best] if best not in shown else []
+    for row in shown:
+        lines += ["", f"Where the scene's signal goes, stage by stage ({row['departure']}): mean IoU with the GT "
+                  "and pairwise IoU across frames, at the input size.", "", "| stage | IoU | pairwise |",
+                  "|---|---|---|"]
+        lines += [f"| {stage} | {_cell(v['iou'])} | {_cell(v['pairwise_iou'])} |" for stage, v in row["stages"].items()]
     return "\n".join(lines) + "\n"

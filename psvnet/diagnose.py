@@ -8,6 +8,10 @@ A self-supervised head can score a fair mIoU while predicting nearly the same re
   about as much as the truth does (1.0 = the same mask everywhere).
 - ``net1_prior_overlap`` (methods with a Net-I and a prior, PSV-Net): mean IoU of Net-I's pseudo label
   with the prior's 0.5 region (1.0 = Net-I learnt nothing beyond its prior).
+- ``stages`` (methods with :meth:`~psvnet.methods.base.Method.stage_masks`, PSV-Net): per stage from
+  the input cues to Net-II's output, ``iou`` (mean per-frame IoU with the GT at the input size) and
+  ``pairwise_iou``, so the stage where the scene's signal is lost shows (a stage whose pairwise IoU is far
+  above the GT's predicts the same region for every frame).
 - ``obstacles_in_prior_navigable``: the share of *obstacle* pixels inside the prior's 0.5 region that
   the evaluated head calls navigable; obstacle = GT non-navigable with a measured normal more than
   ``OBSTACLE_ANGLE_DEG`` from vertical (0, -1, 0) (:func:`psvnet.methods.psv.non_flat`: cars, walls,
@@ -51,6 +55,7 @@ class Diagnostics:
         self.gt: list[np.ndarray] = []
         self.overlap: list[float] = []
         self.obstacles = [0, 0]  # (predicted navigable, all)
+        self.stages: dict[str, list[np.ndarray]] = {}
 
     @torch.no_grad()
     def add(self, batch: dict[str, torch.Tensor], prob: torch.Tensor) -> None:
@@ -62,7 +67,10 @@ class Diagnostics:
         net1 = None
         if self.prior_region is not None and "net1" in self.method.heads:
             net1 = navigable(self.method.predict(batch, head="net1")["prob"].float().cpu().numpy())
+        stages = {k: v.cpu().numpy() for k, v in self.method.stage_masks(batch).items()}
         for i in keep:
+            for name, masks in stages.items():
+                self.stages.setdefault(name, []).append(masks[i] & (labels[i] != IGNORE))
             self.pred.append(pred[i] & (labels[i] != IGNORE))
             self.gt.append(labels[i] == NAVIGABLE)
             if self.prior_region is None:
@@ -73,10 +81,19 @@ class Diagnostics:
             self.obstacles[0] += int(np.count_nonzero(obstacle & pred[i]))
             self.obstacles[1] += int(np.count_nonzero(obstacle))
 
+    def stage_table(self) -> dict[str, dict[str, float | None]]:
+        """``{stage: {"iou", "pairwise_iou"}}`` of :meth:`add`'s stage masks (see the module docstring)."""
+        table = {}
+        for name, masks in self.stages.items():
+            ious = [v for m, g in zip(masks, self.gt, strict=True) if (v := _iou(m, g)) is not None]
+            table[name] = {"iou": float(np.mean(ious)) if ious else None, "pairwise_iou": mean_pairwise_iou(masks)}
+        return table
+
     def result(self) -> dict[str, Any]:
-        """``pairwise_iou_pred``, ``pairwise_iou_gt``, ``net1_prior_overlap``,
+        """``pairwise_iou_pred``, ``pairwise_iou_gt``, ``net1_prior_overlap``, ``stages``,
         ``obstacles_in_prior_navigable``, ``n_obstacle_pixels``, ``n_frames`` (None where undefined)."""
         return {
+            "stages": self.stage_table(),
             "pairwise_iou_pred": mean_pairwise_iou(self.pred),
             "pairwise_iou_gt": mean_pairwise_iou(self.gt),
             "net1_prior_overlap": float(np.mean(self.overlap)) if self.overlap else None,

@@ -78,6 +78,8 @@ class EvaluateConfig:
         device: torch device for inference.
         data_source: ``synthetic``, ``real`` or ``unknown``: which data produced the numbers (reports).
         diagnose: add :mod:`psvnet.diagnose`'s figures (does the prediction follow the scene?).
+        frames: score only these frames of the split (empty: all of them); ``psvnet departures`` scores a
+            run's validation frames (``val_frames`` of its ``config.json``) this way, never the test split.
     """
 
     split: str = "test"
@@ -90,6 +92,7 @@ class EvaluateConfig:
     device: str = "cpu"
     data_source: Literal["synthetic", "real", "unknown"] = "unknown"
     diagnose: bool = True
+    frames: tuple[str, ...] = ()
 
 
 def side_paths(out: str | Path) -> dict[str, Path]:
@@ -197,6 +200,12 @@ def evaluate(checkpoint: str | Path, prepared: str | Path, dataset: str, out: st
     check_inputs(ckpt, checkpoint, prepared, dataset, config)
     input_size = (int(ckpt["input_size"][0]), int(ckpt["input_size"][1]))
     data = PreparedDataset(prepared, config.split, input_size, fit=config.fit)
+    if config.frames:
+        missing = sorted(set(config.frames) - {f.frame for f in data.frames})
+        if missing:
+            raise DataError(Path(prepared) / INDEX_FILE, f"frames {', '.join(config.frames)} in split {config.split!r}",
+                            f"no frame {', '.join(missing)}")
+        data.frames = [f for f in data.frames if f.frame in set(config.frames)]
     if len(data) == 0:
         raise DataError(Path(prepared) / INDEX_FILE, f"frames in split {config.split!r}", "none")
     head = config.head if config.head is not None else method.default_head

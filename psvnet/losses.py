@@ -75,12 +75,13 @@ def categorical_kl(q: torch.Tensor, prior: torch.Tensor) -> torch.Tensor:
 
     Args:
         q: (B, 2, H, W) probabilities of (not navigable, navigable).
-        prior: (H, W) navigable probability pi, strictly inside (0, 1).
+        prior: (H, W) navigable probability pi, or (B, H, W) one per frame, strictly inside (0, 1).
 
     Returns:
         (B, H, W) KL in nats.
     """
-    p = torch.stack([1 - prior, prior]).to(q)[None]
+    prior = prior[None] if prior.dim() == 2 else prior
+    p = torch.stack([1 - prior, prior], 1).to(q)
     return (q * (torch.log(q.clamp_min(1e-12)) - torch.log(p))).sum(1)
 
 
@@ -98,7 +99,7 @@ def neti_loss(x: torch.Tensor, recons: torch.Tensor, q: torch.Tensor, prior: tor
         x: (B, 3, H, W) surface normals.
         recons: (K, B, 3, H, W) reconstructions R1 from K Monte-Carlo samples.
         q: (B, 2, H, W) encoder probabilities.
-        prior: (H, W) navigable prior pi.
+        prior: (H, W) navigable prior pi (or (B, H, W), one per frame).
         sigma: standard deviation of the Gaussian likelihood (normal units).
         kl_per_pixel: divide the KL by J (True, the ELBO's balance) or keep the spec's literal sum
             over the pixels beside the per-pixel reconstruction (False).

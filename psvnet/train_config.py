@@ -11,7 +11,7 @@ from typing import Any, Literal
 
 from psvdata.config import build_config, merge, read_params
 from psvdata.errors import ConfigError
-from psvnet.methods import METHODS
+from psvnet.methods import METHODS, params_base
 
 Select = Literal["last", "best_val"]
 
@@ -122,7 +122,9 @@ def load_train_config(params_path: str | Path | None, overrides: dict[str, Any],
     4. the CLI ``overrides`` (None values ignored).
     A source that sets ``steps`` clears an earlier ``epochs`` and vice versa. Method params:
     ``train.<method>``, then ``datasets.<dataset>.<method>``, then ``method_overrides`` (``--set
-    key=value``). Without ``--out`` the run goes to :func:`run_dir` under ``runs`` (default ``runs``).
+    key=value``); a method with a :func:`~psvnet.methods.params_base` (``psvx`` extends ``psv``) reads its
+    base's section before its own at both levels. Without ``--out`` the run goes to :func:`run_dir` under
+    ``runs`` (default ``runs``).
     """
     section = read_params(params_path, "train") if params_path is not None else {}
     unknown = sorted(set(section) - {"common", *METHODS})
@@ -135,7 +137,9 @@ def load_train_config(params_path: str | Path | None, overrides: dict[str, Any],
     dataset_methods = {m: per_dataset.pop(m) for m in list(per_dataset) if m in METHODS}
     runs = per_dataset.pop("runs", "runs")
     method = overrides.get("method") or values.get("method", "psv")
-    params = {**(section.get(method) or {}), **(dataset_methods.get(method) or {}), **(method_overrides or {})}
+    lineage = [m for m in (params_base(method), method) if m is not None]
+    params = {**{k: v for m in lineage for k, v in (section.get(m) or {}).items()},
+              **{k: v for m in lineage for k, v in (dataset_methods.get(m) or {}).items()}, **(method_overrides or {})}
     schedule = {k: params.pop(k) for k in METHOD_SCHEDULE_KEYS if k in params}
     for source in (per_dataset, schedule, overrides):
         values = _with_budget(values, source)

@@ -1,32 +1,49 @@
-"""``psvnet departures``: each departure from the paper undone, one at a time, trained and scored."""
+"""``psvnet departures``: each departure from the paper, one at a time, trained and scored on validation."""
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
 
+import pytest
 from click.testing import CliRunner
 from prepared_fixture import write_tiny_prepared, write_tiny_prior
 
 from psvnet.cli import main
-from psvnet.departures import DEPARTURES
+from psvnet.departures import DEPARTURES, PAPER
 
 
-def test_departures_train_each_setting_and_write_the_table(tmp_path: Path) -> None:
+def test_departures_train_each_setting_and_write_the_table(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     prepared = write_tiny_prepared(tmp_path / "prepared", n_train=4, n_test=2, size=(48, 160))
     prior = write_tiny_prior(prepared, tmp_path / "prior.npy")
     params = tmp_path / "params.yaml"
     params.write_text(
-        "train:\n  common: {steps: 2, batch_size: 2, val_fraction: 0.0, monitor_frames: 0}\n"
+        "train:\n  common: {steps: 2, batch_size: 2, val_fraction: 0.5, monitor_frames: 0}\n"
         "  psv: {vertices: 8, net1_base: 4, net1_levels: 2, net2_base: 2, gcn_hidden: 8, gcn_blocks: 1}\n"
         f"datasets:\n  kitti: {{prepared: {prepared}, prior: {prior}, input_size: [24, 80]}}\n")
     out = tmp_path / "departures" / "kitti.json"
+    import psvdata.layout
+    import psvnet.data
+
+    opened: list[str] = []  # every split any loader opens: the test split must never be one of them
+    real = psvdata.layout.prepared_frames
+    monkeypatch.setattr(psvnet.data, "prepared_frames", lambda root, split: opened.append(split) or real(root, split))
     result = CliRunner().invoke(main, ["departures", "--dataset", "kitti", "--out", str(out), "--runs",
-                                       str(tmp_path / "runs"), "--params", str(params), "--only", "ours",
-                                       "--only", "prior log-odds"])
+                                       str(tmp_path / "runs"), "--params", str(params), "--only", PAPER,
+                                       "--only", "prior log-odds", "--only", "barrier prior (per-frame"])
     assert result.exit_code == 0, result.output
+    assert opened and set(opened) == {"train"}
     table = json.loads(out.read_text())
-    assert [r["departure"] for r in table["rows"]] == [n for n in DEPARTURES if "ours" in n or "log-odds" in n]
+    wanted = (PAPER, "log-odds", "barrier prior (per-frame")
+    assert [r["departure"] for r in table["rows"]] == [n for n in DEPARTURES if any(w in n for w in wanted)]
+    val = json.loads((tmp_path / "runs" / "kitti" / "0" / "seed0" / "config.json").read_text())["val_frames"]
+    assert table["split"] == "validation" and table["val_frames"] == val and table["labels_consumed"] == 2
+    scored = json.loads((tmp_path / "runs" / "kitti" / "0" / "seed0" / "eval_net2.json").read_text())
+    assert scored["n_images"] == 2 and scored["config"]["frames"] == val
+    assert set(table["references"]) == {"prior", "geometric", "barrier", "init"}
+    barrier = json.loads((tmp_path / "runs" / "kitti" / "2" / "seed0" / "config.json").read_text())
+    assert barrier["method_params"]["prior_mode"] == "barrier"
+    assert {"net1", "net2", "net2_target", "barrier", "frame_prior"} <= set(table["rows"][2]["stages"])
     assert 0.0 <= table["prior_miou"] <= 1.0 and all(0.0 <= r["net2"] <= 1.0 for r in table["rows"])
     assert abs(table["rows"][0]["net1_gain"] - (table["rows"][0]["net1"] - table["prior_miou"])) < 1e-12
     undone = json.loads((tmp_path / "runs" / "kitti" / "1" / "seed0" / "config.json").read_text())
@@ -36,4 +53,4 @@ def test_departures_train_each_setting_and_write_the_table(tmp_path: Path) -> No
     assert row["net2_pairwise_iou"] == net2["diagnostics"]["pairwise_iou_pred"]
     assert row["net1_obstacles_navigable"] is None or 0.0 <= row["net1_obstacles_navigable"] <= 1.0
     markdown = out.with_suffix(".md").read_text()
-    assert "| setting |" in markdown and "Net-II pairwise" in markdown
+    assert "| setting |" in markdown and "Net-II pairwise" in markdown and "| net2_target |" in markdown

@@ -14,6 +14,7 @@ METHODS = {
     "psv": "psvnet.methods.psv:PSVMethod",
     "sne": "psvnet.methods.sne:SNERoadSegMethod",
     "off": "psvnet.methods.off:OFFNetMethod",
+    "psvx": "psvnet.methods.psv:PSVOursMethod",
 }
 
 
@@ -28,6 +29,12 @@ def method_class(name: str) -> type[Method]:
 def default_head(name: str) -> str | None:
     """The head method ``name`` predicts with when none is given (None: one head, or an unknown name)."""
     return method_class(name).default_head if name in METHODS else None
+
+
+def params_base(name: str) -> str | None:
+    """The method whose ``train.<base>`` and ``datasets.<d>.<base>`` sections ``name``'s own extend (None:
+    its sections stand alone); "PSV-Net, ours" (``psvx``) extends ``psv``."""
+    return method_class(name).params_from if name in METHODS else None
 
 
 def build_method(name: str, params: dict[str, Any], input_size: tuple[int, int],

@@ -31,6 +31,7 @@ class Method(nn.Module):
     heads: ClassVar[tuple[str, ...]] = ()
     default_head: ClassVar[str | None] = None
     renders_polyline: ClassVar[bool] = False
+    params_from: ClassVar[str | None] = None  # a method whose params sections this one's extend
 
     def __init__(self, config: Any, input_size: tuple[int, int], prior: np.ndarray | None = None) -> None:
         super().__init__()
@@ -69,6 +70,11 @@ class Method(nn.Module):
     def required_inputs(self, head: str | None = None) -> tuple[str, ...]:
         """Batch keys :meth:`predict` reads for ``head`` (image folders must provide them)."""
         return ("rgb", "normals")
+
+    def stage_masks(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """(B, H, W) bool navigable masks of the method's intermediate stages, input to output, for
+        :mod:`psvnet.diagnose`'s per-stage table (default none: a one-stage method)."""
+        return {}
 
     def render(self, polyline: torch.Tensor, hard: bool = False, size: tuple[int, int] | None = None) -> torch.Tensor:
         """(B, T, 2) polylines in pixels of ``size`` (default the input size) -> (B, H, W) navigable

@@ -114,6 +114,14 @@ class PSVConfig:
             class, the KL and the pseudo label use the two classes, and D1 decodes the (M + 1)-way sample:
             the non-navigable class becomes a mixture (flat sidewalks + walls), measured and not adopted
             (README, "Departures": fewer obstacles called navigable, no mIoU gain).
+        prior_mode: Net-I's prior: ``fixed`` (the paper: the same 10-label average for every frame) or
+            ``barrier`` (ours, "PSV-Net, ours"): per frame, ``(1 - barrier_weight) * prior + barrier_weight *
+            B`` with B the :func:`barrier_region` of the frame's normals (the flat region connected to the
+            bottom border and bounded by non-flat barriers, kept where the prior is >= ``barrier_floor``;
+            barriers dilated ``barrier_dilate`` px so a kerb's one-pixel gaps hold). The fixed prior stays
+            a weak term; the frame's geometry moves the boundary to its kerbs and verges.
+        prior_temperature: the fixed prior's log-odds divided by this (1 = the paper; > 1 flattens it so
+            the normals can move the boundary).
     """
 
     vertices: int = 30
@@ -147,6 +155,11 @@ class PSVConfig:
     masked_likelihood: bool = True
     nonnav_components: int = 1
     net2_target: Literal["pseudo", "columns"] = "columns"
+    prior_mode: Literal["fixed", "barrier"] = "fixed"
+    barrier_weight: float = 0.8
+    barrier_floor: float = 0.2
+    barrier_dilate: int = 1
+    prior_temperature: float = 1.0
 
 
 def observed_normals(normals: torch.Tensor, tol: float = 1e-3) -> torch.Tensor:
@@ -173,6 +186,40 @@ def non_flat(normals: torch.Tensor, angle_deg: float = OBSTACLE_ANGLE_DEG) -> to
     return measured & (-normals[:, 1] < math.cos(math.radians(angle_deg)))
 
 
+def barrier_region(normals: torch.Tensor, prior: torch.Tensor, floor: float = 0.2, dilate: int = 1,
+                   seed_rows: float = 0.1) -> torch.Tensor:
+    """(B, H, W) bool: the flat ground reachable from the bottom of the image without crossing a barrier.
+
+    Barriers are the :func:`non_flat` pixels (kerb faces, verges, walls, cars), dilated ``dilate`` times
+    (3x3 cross) so a kerb seen in every other row still closes. Passable pixels are measured, not a
+    barrier, and where the prior is >= ``floor`` (the prior as a weak term: where a flush edge leaves no
+    barrier, the region stops at the prior's faint outline instead of running over the whole plain).
+    The region is the union of the 4-connected passable components that touch the bottom ``seed_rows``
+    share of the rows inside the prior's 0.5 region, with its enclosed holes filled (an isolated noisy
+    normal inside the road is no obstacle).
+
+    Args:
+        normals: (B, 3, H, W) unit normals; prior: (H, W) navigable prior at the same size.
+    """
+    from scipy import ndimage
+
+    barrier = non_flat(normals).cpu().numpy()
+    measured = observed_normals(normals)[:, 0].bool().cpu().numpy()
+    pi = prior.detach().cpu().numpy()
+    rows = max(1, int(round(seed_rows * pi.shape[0])))
+    seed_zone = np.zeros(pi.shape, bool)
+    seed_zone[-rows:] = pi[-rows:] >= 0.5
+    cross = ndimage.generate_binary_structure(2, 1)
+    out = np.zeros(barrier.shape, bool)
+    for i in range(barrier.shape[0]):
+        wall = ndimage.binary_dilation(barrier[i], cross, iterations=dilate) if dilate > 0 else barrier[i]
+        labels, _ = ndimage.label(measured[i] & ~wall & (pi >= floor), cross)
+        seeds = np.unique(labels[seed_zone & (labels > 0)])
+        if seeds.size:
+            out[i] = ndimage.binary_fill_holes(np.isin(labels, seeds))
+    return torch.from_numpy(out).to(normals.device)
+
+
 class PSVMethod(Method):
     """PSV-Net: Net-I pseudo labels + Net-II polyline fitted through the differentiable renderer.
 
@@ -184,7 +231,7 @@ class PSVMethod(Method):
 
     name = "psv"
     Config = PSVConfig
-    heads = ("net2", "net1", "prior", "init", "geometric")
+    heads = ("net2", "net1", "prior", "init", "geometric", "barrier")
     default_head = "net2"
     renders_polyline = True
 
@@ -202,11 +249,20 @@ class PSVMethod(Method):
             raise ConfigError(f"psv: nonnav_components must be >= 1, got {config.nonnav_components}")
         if config.vertices < 2 or config.n_aux < 2:
             raise ConfigError(f"psv: need vertices >= 2 and n_aux >= 2, got {config.vertices}, {config.n_aux}")
+        if config.prior_temperature <= 0:
+            raise ConfigError(f"psv: prior_temperature must be > 0, got {config.prior_temperature}")
+        c = config
+        if not (0.0 <= c.barrier_weight < 1.0 and 0.0 <= c.barrier_floor <= 1.0 and c.barrier_dilate >= 0):
+            raise ConfigError("psv: need 0 <= barrier_weight < 1, 0 <= barrier_floor <= 1 and barrier_dilate >= 0, got "
+                              f"{config.barrier_weight}, {config.barrier_floor}, {config.barrier_dilate}")
         self.register_buffer("prior", torch.from_numpy(prior.copy()))
+        if config.prior_temperature != 1.0:
+            p = torch.from_numpy(prior.copy()).clamp(1e-4, 1 - 1e-4)
+            self.prior = torch.sigmoid(torch.logit(p) / config.prior_temperature)
         self.net1 = NetI(self.prior, config.net1_base, config.net1_levels, config.decoder_kernel,
                          config.prior_offset, config.nonnav_components)
         channels = 6 if config.net2_input == "both" else 3
-        init = initial_polyline(config.vertices, self.input_size, prior, config.render_margin)
+        init = initial_polyline(config.vertices, self.input_size, prior, config.render_margin)  # 0.5 line: T-free
         self.net2 = NetII(channels, self.input_size, init, config.net2_base, config.gcn_hidden, config.gcn_blocks,
                           config.render_margin)
         self.gumbel_temperature = config.gumbel_start
@@ -218,7 +274,7 @@ class PSVMethod(Method):
 
     def required_inputs(self, head: str | None = None) -> tuple[str, ...]:
         """Batch keys :meth:`predict` reads for ``head`` (image folders must provide them)."""
-        if head in ("net1", "prior", "init", "geometric"):
+        if head in ("net1", "prior", "init", "geometric", "barrier"):
             return ("normals",)
         return {"normals": ("normals",), "rgb": ("rgb",), "both": ("rgb", "normals")}[self.config.net2_input]
 
@@ -238,6 +294,34 @@ class PSVMethod(Method):
         scale = size[0] / self.input_size[0]
         return render_region(polyline, size, mode=c.render_mode, tau=c.render_tau, band=c.render_band,
                              n_aux=c.n_aux, margin=c.render_margin * scale, hard=hard)
+
+    def frame_prior(self, normals: torch.Tensor) -> torch.Tensor | None:
+        """Net-I's per-frame (B, H, W) prior under ``prior_mode: barrier``; None for the fixed prior."""
+        c = self.config
+        if c.prior_mode == "fixed":
+            return None
+        region = barrier_region(normals, self.prior, c.barrier_floor, c.barrier_dilate).float()
+        return ((1 - c.barrier_weight) * self.prior + c.barrier_weight * region).clamp(1e-3, 1 - 1e-3)
+
+    def pseudo_label(self, normals: torch.Tensor) -> torch.Tensor:
+        """(B, H, W) long: Net-I's pseudo label I_q = argmax q (no noise)."""
+        return self.net1.encode(normals, self.frame_prior(normals)).argmax(1)
+
+    def stage_masks(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """(B, H, W) bool masks of every stage from the input to Net-II's output (:mod:`psvnet.diagnose`):
+        ``prior`` (fixed 0.5 region), ``geometric``, ``barrier`` (training-free cues of the normals),
+        ``frame_prior`` (Net-I's prior of the frame, 0.5 region), ``net1`` (pseudo label), ``net2_target``
+        (what Net-II is fitted to at 0 % labels), ``net2`` (E2's rendered output)."""
+        x = batch["normals"].float()
+        prior = navigable(self.prior)[None].expand(x.shape[0], -1, -1)
+        frame_prior = self.frame_prior(x)
+        pseudo = self.pseudo_label(x).bool()
+        target = column_runs(pseudo) if self.config.net2_target == "columns" else pseudo
+        return {"prior": prior, "geometric": prior & ~non_flat(x),
+                "barrier": column_runs(barrier_region(x, self.prior, self.config.barrier_floor,
+                                                      self.config.barrier_dilate)),
+                "frame_prior": prior if frame_prior is None else frame_prior > 0.5,
+                "net1": pseudo, "net2_target": target, "net2": self.predict(batch, "net2")["prob"] > 0.5}
 
     def net1_epochs(self, epochs: int) -> int:
         """Epochs Net-I trains in a run of ``epochs`` (``freeze_net1_at`` of them, at least 1)."""
@@ -274,11 +358,12 @@ class PSVMethod(Method):
         out: dict[str, torch.Tensor] = {}
         if self.net1_frozen:
             with torch.no_grad():
-                pseudo = self.net1.encode(x).argmax(1)
+                pseudo = self.pseudo_label(x)
             loss1 = x.new_zeros(())
         else:
-            logits, q, recons = self.net1(x, self.gumbel_temperature, c.mc_samples)
-            terms = neti_loss(x, recons, q, self.prior, c.sigma, c.kl_weight,
+            frame_prior = self.frame_prior(x)
+            logits, q, recons = self.net1(x, self.gumbel_temperature, c.mc_samples, frame_prior)
+            terms = neti_loss(x, recons, q, self.prior if frame_prior is None else frame_prior, c.sigma, c.kl_weight,
                               observed_normals(x) if c.masked_likelihood else None, c.kl_per_pixel)
             loss1 = terms["loss"].mean()
             out["kl"], out["recon"] = terms["kl"].mean().detach(), terms["recon"].mean().detach()
@@ -319,12 +404,15 @@ class PSVMethod(Method):
         frame: where Net-II starts, which the trained E2 must not end below. ``head="geometric"``: the
         prior's 0.5 region minus the :func:`non_flat` pixels, no training: the pseudo label of a perfect
         obstacle detector on the normals, i.e. what the normals and the prior tell Net-I at best (flat
-        sidewalks and terrain look like road)."""
+        sidewalks and terrain look like road). ``head="barrier"``: the :func:`column_runs` of the
+        :func:`barrier_region` (no training): the flat ground reachable from the bottom border, the
+        training-free reference of ``prior_mode: barrier``."""
         if head in (None, "net2"):
             polyline = self.net2(self.net2_image(batch))[-1]
             return {"prob": self.render(polyline, hard=True).float(), "polyline": polyline}
         if head == "net1":
-            return {"prob": self.net1.encode(batch["normals"].float()).softmax(1)[:, 1]}
+            x = batch["normals"].float()
+            return {"prob": self.net1.encode(x, self.frame_prior(x)).softmax(1)[:, 1]}
         if head == "prior":
             return {"prob": self.prior.expand(batch["normals"].shape[0], *self.prior.shape).clone()}
         if head == "init":
@@ -333,4 +421,26 @@ class PSVMethod(Method):
         if head == "geometric":
             region = navigable(self.prior)[None] & ~non_flat(batch["normals"].float())
             return {"prob": region.float()}
+        if head == "barrier":
+            region = barrier_region(batch["normals"].float(), self.prior, self.config.barrier_floor,
+                                    self.config.barrier_dilate)
+            return {"prob": column_runs(region).float()}
         raise ValueError(f"psv: unknown head {head!r}; choose one of {', '.join(self.heads)}")
+
+
+@dataclass(frozen=True)
+class PSVOursConfig(PSVConfig):
+    """"PSV-Net, ours" (``train.psvx``, which inherits every ``train.psv`` value): the paper's PSV-Net of
+    :class:`PSVConfig` plus the scene departures adopted on validation (``psvnet departures``, README
+    "Departures"): Net-I's per-frame barrier prior."""
+
+    prior_mode: Literal["fixed", "barrier"] = "barrier"
+
+
+class PSVOursMethod(PSVMethod):
+    """"PSV-Net, ours": :class:`PSVMethod` with :class:`PSVOursConfig`'s defaults; reported beside the
+    paper-faithful ``psv`` wherever PSV-Net appears."""
+
+    name = "psvx"
+    Config = PSVOursConfig
+    params_from = "psv"

@@ -41,16 +41,25 @@ class NetI(nn.Module):
         self.decoder = nn.Conv2d(m + 1, 3, decoder_kernel, padding=decoder_kernel // 2)
         nn.init.zeros_(self.decoder.weight)  # R1 starts at 0, not at a random colour far from any normal
         nn.init.zeros_(self.decoder.bias)
-        prior = prior.float().clamp(1e-4, 1 - 1e-4)
-        logits = torch.stack([torch.log1p(-prior) - math.log(m)] * m + [torch.log(prior)])[None]
-        self.register_buffer("prior_logits", logits if prior_offset else torch.zeros_like(logits))
+        self.prior_offset = bool(prior_offset)
+        self.register_buffer("prior_logits", self.offsets(prior))
 
-    def component_logits(self, x: torch.Tensor) -> torch.Tensor:
-        """(B, 3, H, W) normals -> (B, M + 1, H, W) logits: M non-navigable components, then navigable."""
+    def offsets(self, prior: torch.Tensor) -> torch.Tensor:
+        """(H, W) or (B, H, W) navigable prior -> (1 or B, M + 1, H, W) logit offsets: its log-odds split
+        over the M non-navigable components, or zeros without ``prior_offset``."""
+        prior = prior.float().clamp(1e-4, 1 - 1e-4)
+        prior = prior[None] if prior.dim() == 2 else prior
+        m = self.components
+        logits = torch.stack([torch.log1p(-prior) - math.log(m)] * m + [torch.log(prior)], 1)
+        return logits if self.prior_offset else torch.zeros_like(logits)
+
+    def component_logits(self, x: torch.Tensor, prior: torch.Tensor | None = None) -> torch.Tensor:
+        """(B, 3, H, W) normals -> (B, M + 1, H, W) logits: M non-navigable components, then navigable.
+        ``prior``: a per-frame (B, H, W) prior whose offsets replace the fixed prior's (None: the fixed one)."""
         if x.shape[-2:] != self.prior_logits.shape[-2:]:
             raise ValueError(f"Net-I expects inputs of size {tuple(self.prior_logits.shape[-2:])}, "
                              f"got {tuple(x.shape[-2:])}")
-        return self.encoder(x) + self.prior_logits
+        return self.encoder(x) + (self.prior_logits if prior is None else self.offsets(prior))
 
     def aggregate(self, logits: torch.Tensor) -> torch.Tensor:
         """(B, M + 1, H, W) component logits -> (B, 2, H, W) class logits (log-sum-exp of the M
@@ -59,18 +68,20 @@ class NetI(nn.Module):
             return logits
         return torch.cat([logits[:, :-1].logsumexp(1, keepdim=True), logits[:, -1:]], 1)
 
-    def encode(self, x: torch.Tensor) -> torch.Tensor:
-        """(B, 3, H, W) normals -> (B, 2, H, W) logits (channel 1 = navigable)."""
-        return self.aggregate(self.component_logits(x))
+    def encode(self, x: torch.Tensor, prior: torch.Tensor | None = None) -> torch.Tensor:
+        """(B, 3, H, W) normals -> (B, 2, H, W) logits (channel 1 = navigable); ``prior`` as in
+        :meth:`component_logits`."""
+        return self.aggregate(self.component_logits(x, prior))
 
-    def forward(self, x: torch.Tensor, temperature: float, samples: int = 1
+    def forward(self, x: torch.Tensor, temperature: float, samples: int = 1, prior: torch.Tensor | None = None
                 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Encode, draw ``samples`` straight-through Gumbel-Softmax samples and decode each.
+        """Encode, draw ``samples`` straight-through Gumbel-Softmax samples and decode each (``prior``
+        as in :meth:`component_logits`).
 
         Returns:
             logits (B, 2, H, W), q probabilities (B, 2, H, W), reconstructions (K, B, 3, H, W).
         """
-        components = self.component_logits(x)
+        components = self.component_logits(x, prior)
         logits = self.aggregate(components)
         z = torch.stack([F.gumbel_softmax(components, tau=temperature, hard=True, dim=1) for _ in range(samples)])
         k, b = z.shape[:2]

@@ -47,6 +47,7 @@ from psvnet.report.collect import (
     DATASET_NAMES,
     METHOD_NAMES,
     PRIOR,
+    PSV_METHODS,
     ROW_NAMES,
     RunKey,
     collect,
@@ -105,10 +106,15 @@ def expected_runs(config: ReportConfig) -> list[RunKey]:
     keys += [prior_key(d, d) for d in config.curve_datasets]
     keys += [key_for(m, config.domain_train, config.domain_test, f) for m in config.methods for f in config.fractions]
     keys += [prior_key(config.domain_train, config.domain_test)]
-    keys += [key_for("psv", d, d, config.ablation_fraction, h) for d in config.ablation_datasets
-             for h in ("net1", "net2")]
+    keys += [key_for(m, d, d, config.ablation_fraction, h) for d in config.ablation_datasets
+             for m in psv_methods(config) for h in ("net1", "net2")]
     keys += [prior_key(d, d) for d in config.ablation_datasets]
     return list(dict.fromkeys(keys))
+
+
+def psv_methods(config: ReportConfig) -> tuple[str, ...]:
+    """The PSV-Net variants among the report's methods (the paper's ``psv``, then "ours" ``psvx``)."""
+    return tuple(m for m in PSV_METHODS if m in config.methods)
 
 
 def dataflow_panels(checkpoint: str | Path, prepared: str | Path, config: ReportConfig
@@ -200,7 +206,8 @@ def report(sources: list[str | Path], out: str | Path, config: ReportConfig = Re
     in_domain = tables.miou_table(evals, config.domain_train, config.domain_train, config.methods, config.fractions)
     domain = tables.domain_adaptation(evals, config.methods, config.fractions, config.domain_train,
                                       config.domain_test)
-    ablation = tables.ablation(evals, config.ablation_datasets, config.ablation_fraction, config.ablation_reduction)
+    ablation = tables.ablation(evals, config.ablation_datasets, config.ablation_fraction, config.ablation_reduction,
+                               psv_methods(config))
     speed_json = None
     if speed is not None and Path(speed).is_file():
         speed_json = read_json(speed)
@@ -335,31 +342,34 @@ def check_claims(curves: dict[str, pd.DataFrame], in_domain: pd.DataFrame, domai
     """
     claims = []
     pcts = [percent(f) for f in config.fractions]
-    baselines = [m for m in config.methods if m != "psv"]
+    variants = psv_methods(config)
+    baselines = [m for m in config.methods if m not in PSV_METHODS]
     trained_pcts = [p for p in pcts if p > 0]
     for dataset, frame in curves.items():
         name = DATASET_NAMES.get(dataset, dataset)
-        psv0 = _miou(frame, "psv", 0.0)
         one = trained_pcts[0] if trained_pcts else None
         base = {m: _miou(frame, m, one) for m in baselines} if one is not None else {}
-        if psv0 is None or not base or any(v is None for v in base.values()):
-            claims.append(_claim(f"{name}: PSV-Net at 0% labels is above the baselines at the smallest labelled "
-                                 "fraction", None, "missing runs"))
-        else:
-            detail = f"PSV-Net 0%: {psv0:.3f}; " + ", ".join(f"{METHOD_NAMES[m]} {percent_text(one)}%: {v:.3f}"
-                                                             for m, v in base.items())
-            claims.append(_claim(f"{name}: PSV-Net at 0% labels is above the baselines at {percent_text(one)}%",
-                                 psv0 > max(base.values()), detail,
-                                 _flagged(frame, [("psv", 0.0), *[(m, one) for m in baselines]])))
-        prior = _miou(frame, PRIOR, pcts[0]) if pcts else None
-        text = f"{name}: PSV-Net at 0% labels beats the prior alone"
-        if psv0 is None or prior is None:
-            claims.append(_claim(text, None, "missing runs"))
-        else:
-            claims.append(_claim(text, psv0 > prior, f"PSV-Net 0%: {psv0:.3f}, prior alone: {prior:.3f} "
-                                 f"(gain {psv0 - prior:+.3f})", _flagged(frame, [("psv", 0.0), (PRIOR, pcts[0])])))
+        for psv in variants:
+            label = METHOD_NAMES[psv]
+            psv0 = _miou(frame, psv, 0.0)
+            if psv0 is None or not base or any(v is None for v in base.values()):
+                claims.append(_claim(f"{name}: {label} at 0% labels is above the baselines at the smallest "
+                                     "labelled fraction", None, "missing runs"))
+            else:
+                detail = f"{label} 0%: {psv0:.3f}; " + ", ".join(f"{METHOD_NAMES[m]} {percent_text(one)}%: {v:.3f}"
+                                                                 for m, v in base.items())
+                claims.append(_claim(f"{name}: {label} at 0% labels is above the baselines at {percent_text(one)}%",
+                                     psv0 > max(base.values()), detail,
+                                     _flagged(frame, [(psv, 0.0), *[(m, one) for m in baselines]])))
+            prior = _miou(frame, PRIOR, pcts[0]) if pcts else None
+            text = f"{name}: {label} at 0% labels beats the prior alone"
+            if psv0 is None or prior is None:
+                claims.append(_claim(text, None, "missing runs"))
+            else:
+                claims.append(_claim(text, psv0 > prior, f"{label} 0%: {psv0:.3f}, prior alone: {prior:.3f} "
+                                     f"(gain {psv0 - prior:+.3f})", _flagged(frame, [(psv, 0.0), (PRIOR, pcts[0])])))
         for method in config.methods:
-            points = [(p, _miou(frame, method, p)) for p in (pcts if method == "psv" else trained_pcts)]
+            points = [(p, _miou(frame, method, p)) for p in (pcts if method in PSV_METHODS else trained_pcts)]
             points = [(p, v) for p, v in points if v is not None]
             text = f"{name}: {METHOD_NAMES.get(method, method)} improves with labels"
             if len(points) < 2:
@@ -370,10 +380,11 @@ def check_claims(curves: dict[str, pd.DataFrame], in_domain: pd.DataFrame, domai
                 "" if monotone else " (not monotone)")
             claims.append(_claim(text, points[-1][1] > points[0][1], detail,
                                  _flagged(frame, [(method, p) for p, _ in points])))
-    for dataset in config.ablation_datasets:
-        rows = ablation[(ablation["dataset"] == dataset)].set_index("row")
-        text = f"{DATASET_NAMES.get(dataset, dataset)}: Net-II is not below Net-I (IoU)"
-        if not (rows.loc["Net-I", "present"] and rows.loc["Net-II", "present"]):
+    for dataset, psv in [(d, m) for d in config.ablation_datasets for m in variants]:
+        rows = ablation[(ablation["dataset"] == dataset) & (ablation["method"] == psv)].set_index("row")
+        text = (f"{DATASET_NAMES.get(dataset, dataset)}: Net-II is not below Net-I (IoU)"
+                + ("" if psv == "psv" else f", {METHOD_NAMES[psv]}"))
+        if rows.empty or not (rows.loc["Net-I", "present"] and rows.loc["Net-II", "present"]):
             claims.append(_claim(text, None, "missing runs"))
         else:
             n1, n2 = rows.loc["Net-I", "IoU"], rows.loc["Net-II", "IoU"]
@@ -390,11 +401,13 @@ def check_claims(curves: dict[str, pd.DataFrame], in_domain: pd.DataFrame, domai
     text = (f"{DATASET_NAMES.get(config.domain_train, config.domain_train)} -> "
             f"{DATASET_NAMES.get(config.domain_test, config.domain_test)} hurts the baselines more than PSV-Net "
             "(mean mIoU drop over the labelled fractions)")
-    if drops.get("psv") is None or any(drops.get(m) is None for m in baselines):
-        claims.append(_claim(text, None, "missing runs"))
-    else:
-        detail = ", ".join(f"{METHOD_NAMES.get(m, m)} {d:+.3f}" for m, d in drops.items())
-        claims.append(_claim(text, all(drops["psv"] < drops[m] for m in baselines), detail, flagged))
+    for psv in variants:
+        claim = text if psv == "psv" else text.replace("than PSV-Net", f"than {METHOD_NAMES[psv]}")
+        if drops.get(psv) is None or any(drops.get(m) is None for m in baselines):
+            claims.append(_claim(claim, None, "missing runs"))
+        else:
+            detail = ", ".join(f"{METHOD_NAMES.get(m, m)} {drops[m]:+.3f}" for m in (psv, *baselines))
+            claims.append(_claim(claim, all(drops[psv] < drops[m] for m in baselines), detail, flagged))
     return claims
 
 

@@ -20,8 +20,10 @@ from psvdata.errors import DataError
 from psvnet.evaluate import SCHEMA, side_paths
 from psvnet.methods import default_head
 
-METHOD_NAMES = {"sne": "SNE-RoadSeg", "off": "OFF-Net", "psv": "PSV-Net"}
-METHOD_LETTERS = {"sne": "S", "off": "O", "psv": "P"}
+METHOD_NAMES = {"sne": "SNE-RoadSeg", "off": "OFF-Net", "psv": "PSV-Net", "psvx": "PSV-Net, ours"}
+METHOD_LETTERS = {"sne": "S", "off": "O", "psv": "P", "psvx": "P*"}
+PSV_METHODS = ("psv", "psvx")  # the paper-faithful PSV-Net and "PSV-Net, ours": self-supervised, a 0 % point
+FRAME_INDEPENDENT_IOU = 0.95  # pairwise IoU of predictions across test frames at which a row "is the same mask"
 DATASET_NAMES = {"kitti": "KITTI", "cityscapes": "Cityscapes", "orfd": "ORFD", "indoor": "INDOOR"}
 PRIOR = "prior"  # the tables' reference row: the Net-I prior alone (``psvnet evaluate --head prior``)
 ROW_NAMES = {**METHOD_NAMES, PRIOR: "Prior alone"}
@@ -140,6 +142,21 @@ def run_flags(metrics: dict[str, Any]) -> dict[str, str]:
     if training.get("converged") is False:
         flags["unconverged"] = training.get("convergence") or "validation IoU still rising"
     return flags
+
+
+def frame_independent(metrics: dict[str, Any] | None) -> str | None:
+    """Why an evaluation's predictions do not follow the scene (None when they do, or unmeasured): the mean
+    pairwise IoU between its masks of different test frames (:mod:`psvnet.diagnose`) is at least
+    :data:`FRAME_INDEPENDENT_IOU` while the GT masks' is below it. Such a row scores a shape, not a
+    perception; it is marked in every table but does not by itself void a comparison. The prior and the
+    initial polyline (heads ``prior``, ``init``) are the same region for every frame by definition: never flagged."""
+    if metrics is None or metrics.get("head") in (PRIOR, "init"):
+        return None
+    diagnostics = metrics.get("diagnostics") or {}
+    pred, gt = diagnostics.get("pairwise_iou_pred"), diagnostics.get("pairwise_iou_gt")
+    if pred is None or gt is None or pred < FRAME_INDEPENDENT_IOU or gt >= FRAME_INDEPENDENT_IOU:
+        return None
+    return f"pairwise IoU {pred:.3f} across test frames (GT {gt:.3f})"
 
 
 def trained(metrics: dict[str, Any]) -> bool | None:

@@ -26,6 +26,7 @@ from psvnet.report.collect import (
     METHOD_LETTERS,
     METHOD_NAMES,
     PRIOR,
+    PSV_METHODS,
     ROW_NAMES,
     RunKey,
     examples_dir,
@@ -41,7 +42,9 @@ from psvnet.report.tables import flag_names, marked
 POLYLINE_COLOUR = (1.0, 0.9, 0.0)
 FLAG_STYLE = {"collapsed": {"marker": "x", "color": "red", "markersize": 10, "markeredgewidth": 2},
               "unconverged": {"marker": "s", "color": "darkorange", "markersize": 11, "markerfacecolor": "none",
-                              "markeredgewidth": 1.5}}  # drawn over the point of a flagged evaluation
+                              "markeredgewidth": 1.5},
+              "frame-independent": {"marker": "D", "color": "purple", "markersize": 12, "markerfacecolor": "none",
+                                    "markeredgewidth": 1.2}}  # drawn over the point of a flagged evaluation
 MAX_PANEL_WIDTH = 480  # pixels: panels are downsampled to this width before drawing
 
 
@@ -83,7 +86,7 @@ def label_efficiency(frame: pd.DataFrame, dataset: str, methods: tuple[str, ...]
         mean = np.array([rows.loc[pcts[i], "miou_mean"] for i in pos], float)
         std = np.array([rows.loc[pcts[i], "miou_std"] for i in pos], float)
         line = ax.errorbar(xs[pos], mean, yerr=std, marker="o", capsize=3, label=METHOD_NAMES.get(method, method))
-        if method != "psv" and pcts[pos[0]] == 0.0:
+        if method not in PSV_METHODS and pcts[pos[0]] == 0.0:
             ax.plot(xs[pos[0]], mean[0], marker="o", markersize=9, markerfacecolor="white",
                     color=line.lines[0].get_color(), linestyle="none")
         for i, value in zip(pos, mean, strict=True):
@@ -260,7 +263,7 @@ def qualitative_grid(evals: dict[RunKey, dict], dataset: str, methods: tuple[str
         _show(axes[1, c], label_colours(read_png(label_path, mode="gray")) if label_path.is_file() else None, "GT")
         for r, (method, fraction) in enumerate(rows, start=2):
             tag = f"{METHOD_LETTERS.get(method, method)}-{percent_text(percent(fraction))}"
-            if method != "psv" and fraction == 0.0:
+            if method not in PSV_METHODS and fraction == 0.0:
                 tag += " (untrained)"
             run = evals.get(key_for(method, dataset, dataset, fraction))
             tag = marked(tag, [] if run is None else list(run_flags(run)))

@@ -6,7 +6,16 @@ from typing import Any
 
 import pandas as pd
 
-from psvnet.report.collect import DATASET_NAMES, METHOD_NAMES, PRIOR, ROW_NAMES, percent, percent_text
+from psvnet.report.collect import (
+    DATASET_NAMES,
+    FRAME_INDEPENDENT_IOU,
+    METHOD_NAMES,
+    PRIOR,
+    PSV_METHODS,
+    ROW_NAMES,
+    percent,
+    percent_text,
+)
 from psvnet.report.paper import DOMAIN_ADAPTATION, PSV_FPS
 from psvnet.report.tables import ABLATION_COLUMNS, flag_names, markdown_table, marked, mean_std_text, missing_as_none
 
@@ -44,6 +53,26 @@ def _efficiency_section(dataset: str, frame: pd.DataFrame, config: Any) -> list[
             for f in config.fractions]])
     return [f"### {_name(dataset)}", "", markdown_table(header, rows),
             f"![label efficiency {dataset}](label_efficiency_{dataset}.png) (data: `label_efficiency_{dataset}.csv`)",
+            "", *_frame_dependence(frame, config)]
+
+
+def _frame_dependence(frame: pd.DataFrame, config: Any) -> list[str]:
+    """Pairwise IoU of each PSV-Net row's masks across the test frames beside the GT's (frame dependence)."""
+    methods = [m for m in config.methods if m in PSV_METHODS]
+    gt = frame["pairwise_iou_gt"].dropna() if "pairwise_iou_gt" in frame else pd.Series(dtype=float)
+    if not methods or gt.empty:
+        return []
+    header = ["pairwise IoU across test frames", *[f"{percent_text(percent(f))}%" for f in config.fractions]]
+    rows = []
+    for method in methods:
+        cells = frame[frame["method"] == method].set_index("label_percent")
+        rows.append([ROW_NAMES.get(method, method), *[
+            "missing" if (v := _value(cells, percent(f), "pairwise_iou")) is None else f"{v:.3f}"
+            for f in config.fractions]])
+    return [markdown_table(header, rows),
+            f"Frame dependence: the mean IoU between a row's masks of every two test frames (1 = the same mask for "
+            f"every frame); the GT masks' is {float(gt.iloc[0]):.3f}. A cell at or above {FRAME_INDEPENDENT_IOU} "
+            "(with the GT below it) is marked frame-independent in every table: it scores a shape, not a perception.",
             ""]
 
 
@@ -173,7 +202,8 @@ def readme(summary: dict[str, Any], curves: dict[str, pd.DataFrame], domain: dic
             ours_text = "missing" if ours is None or pd.isna(ours) else marked(format(ours, fmt), flag_names(rec))
             paper_text = "n/a" if paper is None or pd.isna(paper) else format(paper, fmt)
             cells.append(f"{ours_text} / {paper_text}")
-        rows.append([f"{_name(rec['dataset'])} {rec['row']}", *cells])
+        variant = "" if rec.get("method", "psv") == "psv" else f" ({METHOD_NAMES.get(rec['method'], rec['method'])})"
+        rows.append([f"{_name(rec['dataset'])} {rec['row']}{variant}", *cells])
     lines += [markdown_table(header, rows), "Files: `ablation.md`, `.tex`, `.csv`.", ""]
     lines += ["Prior: the Net-I prior alone thresholded at 0.5 (the 0% checkpoint's); Net-I's output is the "
               "pseudo label (argmax of q); Net-II's is the mask rendered from the polyline (only E2 runs at "

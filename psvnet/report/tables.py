@@ -20,8 +20,10 @@ from psvnet.report.collect import (
     FLAGS,
     METHOD_NAMES,
     PRIOR,
+    PSV_METHODS,
     ROW_NAMES,
     RunKey,
+    frame_independent,
     key_for,
     percent,
     percent_text,
@@ -49,15 +51,21 @@ def _per_image_iou(metrics: dict[str, Any] | None) -> tuple[float | None, float 
 
 
 def flag_columns(metrics: dict[str, Any] | None) -> dict[str, Any]:
-    """The ``collapsed``, ``unconverged`` and ``flag_reason`` cells of an evaluation's rows."""
+    """The ``collapsed``, ``unconverged`` and ``flag_reason`` cells of an evaluation's rows, and its
+    frame dependence: ``pairwise_iou`` (predictions across test frames), ``pairwise_iou_gt`` and
+    ``frame_independent`` (:func:`psvnet.report.collect.frame_independent`; not part of ``flag_reason``)."""
     flags = {} if metrics is None else run_flags(metrics)
+    diagnostics = (metrics or {}).get("diagnostics") or {}
     return {"collapsed": "collapsed" in flags, "unconverged": "unconverged" in flags,
-            "flag_reason": "; ".join(f"{k}: {v}" for k, v in flags.items()) or None}
+            "flag_reason": "; ".join(f"{k}: {v}" for k, v in flags.items()) or None,
+            "pairwise_iou": diagnostics.get("pairwise_iou_pred"), "pairwise_iou_gt": diagnostics.get("pairwise_iou_gt"),
+            "frame_independent": frame_independent(metrics) is not None}
 
 
 def flag_names(record: Any) -> list[str]:
-    """The flags (``collapsed``, ``unconverged``) set on a table row (dict or Series)."""
-    return [name for name in FLAGS if bool(record.get(name, False))]
+    """The flags (``collapsed``, ``unconverged``, ``frame-independent``) set on a table row (dict or Series)."""
+    names = [name for name in FLAGS if bool(record.get(name, False))]
+    return names + (["frame-independent"] if bool(record.get("frame_independent", False)) else [])
 
 
 def marked(text: str, flags: list[str]) -> str:
@@ -80,7 +88,7 @@ def miou_table(evals: dict[RunKey, dict], train: str, test: str, methods: tuple[
     prior alone (method ``prior``, the one evaluation repeated under every fraction).
 
     Columns: train, test, method, label_percent, miou_mean, miou_std, pooled_iou, n_images, present,
-    collapsed, unconverged, flag_reason.
+    collapsed, unconverged, flag_reason, pairwise_iou, pairwise_iou_gt, frame_independent.
     """
     rows = [_miou_row(train, test, method, fraction, evals.get(key_for(method, train, test, fraction)))
             for method in methods for fraction in fractions]
@@ -151,24 +159,25 @@ def missing_as_none(value: Any) -> Any:
 
 
 def ablation(evals: dict[RunKey, dict], datasets: tuple[str, ...], fraction: float,
-             reduction: str = "pooled") -> dict[str, Any]:
-    """Ablation table of PSV-Net, per dataset: the prior alone, Net-I, Net-II (percent) and the gain
-    Net-II - Net-I (flagged when either head's evaluation is).
+             reduction: str = "pooled", methods: tuple[str, ...] = ("psv",)) -> dict[str, Any]:
+    """Ablation table of PSV-Net, per dataset and PSV-Net variant of ``methods`` (the paper's ``psv``, "ours"
+    ``psvx``): the prior alone, Net-I, Net-II (percent) and the gain Net-II - Net-I (flagged when either
+    head's evaluation is).
 
     Args:
         fraction: label fraction of the PSV run whose two heads are compared (the prior is the 0% run's).
         reduction: ``pooled`` (counts summed over the split, the KITTI convention) or ``per_image``.
 
     Returns:
-        ``frame`` (long: dataset, row, metric columns, paper columns, present, flag columns),
+        ``frame`` (long: dataset, method, row, metric columns, paper columns, present, flag columns),
         ``markdown``, ``latex``.
     """
     records, rows = [], []
     names = [short for _, short in ABLATION_COLUMNS]
-    for dataset in datasets:
+    for dataset, method in [(d, m) for d in datasets for m in methods if m in PSV_METHODS]:
         values, flags = {}, {}
         keys = {"prior": prior_key(dataset, dataset),
-                **{h: RunKey("psv", dataset, dataset, percent(fraction), h) for h in ("net1", "net2")}}
+                **{h: RunKey(method, dataset, dataset, percent(fraction), h) for h in ("net1", "net2")}}
         for head, key in keys.items():
             metrics = evals.get(key)
             got = None if metrics is None else metrics.get(reduction)
@@ -183,12 +192,13 @@ def ablation(evals: dict[RunKey, dict], datasets: tuple[str, ...], fraction: flo
         flags["gain"]["flag_reason"] = "; ".join(f"{r}: {flags[h]['flag_reason']}" for h, r in
                                                  (("net1", "Net-I"), ("net2", "Net-II"))
                                                  if flags[h]["flag_reason"]) or None
-        paper = ABLATION.get(dataset, {})
+        paper = ABLATION.get(dataset, {}) if method == "psv" else {}
+        variant = "" if method == "psv" else f" ({METHOD_NAMES.get(method, method)})"
         for row, head in (("Prior", "prior"), ("Net-I", "net1"), ("Net-II", "net2"), ("gain", "gain")):
             vals = values[head]
             paper_vals = ({m: paper["net2"][m] - paper["net1"][m] for m, _ in ABLATION_COLUMNS} if row == "gain"
                           and paper else paper.get(head, {}))
-            rec = {"dataset": dataset, "row": row, "present": vals is not None}
+            rec = {"dataset": dataset, "method": method, "row": row, "present": vals is not None}
             for metric, short in ABLATION_COLUMNS:
                 rec[short] = None if vals is None else vals[metric]
                 rec[f"paper_{short}"] = paper_vals.get(metric)
@@ -196,7 +206,7 @@ def ablation(evals: dict[RunKey, dict], datasets: tuple[str, ...], fraction: flo
             records.append(rec)
             ours = [marked(MISSING if vals is None or vals[m] is None else f"{vals[m]:+.1f}" if row == "gain"
                            else f"{vals[m]:.1f}", flag_names(rec)) for m, _ in ABLATION_COLUMNS]
-            rows.append([f"{DATASET_NAMES.get(dataset, dataset)} {row}", *ours])
+            rows.append([f"{DATASET_NAMES.get(dataset, dataset)} {row}{variant}", *ours])
     header = ["", *names]
     caption = (f"Ablation of PSV-Net: the prior alone, Net-I and Net-II ({percent_text(percent(fraction))}% labels, "
                f"{reduction} metrics, percent)")

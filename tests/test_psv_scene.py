@@ -1,0 +1,111 @@
+"""PSV-Net's scene departures: the barrier region, Net-I's per-frame prior, the per-stage diagnostics."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from psvnet.diagnose import Diagnostics
+from psvnet.losses import categorical_kl
+from psvnet.methods import build_method
+from psvnet.methods.psv import barrier_region
+
+SIZE = (24, 80)
+TINY = {"vertices": 8, "net1_base": 4, "net1_levels": 2, "net2_base": 2, "gcn_hidden": 8, "gcn_blocks": 1}
+WALL = (-0.7, 0.0, -0.7)  # a normal 45 degrees from vertical: non-flat
+
+
+def _flat(n: int = 1) -> torch.Tensor:
+    normals = torch.zeros((n, 3, *SIZE))
+    normals[:, 1] = -1.0
+    return normals
+
+
+def _prior() -> torch.Tensor:
+    prior = torch.full(SIZE, 0.3)
+    prior[12:, 20:60] = 0.8
+    return prior
+
+
+def _missing(normals: torch.Tensor, rows: int) -> None:
+    normals[:, :, :rows] = torch.tensor([0.0, 0.0, -1.0])[:, None, None]  # SNE's "no depth" normal
+
+
+def test_the_barrier_region_stops_at_a_kerb_and_ignores_a_noisy_pixel() -> None:
+    normals = _flat()
+    _missing(normals, 3)
+    normals[0, :, 3:, 18] = torch.tensor(WALL)[:, None]  # a kerb face left of the road, top to bottom
+    normals[0, :, 18, 45] = torch.tensor(WALL)  # one noisy normal inside the road
+    region = barrier_region(normals, _prior(), floor=0.2, dilate=0)[0].numpy()
+    assert not region[:, :19].any()  # beyond the kerb: not reachable from the seeds (bottom rows, prior >= 0.5)
+    assert region[3:, 19:].all()  # this side: all ground, the noisy pixel filled in
+    assert not region[:3].any()  # missing depth is no ground
+    floored = barrier_region(normals, torch.where(_prior() > 0.5, 0.8, 0.1), floor=0.2, dilate=0)[0].numpy()
+    assert floored.sum() == 12 * 40 and floored[12:, 20:60].all()  # a flush edge: the prior's floor bounds it
+    closed = barrier_region(normals, _prior(), floor=0.2, dilate=1)[0].numpy()
+    assert not closed[:, :20].any() and closed[3:, 20:].all()  # dilated once, the kerb is three columns wide
+
+
+def test_a_gap_in_the_kerb_lets_the_region_through_unless_the_barrier_is_dilated() -> None:
+    normals = _flat()
+    _missing(normals, 3)
+    normals[0, :, 3::2, 18] = torch.tensor(WALL)[:, None]  # a kerb seen every other row (a coarse scan)
+    open_ = barrier_region(normals, _prior(), dilate=0)[0].numpy()
+    closed = barrier_region(normals, _prior(), dilate=1)[0].numpy()
+    assert open_[:, :18].any() and not closed[:, :18].any()
+
+
+def test_the_fixed_prior_is_the_paper_and_the_barrier_prior_follows_the_frame() -> None:
+    prior = _prior().numpy()
+    paper = build_method("psv", TINY, SIZE, prior).eval()
+    ours = build_method("psv", {**TINY, "prior_mode": "barrier"}, SIZE, prior).eval()
+    normals = _flat(2)
+    normals[0, :, :, 15] = torch.tensor(WALL)[:, None]
+    normals[1, :, :, 65] = torch.tensor(WALL)[:, None]
+    assert paper.frame_prior(normals) is None
+    frame_prior = ours.frame_prior(normals)
+    assert frame_prior.shape == (2, *SIZE) and not torch.equal(frame_prior[0], frame_prior[1])
+    assert frame_prior[0, 20, 40] > 0.9 and frame_prior[0, 20, 10] < 0.1 and frame_prior[1, 20, 70] < 0.1
+    # Net-I's logit offsets are its frame's prior's log-odds (the paper's fixed prior without the departure)
+    offsets = ours.net1.offsets(frame_prior)
+    assert torch.allclose(offsets[:, 1] - offsets[:, 0], torch.logit(frame_prior), atol=1e-4)
+    assert torch.allclose(paper.net1.offsets(paper.prior), paper.net1.prior_logits)
+    batch = {"normals": normals, "rgb": torch.zeros((2, 3, *SIZE)), "label": torch.full((2, *SIZE), 255),
+             "has_label": torch.zeros(2, dtype=torch.bool), "index": torch.arange(2)}
+    losses = ours(batch, epoch=0)
+    assert torch.isfinite(losses["loss"]) and losses["kl"] >= 0
+
+
+def test_a_per_frame_kl_equals_the_kl_of_each_frame() -> None:
+    q = torch.rand((2, 2, *SIZE)).softmax(1)
+    priors = torch.rand((2, *SIZE)) * 0.9 + 0.05
+    both = categorical_kl(q, priors)
+    assert torch.allclose(both[0], categorical_kl(q[:1], priors[0])[0])
+    assert torch.allclose(both[1], categorical_kl(q[1:], priors[1])[0])
+
+
+def test_temperature_flattens_the_prior_and_keeps_its_half_level_line() -> None:
+    prior = _prior().numpy()
+    warm = build_method("psv", {**TINY, "prior_temperature": 2.0}, SIZE, prior)
+    cold = build_method("psv", TINY, SIZE, prior)
+    assert torch.equal(warm.prior > 0.5, cold.prior > 0.5) and torch.equal(warm.net2.init, cold.net2.init)
+    assert float(warm.prior.max()) < float(cold.prior.max()) and float(warm.prior.min()) > float(cold.prior.min())
+
+
+def test_the_stage_table_shows_where_the_frame_dependence_is_lost() -> None:
+    prior = np.full(SIZE, 0.3, np.float32)
+    prior[12:, 55:] = 0.8  # the road is always on the right; its left edge moves from frame to frame
+    method = build_method("psv", {**TINY, "prior_mode": "barrier"}, SIZE, prior).eval()
+    normals, label = _flat(3), torch.zeros((3, *SIZE), dtype=torch.int64)
+    for k, kerb in enumerate((30, 40, 50)):
+        normals[k, :, :, kerb] = torch.tensor(WALL)[:, None]
+        label[k, :, kerb + 1:] = 1
+    batch = {"normals": normals, "rgb": torch.zeros((3, 3, *SIZE)), "label": label,
+             "has_label": torch.ones(3, dtype=torch.bool), "index": torch.arange(3)}
+    diagnostics = Diagnostics(method)
+    diagnostics.add(batch, method.predict(batch)["prob"])
+    stages = diagnostics.result()["stages"]
+    assert list(stages) == ["prior", "geometric", "barrier", "frame_prior", "net1", "net2_target", "net2"]
+    assert stages["prior"]["pairwise_iou"] == 1.0 and stages["geometric"]["pairwise_iou"] == 1.0
+    assert stages["barrier"]["pairwise_iou"] < 0.8 and stages["barrier"]["iou"] > 0.9 > 0.6 > stages["prior"]["iou"]
+    assert stages["frame_prior"]["pairwise_iou"] < 0.8  # the frame's geometry reaches Net-I's prior
