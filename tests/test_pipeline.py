@@ -29,7 +29,7 @@ DVC = BIN / "dvc"
 TIMEOUT_S = 1800  # measured: 619 s alone on 2 idle cores, ~11 min beside the other tests under `make test` (-n 2)
 
 DATASETS = ("kitti", "cityscapes")
-METHODS = ("psv", "sne", "off")
+METHODS = ("psv", "sne", "off", "psvx")  # psvx: "PSV-Net, ours"
 LABELS = (0, 1, 30, 100)
 
 # The shrunken profile, merged into the real params.yaml (nested dicts are merged, everything else replaced).
@@ -208,8 +208,10 @@ def test_every_evaluation_has_metrics(pipeline: dict[str, Any]) -> None:
     evals = pipeline["root"] / "evals"
     paths = [evals / d / m / f"labels_{n}" / "metrics.json" for d in DATASETS for m in METHODS for n in LABELS]
     paths += [evals / "kitti_to_orfd" / m / f"labels_{n}" / "metrics.json" for m in METHODS for n in LABELS]
-    paths += [evals / d / "psv_net1" / "labels_0" / "metrics.json" for d in DATASETS]
-    assert len(paths) == 2 * 3 * 4 + 3 * 4 + 2
+    paths += [evals / d / f"{m}_net1" / "labels_0" / "metrics.json" for d in DATASETS for m in ("psv", "psvx")]
+    paths += [evals / d / f"psv_{h}" / "labels_0" / "metrics.json" for d in DATASETS for h in ("init", "geometric",
+                                                                                             "barrier")]
+    assert len(paths) == 2 * 4 * 4 + 4 * 4 + 4 + 6
     for path in paths:
         _per_image_iou(path)
     assert (evals / "indoor" / "psv" / "labels_0" / "metrics.json").is_file()
@@ -224,7 +226,7 @@ def test_readme_and_summary(pipeline: dict[str, Any]) -> None:
     summary = json.loads((reports / "summary.json").read_text())
     assert summary["data_source"] == "synthetic"
     assert summary["missing"] == [], f"missing runs: {summary['missing']}"
-    assert summary["n_evaluations"] >= 2 * 3 * 4 + 3 * 4 + 2
+    assert summary["n_evaluations"] >= 2 * 4 * 4 + 4 * 4 + 4
 
 
 @pytest.mark.slow

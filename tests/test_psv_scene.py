@@ -73,7 +73,9 @@ def test_the_fixed_prior_is_the_paper_and_the_barrier_prior_follows_the_frame() 
     batch = {"normals": normals, "rgb": torch.zeros((2, 3, *SIZE)), "label": torch.full((2, *SIZE), 255),
              "has_label": torch.zeros(2, dtype=torch.bool), "index": torch.arange(2)}
     losses = ours(batch, epoch=0)
-    assert torch.isfinite(losses["loss"]) and losses["kl"] >= 0
+    q = ours.net1.encode(normals, frame_prior).softmax(1)
+    assert torch.allclose(losses["kl"], categorical_kl(q, frame_prior).mean(), atol=1e-6)  # KL to the frame's prior
+    assert not torch.allclose(losses["kl"], categorical_kl(q, ours.prior).mean(), atol=1e-3)
 
 
 def test_a_per_frame_kl_equals_the_kl_of_each_frame() -> None:

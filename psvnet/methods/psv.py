@@ -5,6 +5,19 @@ the differentiable renderer of :mod:`psvnet.render`) fits a polyline to it. Both
 with its own Adam optimiser; Net-I is frozen once the share ``freeze_net1_at`` of the run's epochs is done
 (paper: after epoch 3 of 15, 0.2), so the same setting holds for any training budget.
 
+Two rows wherever PSV-Net is reported: ``psv`` (the paper's method, with the implementation decisions
+below) and "PSV-Net, ours" ``psvx`` (:class:`PSVOursMethod`: the same plus Net-I's per-frame barrier
+prior, ``prior_mode: barrier``). The barrier prior is what makes the masks follow the scene: with one
+fixed prior and normals that show only "flat or not", Net-I can only carve obstacles out of the prior's
+outline, so its pseudo label (and Net-II's masks) stay nearly the same for every frame (pairwise IoU
+0.92-0.96 against the GT's 0.54-0.69 on validation); the flat ground reachable from the bottom border
+without crossing a kerb, verge or wall (:func:`barrier_region`) is a per-frame cue of where the road
+ends. Measured on the validation frames (demo, 0 %, seeds 0-2, ``evals/departures/``): Net-II 0.825 vs
+0.768 (KITTI) and 0.786 vs 0.746 (Cityscapes), pairwise 0.714 / 0.706 (GT 0.687 / 0.539); weight 0.5
+and the 6-channel E2 input measured below it on average (0.793, 0.801 vs 0.806); a prior temperature
+of 2 measured no gain. The barrier's floor 0.2 and dilation 1 were chosen without training from 8 tried
+settings (floor 0.05 / 0.2 / 0.3 / 0.5 x dilation 0 / 1) on the same validation frames.
+
 Decisions (model-spec [decide] items; the numbers were chosen on the synthetic scenes):
 
 * Gumbel-Softmax temperature: straight-through hard samples, annealed geometrically from
@@ -16,10 +29,10 @@ Decisions (model-spec [decide] items; the numbers were chosen on the synthetic s
   0.03)). The likelihood gap between the classes is then ~0.4 / (2 sigma^2) nats for a wall pixel,
   against the prior's log-odds of up to +-2.4: with sigma 0.5 (0.8 nats) Net-I keeps 94 % of the
   obstacle pixels inside the prior's region navigable on synthetic KITTI, with 0.3 (2.2 nats) 74 %.
-  Demo, 0 % labels, seed 0, the test split (`psvnet departures`, README "Departures"): KITTI Net-I
-  0.708 vs 0.691 and Net-II 0.701 vs 0.682 at sigma 0.5; Cityscapes Net-I 0.708 vs 0.701, Net-II 0.748 vs
-  0.745. 0.25
-  carves more but lets flat sidewalks in (overlap with the prior 0.85), 0.2 falls below the prior.
+  Demo, 0 % labels, seeds 0-2, the validation frames (`psvnet departures`, ``evals/departures/``): KITTI
+  Net-I 0.775 vs 0.770 and Net-II 0.768 vs 0.762 at sigma 0.5; Cityscapes Net-I 0.710 vs 0.704, Net-II
+  0.746 vs 0.737. (0.25 carved more but let flat sidewalks in, 0.2 fell below the prior: measured on
+  the test split by an earlier revision, before choices moved to validation; not re-measured.)
 * K = 2 Monte-Carlo samples, KL weight 1 without warm-up (the prior is what makes channel 1 mean
   "navigable"; a warm-up would let the label flip; a linear warm-up over half of Net-I's steps
   measured no different on KITTI).
@@ -39,9 +52,9 @@ Decisions (model-spec [decide] items; the numbers were chosen on the synthetic s
   navigable pixels met first from the bottom border up), not I_q itself (the paper). A polyline region
   holds exactly one such run per column, so the holes Net-I cuts for obstacles and the islands behind
   them are targets it cannot fit, and the L2 pulls the boundary to a compromise. Measured (demo, 0 %,
-  seeds 0-2, test split): KITTI Net-II 0.702 vs 0.693 mean mIoU, every seed up; Cityscapes 0.746 vs
-  0.745 (seeds 0-2: a one-off script of `train` + `evaluate`; seed 0 is in README "Departures"); the
-  outdoor route world's E2 mask IoU 0.714-0.728 vs 0.587-0.596 (`reports/planner_route`).
+  seeds 0-2, the validation frames, ``evals/departures/``): KITTI Net-II 0.768 vs 0.755, Cityscapes
+  0.746 vs 0.738; the outdoor route world's E2 mask IoU 0.714-0.728 vs 0.587-0.596 (chosen on its test
+  routes by an earlier revision, `reports/planner_route`).
   GT labels, where a frame has them, stay Net-II's target as they are.
 * Net-II's vertices keep their x within +-0.45 of the initial spacing and y is hard-clamped to the
   image (see :class:`psvnet.models.netii.NetII`); each IFE level's samples pass a LayerNorm.

@@ -37,6 +37,7 @@ def score_real_frames(prepared: list[Path], checkpoints: list[tuple[str, Path]],
     import matplotlib.pyplot as plt
     import torch
 
+    from psvdata.layout import load_index
     from psvnet.checkpoint import load_method
     from psvnet.data import PreparedDataset
     from psvnet.metrics import confusion_counts, metrics_from_counts, navigable
@@ -46,9 +47,9 @@ def score_real_frames(prepared: list[Path], checkpoints: list[tuple[str, Path]],
     rows = _rows(checkpoints)
     methods = {path: load_method(path) for _, path, _ in rows}
     result: dict[str, Any] = {}
-    panels: list[tuple[str, list[tuple[str, np.ndarray]]]] = []
+    panels: list[tuple[str, list[tuple[str, np.ndarray]]]] = []  # (frame key, [(title, image)])
     for root in prepared:
-        for split in ("train", "test", "benchmark", "testing", "val"):
+        for split in sorted(set(load_index(root)["split"])):
             size = tuple(int(v) for v in next(iter(methods.values()))[1]["input_size"])
             data = PreparedDataset(root, split, size)
             for i, frame in enumerate(data.frames):
@@ -71,8 +72,9 @@ def score_real_frames(prepared: list[Path], checkpoints: list[tuple[str, Path]],
                     iou = None if label is None else float(metrics_from_counts(confusion_counts(mask, label))["iou"])
                     scores[name] = {"iou": iou, "navigable_share": float(mask.mean())}
                     masks.append((name, mask))
-                result[f"{Path(root).name}/{split}/{frame.frame}"] = scores
-                panels.append((frame.frame, masks))
+                key = f"{Path(root).name}/{split}/{frame.frame}"
+                result[key] = scores
+                panels.append((key, masks))
     out.mkdir(parents=True, exist_ok=True)
     write_json(out / "real_frames.json", result)
     cols = max(len(m) for _, m in panels)
@@ -84,21 +86,13 @@ def score_real_frames(prepared: list[Path], checkpoints: list[tuple[str, Path]],
             if c < len(masks):
                 title, image = masks[c]
                 ax.imshow(image, cmap=None if image.ndim == 3 else "gray", vmin=0, vmax=1)
-                iou = result_for(result, frame, title)
+                iou = result[frame].get(title, {}).get("iou")
                 ax.set_title(title + ("" if iou is None else f"\nIoU {iou:.3f}"), fontsize=6)
         axes[r][0].text(-0.05, 0.5, frame, transform=axes[r][0].transAxes, ha="right", va="center", fontsize=6)
     fig.tight_layout()
     fig.savefig(out / "real_frames.png", dpi=110)
     plt.close(fig)
     return result
-
-
-def result_for(result: dict[str, Any], frame: str, row: str) -> float | None:
-    """The IoU of ``row`` on ``frame`` (None for the RGB / GT panels and frames without GT)."""
-    for key, scores in result.items():
-        if key.endswith("/" + frame) and row in scores:
-            return scores[row]["iou"]
-    return None
 
 
 @click.command()
