@@ -1,5 +1,6 @@
-"""The README's speed tables quote the committed ``make bench`` files exactly (issue 13 item 6): a rerun of
-``make bench`` that is committed without regenerating the tables fails here."""
+"""The speed tables (``docs/speed.md``, linked from the README) quote the committed ``make bench`` files
+exactly (issue 13 item 6): a rerun of ``make bench`` that is committed without regenerating the tables fails
+here."""
 
 from __future__ import annotations
 
@@ -11,8 +12,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def _speed_section() -> str:
-    readme = (ROOT / "README.md").read_text()
-    return readme[readme.index("## Speed"):readme.index("## Navigating a new world")]
+    text = (ROOT / "docs" / "speed.md").read_text()
+    return text[text.index("## Speed"):text.index("## End")]
 
 
 def test_data_side_table_quotes_bench_data_json() -> None:

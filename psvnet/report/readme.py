@@ -186,7 +186,7 @@ def readme(summary: dict[str, Any], curves: dict[str, pd.DataFrame], domain: dic
               "band of the training aspect ratio is fed and the pixels above it count as predicted "
               f"non-navigable) and scored at {_name(test)}'s label resolution. The prior alone is the PSV-Net 0% "
               f"checkpoint's prior applied to {_name(test)} the same way. Files: `domain_adaptation.md`, "
-              "`.tex`, `.csv`.", ""]
+              "`.tex`, `.csv`.", "", *_frame_dependence(domain["frame"], config)]
 
     lines += [f"## Ablation: Net-I vs Net-II ({percent_text(percent(config.ablation_fraction))}% labels, "
               f"{config.ablation_reduction} metrics, percent; ours / paper)", ""]

@@ -1,6 +1,8 @@
 """PSV-Net on the real sample frames: a qualitative figure and, where a frame has GT, its IoU.
 
-``python -m psvnet.report.real_frames --prepared P [--prepared P2] --checkpoint NAME=model.pt ... --out DIR``
+``python -m psvnet.report.real_frames --prepared P [--prepared P2@bottom_crop] --checkpoint NAME=model.pt ...
+--out DIR`` (``@bottom_crop``: feed that folder's frames as ``psvnet evaluate --fit bottom_crop`` does, the
+decided handling of ORFD frames for KITTI-trained networks; default ``resize``)
 scores every head of each checkpoint (trained on the synthetic demo data: a synthetic -> real transfer)
 and the training-free references on every frame of the prepared folders (``psvdata convert`` of the real
 trees in ``../shared/data/real``), at the label's resolution, exactly as ``psvnet evaluate`` does.
@@ -29,7 +31,8 @@ def _rows(checkpoints: list[tuple[str, Path]]) -> list[tuple[str, Path, str]]:
     return rows + [(f"{name} {head}", path, head) for name, path in checkpoints for head in ("net1", "net2")]
 
 
-def score_real_frames(prepared: list[Path], checkpoints: list[tuple[str, Path]], out: Path) -> dict[str, Any]:
+def score_real_frames(prepared: list[tuple[Path, str]], checkpoints: list[tuple[str, Path]], out: Path
+                      ) -> dict[str, Any]:
     """Predict every row on every frame; write the JSON and the figure (see the module docstring)."""
     import matplotlib
 
@@ -48,10 +51,10 @@ def score_real_frames(prepared: list[Path], checkpoints: list[tuple[str, Path]],
     methods = {path: load_method(path) for _, path, _ in rows}
     result: dict[str, Any] = {}
     panels: list[tuple[str, list[tuple[str, np.ndarray]]]] = []  # (frame key, [(title, image)])
-    for root in prepared:
+    for root, fit in prepared:
         for split in sorted(set(load_index(root)["split"])):
             size = tuple(int(v) for v in next(iter(methods.values()))[1]["input_size"])
-            data = PreparedDataset(root, split, size)
+            data = PreparedDataset(root, split, size, fit=fit)
             for i, frame in enumerate(data.frames):
                 batch = {k: v[None] for k, v in data[i].items()}
                 shape = (int(frame.row["height"]), int(frame.row["width"]))
@@ -67,7 +70,7 @@ def score_real_frames(prepared: list[Path], checkpoints: list[tuple[str, Path]],
                     polyline = pred.get("polyline")
                     prob, _ = at_original_size(method, pred["prob"][0].float().numpy(),
                                                None if polyline is None else polyline[0].numpy(), shape,
-                                               tuple(ckpt["input_size"]), "resize")
+                                               tuple(ckpt["input_size"]), fit)
                     mask = navigable(prob)
                     iou = None if label is None else float(metrics_from_counts(confusion_counts(mask, label))["iou"])
                     scores[name] = {"iou": iou, "navigable_share": float(mask.mean())}
@@ -97,12 +100,19 @@ def score_real_frames(prepared: list[Path], checkpoints: list[tuple[str, Path]],
 
 @click.command()
 @click.option("--prepared", "prepared", multiple=True, required=True,
-              type=click.Path(file_okay=False, exists=True, path_type=Path), help="prepared folder of real frames")
+              help="prepared folder of real frames, optionally PATH@bottom_crop (repeatable)")
 @click.option("--checkpoint", "checkpoints", multiple=True, required=True, help="NAME=path/to/model.pt (repeatable)")
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path), required=True, help="output folder")
 @user_errors
-def main(prepared: tuple[Path, ...], checkpoints: tuple[str, ...], out: Path) -> None:
+def main(prepared: tuple[str, ...], checkpoints: tuple[str, ...], out: Path) -> None:
     """Score PSV-Net checkpoints and the training-free references on real prepared frames."""
+    folders = []
+    for spec in prepared:
+        path, _, fit = spec.partition("@")
+        if not Path(path).is_dir() or fit not in ("", "resize", "bottom_crop"):
+            raise click.BadParameter(f"expected an existing prepared folder, optionally @resize or @bottom_crop, got "
+                                     f"{spec!r}", param_hint="--prepared")
+        folders.append((Path(path), fit or "resize"))
     pairs = []
     for spec in checkpoints:
         name, sep, path = spec.partition("=")
@@ -110,7 +120,7 @@ def main(prepared: tuple[Path, ...], checkpoints: tuple[str, ...], out: Path) ->
             raise click.BadParameter(f"expected NAME=path/to/model.pt of an existing file, got {spec!r}",
                                      param_hint="--checkpoint")
         pairs.append((name, Path(path)))
-    result = score_real_frames(list(prepared), pairs, out)
+    result = score_real_frames(folders, pairs, out)
     click.echo(f"real frames: {len(result)} frames -> {out / 'real_frames.json'} and {out / 'real_frames.png'}")
 
 
