@@ -287,7 +287,7 @@ def test_net2_learns_the_column_runs_of_the_pseudo_label_and_rejects_bad_setting
     for mode, target in (("columns", expected), ("pseudo", pseudo)):
         method = _method(net2_target=mode)
         method.on_epoch_start(epoch=10, epochs=10)  # Net-I frozen: the pseudo label is E1's argmax
-        monkeypatch.setattr(method.net1, "encode", lambda x: logits)
+        monkeypatch.setattr(method.net1, "encode", lambda x, prior=None: logits)
         method(batch, epoch=10)
         assert torch.equal(seen.pop().bool(), target)
     with pytest.raises(ConfigError, match="nonnav_components"):

@@ -28,6 +28,7 @@ DOMAIN_EXTRA = {"sne": 2 / 12, "off": 2 / 12, "psv": 1 / 12}
 # the prior is navigable on rows 3..7 of 8: IoU 4/5 and 3/5 on the two test frames (ground from row 4 / 5)
 PRIOR = np.tile(np.linspace(0.2, 1.0, 8, dtype=np.float32)[:, None], (1, 12))
 PRIOR_MIOU = 0.7
+THREE = ("sne", "off", "psv")  # the fixture's methods (the default adds "PSV-Net, ours", psvx)
 
 
 class ReportFake(FakeMethod):
@@ -136,7 +137,7 @@ def test_full_report(runs, tmp_path, monkeypatch):
     out = tmp_path / "reports"
     psv_ckpt = runs / "runs" / "kitti" / "psv" / "labels_0" / "model.pt"
     figs = capture_figures(monkeypatch)
-    summary = report([runs / "runs"], out, ReportConfig(), speed=speed, dataflow_checkpoint=psv_ckpt,
+    summary = report([runs / "runs"], out, ReportConfig(methods=THREE), speed=speed, dataflow_checkpoint=psv_ckpt,
                      dataflow_prepared=runs / "prep")
     assert summary["missing"] == [] and summary["warnings"] == []
     assert summary["n_evaluations"] == 2 * 12 + 12 + 2 + 1 + 3  # + the prior alone: KITTI, Cityscapes, ORFD
@@ -216,7 +217,7 @@ def test_missing_runs_are_listed_and_the_rest_rendered(runs, tmp_path):
     keep = [p for p in sorted((runs / "runs").rglob("metrics*.json"))
             if not (p.parts[-3] == "off" and p.name == "metrics_orfd.json") and "cityscapes" not in p.parts]
     out = tmp_path / "reports"
-    (tmp_path / "none.yaml").write_text("")  # an empty parameters file: the built-in defaults
+    (tmp_path / "none.yaml").write_text('report: {methods: [sne, "off", psv]}\n')  # else the built-in defaults
     res = CliRunner().invoke(main, ["report", *sum((["--runs", str(p)] for p in keep), []), "--out", str(out),
                                     "--data-source", "synthetic", "--params", str(tmp_path / "none.yaml")])
     assert res.exit_code == 0, res.output
@@ -247,7 +248,7 @@ def test_report_bad_inputs(runs, tmp_path):
     with pytest.raises(DataError, match="schema"):
         report([other], tmp_path / "out")
     with pytest.raises(DataError, match="frame 'nope'"):
-        report([runs / "runs"], tmp_path / "out", ReportConfig(dataflow_frame="nope"),
+        report([runs / "runs"], tmp_path / "out", ReportConfig(methods=THREE, dataflow_frame="nope"),
                dataflow_checkpoint=runs / "runs" / "kitti" / "psv" / "labels_0" / "model.pt",
                dataflow_prepared=runs / "prep")
     with pytest.raises(ValueError, match="both"):
@@ -260,10 +261,12 @@ def test_report_bad_inputs(runs, tmp_path):
 
 
 def test_expected_runs_cover_the_matrix():
-    keys = expected_runs(ReportConfig())
+    keys = expected_runs(ReportConfig(methods=THREE))
     # net2 at the ablation fraction is the curve run; the prior alone of KITTI, Cityscapes and KITTI -> ORFD
     assert len(keys) == 2 * 3 * 4 + 3 * 4 + 2 + 3
     assert len(set(keys)) == len(keys)
+    both = expected_runs(ReportConfig())  # the default: both PSV-Net rows, each with its Net-I
+    assert len(both) == 2 * 4 * 4 + 4 * 4 + 2 * 2 + 3 and len(set(both)) == len(both)
 
 
 def test_collapsed_and_unconverged_runs_are_marked_and_hold_no_claim(runs, tmp_path, monkeypatch):
@@ -278,7 +281,7 @@ def test_collapsed_and_unconverged_runs_are_marked_and_hold_no_claim(runs, tmp_p
     evaluate(ckpt, runs / "prep", "kitti", sne30 / "metrics.json")
     figs = capture_figures(monkeypatch)
     out = tmp_path / "reports"
-    summary = report([tree], out)
+    summary = report([tree], out, ReportConfig(methods=THREE))
 
     curve = pd.read_csv(out / "label_efficiency_cityscapes.csv").set_index(["method", "label_percent"])
     assert curve.loc[("off", 1.0), "collapsed"] and curve["collapsed"].sum() == 1
@@ -335,7 +338,7 @@ def test_old_style_metrics_without_the_new_keys(runs, tmp_path):
         path.write_text(json.dumps(data))
         side_paths(path)["history"].unlink()
     out = tmp_path / "reports"
-    summary = report([tree], out)
+    summary = report([tree], out, ReportConfig(methods=THREE))
     assert summary["n_evaluations"] == 42 and summary["flagged"] == []
     assert all(c["status"] == "holds" for c in summary["claims"]), summary["claims"]
     table = pd.read_csv(out / "training_runs.csv")

@@ -69,7 +69,7 @@ class ReportConfig:
     """Parameters of ``psvnet report`` (params.yaml section ``report``).
 
     Attributes:
-        methods: registry names, in table / figure order (S, O, P).
+        methods: registry names, in table / figure order (S, O, P, P*).
         fractions: label fractions of the training matrix.
         curve_datasets: datasets of the label-efficiency curves and qualitative grids (train = test).
         domain_train, domain_test: the domain-adaptation pair (trained on, tested on).
@@ -83,7 +83,7 @@ class ReportConfig:
         dpi: figure resolution.
     """
 
-    methods: tuple[str, ...] = ("sne", "off", "psv")
+    methods: tuple[str, ...] = ("sne", "off", "psv", "psvx")
     fractions: tuple[float, ...] = (0.0, 0.01, 0.3, 1.0)
     curve_datasets: tuple[str, ...] = ("kitti", "cityscapes")
     domain_train: str = "kitti"
