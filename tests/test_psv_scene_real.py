@@ -20,8 +20,8 @@ from psvdata.convert import convert, make_config
 from psvdata.io import read_png
 from psvdata.labels import IGNORE, NAVIGABLE, decode_kitti_road_gt
 from psvnet.data import PreparedDataset
-from psvnet.metrics import navigable
 from psvnet.methods.psv import barrier_region, column_runs
+from psvnet.metrics import navigable
 
 SIZE = (64, 208)
 
