@@ -349,6 +349,7 @@ def check_claims(curves: dict[str, pd.DataFrame], in_domain: pd.DataFrame, domai
         name = DATASET_NAMES.get(dataset, dataset)
         one = trained_pcts[0] if trained_pcts else None
         base = {m: _miou(frame, m, one) for m in baselines} if one is not None else {}
+        prior = _miou(frame, PRIOR, pcts[0]) if pcts else None
         for psv in variants:
             label = METHOD_NAMES[psv]
             psv0 = _miou(frame, psv, 0.0)
@@ -361,7 +362,6 @@ def check_claims(curves: dict[str, pd.DataFrame], in_domain: pd.DataFrame, domai
                 claims.append(_claim(f"{name}: {label} at 0% labels is above the baselines at {percent_text(one)}%",
                                      psv0 > max(base.values()), detail,
                                      _flagged(frame, [(psv, 0.0), *[(m, one) for m in baselines]])))
-            prior = _miou(frame, PRIOR, pcts[0]) if pcts else None
             text = f"{name}: {label} at 0% labels beats the prior alone"
             if psv0 is None or prior is None:
                 claims.append(_claim(text, None, "missing runs"))
@@ -391,13 +391,14 @@ def check_claims(curves: dict[str, pd.DataFrame], in_domain: pd.DataFrame, domai
             flagged = [f"{row} ({DATASET_NAMES.get(dataset, dataset)}) {rows.loc[row, 'flag_reason']}"
                        for row in ("Net-I", "Net-II") if isinstance(rows.loc[row, "flag_reason"], str)]
             claims.append(_claim(text, n2 >= n1, f"Net-I {n1:.1f}, Net-II {n2:.1f}", flagged))
-    drops, flagged = {}, []
+    drops, flagged = {}, {}
     for method in config.methods:
         diffs = [a - b for p in trained_pcts if (a := _miou(in_domain, method, p)) is not None
                  and (b := _miou(domain, method, p)) is not None]
         drops[method] = float(np.mean(diffs)) if diffs else None
-        flagged += _flagged(in_domain, [(method, p) for p in trained_pcts if _miou(domain, method, p) is not None])
-        flagged += _flagged(domain, [(method, p) for p in trained_pcts if _miou(in_domain, method, p) is not None])
+        flagged[method] = (
+            _flagged(in_domain, [(method, p) for p in trained_pcts if _miou(domain, method, p) is not None])
+            + _flagged(domain, [(method, p) for p in trained_pcts if _miou(in_domain, method, p) is not None]))
     text = (f"{DATASET_NAMES.get(config.domain_train, config.domain_train)} -> "
             f"{DATASET_NAMES.get(config.domain_test, config.domain_test)} hurts the baselines more than PSV-Net "
             "(mean mIoU drop over the labelled fractions)")
@@ -407,7 +408,8 @@ def check_claims(curves: dict[str, pd.DataFrame], in_domain: pd.DataFrame, domai
             claims.append(_claim(claim, None, "missing runs"))
         else:
             detail = ", ".join(f"{METHOD_NAMES.get(m, m)} {drops[m]:+.3f}" for m in (psv, *baselines))
-            claims.append(_claim(claim, all(drops[psv] < drops[m] for m in baselines), detail, flagged))
+            claims.append(_claim(claim, all(drops[psv] < drops[m] for m in baselines), detail,
+                                 [f for m in (*baselines, psv) for f in flagged[m]]))
     return claims
 
 
