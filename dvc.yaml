@@ -620,6 +620,61 @@ stages:
       - reports/planner_predicted:
           cache: false
 
+  seeds:                      # the PSV-Net rows at 0 % over training seeds, test split, paired bootstrap intervals
+    foreach: [kitti, cityscapes]
+    do:
+      cmd: >-
+        psvnet seeds --dataset ${item} --methods ${seeds.methods} --seeds ${seeds.seeds}
+        --cross orfd=data/prepared/orfd --out evals/seeds/${item}.json --runs runs/seeds
+      deps:
+        - data/prepared/${item}
+        - data/prepared/orfd
+        - data/priors/${item}.npy
+        - psvdata/__init__.py
+        - psvdata/cli/__init__.py
+        - psvdata/cli/common.py
+        - psvdata/config.py
+        - psvdata/errors.py
+        - psvdata/geometry
+        - psvdata/io.py
+        - psvdata/labels.py
+        - psvdata/layout.py
+        - psvdata/lazycli.py
+        - psvdata/prior.py
+        - psvdata/readers
+        - psvnet/__init__.py
+        - psvnet/checkpoint.py
+        - psvnet/cli/seeds.py
+        - psvnet/data.py
+        - psvnet/diagnose.py
+        - psvnet/evaluate.py
+        - psvnet/export
+        - psvnet/intervals.py
+        - psvnet/losses.py
+        - psvnet/methods
+        - psvnet/metrics.py
+        - psvnet/models
+        - psvnet/predict.py
+        - psvnet/render.py
+        - psvnet/resample.py
+        - psvnet/seeds.py
+        - psvnet/train.py
+        - psvnet/train_config.py
+        - psvnet/train_monitor.py
+      params:
+        - seeds
+        - train.common
+        - train.psv
+        - train.psvx
+        - datasets.${item}
+      outs:
+        - runs/seeds/${item}
+        - evals/seeds/${item}.md:
+            cache: false
+      metrics:
+        - evals/seeds/${item}.json:
+            cache: false
+
   report:
     cmd: >-
       psvnet report --runs evals --out reports --speed evals/speed.json

@@ -70,6 +70,9 @@ train:                        # psvnet/train.py: budget rule, validation split, 
 evaluate: {split: test, head: null, fit: resize, threshold: 0.5, batch_size: 4, examples: 3, kitti_bev: true,
            device: cuda, data_source: real, diagnose: true}
 
+# psvnet seeds: the PSV-Net rows at 0 % labels under several training seeds, paired bootstrap intervals
+seeds: {methods: "psv,psvx", seeds: "0,1,2"}
+
 report: {methods: [sne, "off", psv, psvx], fractions: [0.0, 0.01, 0.3, 1.0], curve_datasets: [kitti, cityscapes],
          domain_train: kitti, domain_test: orfd, ablation_datasets: [kitti, cityscapes], ablation_fraction: 0.0,
          ablation_reduction: pooled, qualitative_frames: 3, indoor_frames: 3, dataflow_split: test,

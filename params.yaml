@@ -68,6 +68,10 @@ train:                        # psvnet train (psvnet/train.py: the budget rule, 
 evaluate: {split: test, head: null, fit: resize, threshold: 0.5, batch_size: 4, examples: 3, kitti_bev: true,
            device: cpu, data_source: synthetic, diagnose: true}   # data_source: synthetic | real (stated in the reports)
 
+# psvnet seeds: the PSV-Net rows at 0 % labels retrained under these seeds (seed 0 = the train stage's run) and
+# scored on test with paired bootstrap intervals over images x seeds (evals/seeds/; README "What the test split says")
+seeds: {methods: "psv,psvx", seeds: "0,1,2"}
+
 report: {methods: [sne, "off", psv, psvx], fractions: [0.0, 0.01, 0.3, 1.0], curve_datasets: [kitti, cityscapes],
          domain_train: kitti, domain_test: orfd, ablation_datasets: [kitti, cityscapes], ablation_fraction: 0.0,
          ablation_reduction: pooled, qualitative_frames: 3, indoor_frames: 3, dataflow_split: test,

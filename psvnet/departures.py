@@ -42,6 +42,12 @@ DEPARTURES: dict[str, dict[str, Any]] = {
     "scene: barrier prior (per-frame prior from the flat region reached from the bottom)": {"prior_mode": "barrier"},
     "scene: barrier prior, weight 0.5 instead of 0.8": {"prior_mode": "barrier", "barrier_weight": 0.5},
     "scene: barrier prior + Net-II input normals and RGB": {"prior_mode": "barrier", "net2_input": "both"},
+    "scene: barrier prior + Net-II starts from the frame's barrier outline": {"prior_mode": "barrier",
+                                                                              "net2_init": "barrier"},
+    "scene: barrier prior + Net-II's target bridges column gaps of up to 4 rows": {"prior_mode": "barrier",
+                                                                                   "target_gap": 4},
+    "scene: barrier prior + barrier start + gaps of 4 rows bridged": {"prior_mode": "barrier", "net2_init": "barrier",
+                                                                      "target_gap": 4},
 }
 REFERENCES = ("prior", "geometric", "barrier", "init")  # training-free heads, scored once (seed 0's run)
 
@@ -62,6 +68,9 @@ def run_departures(params_path: str | Path | None, dataset: str, out: str | Path
                    seeds: tuple[int, ...] = (0,), only: tuple[str, ...] = ()) -> dict[str, Any]:
     """Train and score every departure (or those whose name contains one of ``only``); write ``out``.
 
+    With ``only``, the rows of the other departures (and the references) are kept from an existing ``out``
+    of the same dataset and seeds, so one new row can be added without retraining the table.
+
     Returns:
         ``{"dataset", "seeds", "split", "val_frames", "labels_consumed", "references": {head: {"miou",
         "pairwise_iou"}}, "gt_pairwise_iou", "rows": [{"departure", "override", "net1", "net2", "net1_gain",
@@ -69,16 +78,26 @@ def run_departures(params_path: str | Path | None, dataset: str, out: str | Path
         the validation frames; gains over the prior's; ``stages``: seed-mean per-stage IoU and pairwise IoU).
     """
     out, runs = Path(out), Path(runs)
-    rows: list[dict[str, Any]] = []
+    kept: dict[str, dict[str, Any]] = {}
     references: dict[str, dict[str, float | None]] = {}
     val_frames: list[str] = []
     gt_pairwise = None
-    for name, override in DEPARTURES.items():
+    if only and out.is_file():
+        earlier = read_json(out)
+        if earlier.get("dataset") == dataset and earlier.get("seeds") == list(seeds):
+            kept = {r["departure"]: r for r in earlier["rows"] if not any(o in r["departure"] for o in only)}
+            references, val_frames = earlier["references"], list(earlier["val_frames"])
+            gt_pairwise = earlier.get("gt_pairwise_iou")
+    rows: list[dict[str, Any]] = []
+    for index, (name, override) in enumerate(DEPARTURES.items()):
+        if name in kept:
+            rows.append(kept[name])
+            continue
         if only and not any(o in name for o in only):
             continue
         per_seed = []
         for seed in seeds:
-            run = runs / f"{len(rows)}" / f"seed{seed}"
+            run = runs / f"{index}" / f"seed{seed}"
             config = load_train_config(params_path, {"dataset": dataset, "method": "psv", "labels": 0.0,
                                                      "seed": seed, "out": str(run)}, override)
             train(config)

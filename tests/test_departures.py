@@ -41,12 +41,14 @@ def test_departures_train_each_setting_and_write_the_table(tmp_path: Path, monke
     scored = json.loads((tmp_path / "runs" / "kitti" / "0" / "seed0" / "eval_net2.json").read_text())
     assert scored["n_images"] == 2 and scored["config"]["frames"] == val
     assert set(table["references"]) == {"prior", "geometric", "barrier", "init"}
-    barrier = json.loads((tmp_path / "runs" / "kitti" / "2" / "seed0" / "config.json").read_text())
+    folder = {name: tmp_path / "runs" / "kitti" / str(i) / "seed0" for i, name in enumerate(DEPARTURES)}
+    barrier_row = next(n for n in DEPARTURES if "barrier prior (per-frame" in n)
+    barrier = json.loads((folder[barrier_row] / "config.json").read_text())
     assert barrier["method_params"]["prior_mode"] == "barrier"
     assert {"net1", "net2", "net2_target", "barrier", "frame_prior"} <= set(table["rows"][2]["stages"])
     assert 0.0 <= table["prior_miou"] <= 1.0 and all(0.0 <= r["net2"] <= 1.0 for r in table["rows"])
     assert abs(table["rows"][0]["net1_gain"] - (table["rows"][0]["net1"] - table["prior_miou"])) < 1e-12
-    undone = json.loads((tmp_path / "runs" / "kitti" / "1" / "seed0" / "config.json").read_text())
+    undone = json.loads((folder[next(n for n in DEPARTURES if "log-odds" in n)] / "config.json").read_text())
     assert undone["method_params"]["prior_offset"] is False
     row = table["rows"][0]
     net2 = json.loads((tmp_path / "runs" / "kitti" / "0" / "seed0" / "eval_net2.json").read_text())
@@ -54,3 +56,26 @@ def test_departures_train_each_setting_and_write_the_table(tmp_path: Path, monke
     assert row["net1_obstacles_navigable"] is None or 0.0 <= row["net1_obstacles_navigable"] <= 1.0
     markdown = out.with_suffix(".md").read_text()
     assert "| setting |" in markdown and "Net-II pairwise" in markdown and "| net2_target |" in markdown
+
+
+def test_departures_only_adds_rows_to_an_earlier_table(tmp_path: Path) -> None:
+    """``--only`` trains the named rows and keeps the earlier table's other rows and references."""
+    prepared = write_tiny_prepared(tmp_path / "prepared", n_train=4, n_test=2, size=(48, 160))
+    prior = write_tiny_prior(prepared, tmp_path / "prior.npy")
+    params = tmp_path / "params.yaml"
+    params.write_text(
+        "train:\n  common: {steps: 2, batch_size: 2, val_fraction: 0.5, monitor_frames: 0}\n"
+        "  psv: {vertices: 8, net1_base: 4, net1_levels: 2, net2_base: 2, gcn_hidden: 8, gcn_blocks: 1}\n"
+        f"datasets:\n  kitti: {{prepared: {prepared}, prior: {prior}, input_size: [24, 80]}}\n")
+    out = tmp_path / "kitti.json"
+    args = ["departures", "--dataset", "kitti", "--out", str(out), "--runs", str(tmp_path / "runs"), "--params",
+            str(params)]
+    assert CliRunner().invoke(main, args + ["--only", PAPER]).exit_code == 0
+    first = json.loads(out.read_text())
+    start = next(n for n in DEPARTURES if "barrier start" in n)
+    result = CliRunner().invoke(main, args + ["--only", "barrier start"])
+    assert result.exit_code == 0, result.output
+    table = json.loads(out.read_text())
+    assert [r["departure"] for r in table["rows"]] == [PAPER, start]
+    assert table["rows"][0] == first["rows"][0] and table["references"] == first["references"]
+    assert table["rows"][1]["override"] == {"prior_mode": "barrier", "net2_init": "barrier", "target_gap": 4}

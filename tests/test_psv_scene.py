@@ -8,7 +8,7 @@ import torch
 from psvnet.diagnose import Diagnostics
 from psvnet.losses import categorical_kl
 from psvnet.methods import build_method
-from psvnet.methods.psv import barrier_region
+from psvnet.methods.psv import barrier_region, bridge_gaps, column_runs, column_tops
 
 SIZE = (24, 80)
 TINY = {"vertices": 8, "net1_base": 4, "net1_levels": 2, "net2_base": 2, "gcn_hidden": 8, "gcn_blocks": 1}
@@ -62,8 +62,8 @@ def test_the_fixed_prior_is_the_paper_and_the_barrier_prior_follows_the_frame() 
     normals = _flat(2)
     normals[0, :, :, 15] = torch.tensor(WALL)[:, None]
     normals[1, :, :, 65] = torch.tensor(WALL)[:, None]
-    assert paper.frame_prior(normals) is None
-    frame_prior = ours.frame_prior(normals)
+    assert paper.barrier(normals) is None and paper.frame_prior(None) is None
+    frame_prior = ours.frame_prior(ours.barrier(normals))
     assert frame_prior.shape == (2, *SIZE) and not torch.equal(frame_prior[0], frame_prior[1])
     assert frame_prior[0, 20, 40] > 0.9 and frame_prior[0, 20, 10] < 0.1 and frame_prior[1, 20, 70] < 0.1
     # Net-I's logit offsets are its frame's prior's log-odds (the paper's fixed prior without the departure)
@@ -111,3 +111,43 @@ def test_the_stage_table_shows_where_the_frame_dependence_is_lost() -> None:
     assert stages["prior"]["pairwise_iou"] == 1.0 and stages["geometric"]["pairwise_iou"] == 1.0
     assert stages["barrier"]["pairwise_iou"] < 0.8 and stages["barrier"]["iou"] > 0.9 > 0.6 > stages["prior"]["iou"]
     assert stages["frame_prior"]["pairwise_iou"] < 0.8  # the frame's geometry reaches Net-I's prior
+
+
+def test_bridge_gaps_closes_short_vertical_gaps_only() -> None:
+    column = torch.zeros((1, 12, 1), dtype=torch.bool)
+    column[0, [1, 2, 5, 6, 7, 11]] = True  # gaps of 2 rows (3-4) and 3 rows (8-10); rows 0 and none below 11 open
+    assert bridge_gaps(column, 0).equal(column)
+    two = bridge_gaps(column, 2)[0, :, 0].tolist()
+    assert two == [False, True, True, True, True, True, True, True, False, False, False, True]
+    three = bridge_gaps(column, 3)[0, :, 0]
+    assert three[1:].all() and not three[0]  # a gap open to the border is never bridged
+
+
+def test_column_tops_follow_the_region_top_and_fall_to_the_bottom_in_empty_columns() -> None:
+    region = torch.zeros((1, *SIZE), dtype=torch.bool)
+    region[0, 10:, :40] = True
+    region[0, 16:, 40:70] = True  # columns 70-79 are empty
+    xs = torch.tensor([0.0, 39.4, 40.0, 69.0, 75.0])
+    tops = column_tops(region, xs)[0]
+    assert tops[:, 0].equal(xs)
+    assert tops[:, 1].tolist() == [9.5, 9.5, 15.5, 15.5, SIZE[0] - 0.5]
+
+
+def test_net2_starts_from_the_frames_barrier_outline_under_net2_init_barrier() -> None:
+    prior = _prior().numpy()
+    fixed = build_method("psv", {**TINY, "prior_mode": "barrier"}, SIZE, prior).eval()
+    framed = build_method("psv", {**TINY, "prior_mode": "barrier", "net2_init": "barrier"}, SIZE, prior).eval()
+    normals = _flat(2)
+    normals[0, :, 14, :] = torch.tensor(WALL)[:, None]  # a kerb across row 14 in frame 0 only
+    region = framed.barrier(normals)
+    start = framed.start_vertices(region)
+    expected = column_tops(column_runs(region), framed.net2.init[:, 0])
+    assert start.equal(expected) and fixed.start_vertices(region) is None
+    assert (start[0, :, 1] == 15.5).all() and (start[1, :, 1] == -0.5).all()  # below the dilated kerb; the top
+    for gcn in (framed.net2.gcn1, framed.net2.gcn2):  # zero offsets: Net-II's output is its start
+        torch.nn.init.zeros_(gcn.out.w0.weight), torch.nn.init.zeros_(gcn.out.w1.weight)
+    batch = {"normals": normals, "rgb": torch.zeros((2, 3, *SIZE))}
+    assert torch.allclose(framed.predict(batch)["polyline"], expected)
+    assert framed.required_inputs() == ("normals",)
+    rgb = build_method("psv", {**TINY, "net2_init": "barrier", "net2_input": "rgb"}, SIZE, prior)
+    assert rgb.required_inputs() == ("rgb", "normals") and rgb.reads_barrier and rgb.frame_prior(region) is None

@@ -18,6 +18,7 @@ COMMANDS = {
     "export": "psvnet.cli.export:export",
     "info": "psvnet.cli.info:info",
     "departures": "psvnet.cli.departures:departures",
+    "seeds": "psvnet.cli.seeds:seeds",
 }
 
 

@@ -135,6 +135,13 @@ class PSVConfig:
             a weak term; the frame's geometry moves the boundary to its kerbs and verges.
         prior_temperature: the fixed prior's log-odds divided by this (1 = the paper; > 1 flattens it so
             the normals can move the boundary).
+        net2_init: Net-II's start: ``prior`` (the paper: the prior's 0.5 level line, the same polyline for
+            every frame) or ``barrier`` (the top of the frame's :func:`barrier_region` at each vertex's x;
+            the GCN refines a frame-dependent outline instead of having to find the kerb from a fixed line;
+            no ONNX export, the labelling runs outside the graph).
+        target_gap: Net-II's target bridges vertical gaps of at most this many rows between navigable
+            pixels of a column (:func:`bridge_gaps`) before its :func:`column_runs` (0 = none, the paper): a
+            stereo-noise speckle or lane mark inside the road otherwise ends the column's run early.
     """
 
     vertices: int = 30
@@ -173,6 +180,8 @@ class PSVConfig:
     barrier_floor: float = 0.2
     barrier_dilate: int = 1
     prior_temperature: float = 1.0
+    net2_init: Literal["prior", "barrier"] = "prior"
+    target_gap: int = 0
 
 
 def observed_normals(normals: torch.Tensor, tol: float = 1e-3) -> torch.Tensor:
@@ -190,6 +199,28 @@ def column_runs(mask: torch.Tensor) -> torch.Tensor:
     started = up.int().cummax(1).values.bool()
     ended = (started & ~up).int().cummax(1).values.bool()
     return (up & ~ended).flip(1)
+
+
+def bridge_gaps(mask: torch.Tensor, rows: int) -> torch.Tensor:
+    """(B, H, W) bool with every vertical run of ``False`` of at most ``rows`` pixels that has ``True`` both
+    above and below it in its column set to ``True`` (a one-dimensional closing per column)."""
+    if rows <= 0:
+        return mask
+    h = mask.shape[1]
+    index = torch.arange(h, device=mask.device).view(1, h, 1).expand_as(mask)
+    above = torch.where(mask, index, torch.full_like(index, -1)).cummax(1).values
+    below = torch.where(mask, index, torch.full_like(index, h)).flip(1).cummin(1).values.flip(1)
+    return mask | ((above >= 0) & (below < h) & (below - above - 1 <= rows))
+
+
+def column_tops(region: torch.Tensor, xs: torch.Tensor) -> torch.Tensor:
+    """(B, H, W) bool region whose columns are runs from the bottom (:func:`column_runs`) -> (B, T, 2) vertices:
+    x = ``xs`` (T,), y = the top edge of the region in the column nearest x (the bottom border where the column
+    is empty), the rule of :func:`psvnet.models.netii.initial_polyline` applied to one frame."""
+    h, w = region.shape[1:]
+    cols = region[:, :, xs.round().clamp(0, w - 1).long()]
+    first = torch.where(cols.any(1), cols.float().argmax(1), torch.full_like(cols[:, 0], h, dtype=torch.float32))
+    return torch.stack([xs.expand_as(first), first - 0.5], -1)
 
 
 def non_flat(normals: torch.Tensor, angle_deg: float = OBSTACLE_ANGLE_DEG) -> torch.Tensor:
@@ -268,10 +299,12 @@ class PSVMethod(Method):
         if not (0.0 <= c.barrier_weight < 1.0 and 0.0 <= c.barrier_floor <= 1.0 and c.barrier_dilate >= 0):
             raise ConfigError("psv: need 0 <= barrier_weight < 1, 0 <= barrier_floor <= 1 and barrier_dilate >= 0, got "
                               f"{config.barrier_weight}, {config.barrier_floor}, {config.barrier_dilate}")
-        self.register_buffer("prior", torch.from_numpy(prior.copy()))
+        if c.target_gap < 0:
+            raise ConfigError(f"psv: target_gap is a number of rows >= 0, got {c.target_gap}")
+        table = torch.from_numpy(prior.copy())
         if config.prior_temperature != 1.0:
-            p = torch.from_numpy(prior.copy()).clamp(1e-4, 1 - 1e-4)
-            self.prior = torch.sigmoid(torch.logit(p) / config.prior_temperature)
+            table = torch.sigmoid(torch.logit(table.clamp(1e-4, 1 - 1e-4)) / config.prior_temperature)
+        self.register_buffer("prior", table)
         self.net1 = NetI(self.prior, config.net1_base, config.net1_levels, config.decoder_kernel,
                          config.prior_offset, config.nonnav_components)
         channels = 6 if config.net2_input == "both" else 3
@@ -289,7 +322,8 @@ class PSVMethod(Method):
         """Batch keys :meth:`predict` reads for ``head`` (image folders must provide them)."""
         if head in ("net1", "prior", "init", "geometric", "barrier"):
             return ("normals",)
-        return {"normals": ("normals",), "rgb": ("rgb",), "both": ("rgb", "normals")}[self.config.net2_input]
+        image = {"normals": ("normals",), "rgb": ("rgb",), "both": ("rgb", "normals")}[self.config.net2_input]
+        return image if self.config.net2_init == "prior" or "normals" in image else (*image, "normals")
 
     def net2_image(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
         """E2's input for a batch: normals, RGB or both (B, 3 or 6, H, W)."""
@@ -308,33 +342,65 @@ class PSVMethod(Method):
         return render_region(polyline, size, mode=c.render_mode, tau=c.render_tau, band=c.render_band,
                              n_aux=c.n_aux, margin=c.render_margin * scale, hard=hard)
 
-    def frame_prior(self, normals: torch.Tensor) -> torch.Tensor | None:
-        """Net-I's per-frame (B, H, W) prior under ``prior_mode: barrier``; None for the fixed prior."""
+    @property
+    def reads_barrier(self) -> bool:
+        """True when Net-I's prior or Net-II's start is read from the frame's :func:`barrier_region`."""
+        return self.config.prior_mode == "barrier" or self.config.net2_init == "barrier"
+
+    def barrier(self, normals: torch.Tensor) -> torch.Tensor | None:
+        """The frame's (B, H, W) bool :func:`barrier_region` when :attr:`reads_barrier`, else None."""
+        c = self.config
+        return barrier_region(normals, self.prior, c.barrier_floor, c.barrier_dilate) if self.reads_barrier else None
+
+    def frame_prior(self, region: torch.Tensor | None) -> torch.Tensor | None:
+        """Net-I's per-frame (B, H, W) prior under ``prior_mode: barrier`` from the frame's :meth:`barrier`
+        region; None for the fixed prior."""
         c = self.config
         if c.prior_mode == "fixed":
             return None
-        region = barrier_region(normals, self.prior, c.barrier_floor, c.barrier_dilate).float()
-        return ((1 - c.barrier_weight) * self.prior + c.barrier_weight * region).clamp(1e-3, 1 - 1e-3)
+        return ((1 - c.barrier_weight) * self.prior + c.barrier_weight * region.float()).clamp(1e-3, 1 - 1e-3)
 
-    def pseudo_label(self, normals: torch.Tensor) -> torch.Tensor:
-        """(B, H, W) long: Net-I's pseudo label I_q = argmax q (no noise)."""
-        return self.net1.encode(normals, self.frame_prior(normals)).argmax(1)
+    def polyline_region(self, mask: torch.Tensor) -> torch.Tensor:
+        """(B, H, W) bool -> what Net-II is fitted to: gaps of up to ``target_gap`` rows bridged per column,
+        then (``net2_target: columns``) the :func:`column_runs`."""
+        mask = bridge_gaps(mask, self.config.target_gap)
+        return column_runs(mask) if self.config.net2_target == "columns" else mask
+
+    def start_vertices(self, region: torch.Tensor | None) -> torch.Tensor | None:
+        """Net-II's (B, T, 2) per-frame start under ``net2_init: barrier`` (the top of the frame's barrier
+        region, through :meth:`polyline_region`, at each vertex's x); None = the fixed initial polyline."""
+        if self.config.net2_init == "prior":
+            return None
+        return column_tops(column_runs(self.polyline_region(region)), self.net2.init[:, 0])
+
+    def polylines(self, batch: dict[str, torch.Tensor], region: torch.Tensor | None = None) -> torch.Tensor:
+        """E2's final (B, T, 2) polylines of a batch (``region``: its :meth:`barrier`, computed when None)."""
+        if region is None and self.config.net2_init == "barrier":
+            region = self.barrier(batch["normals"].float())
+        return self.net2(self.net2_image(batch), self.start_vertices(region))[-1]
+
+    def pseudo_label(self, normals: torch.Tensor, region: torch.Tensor | None = None) -> torch.Tensor:
+        """(B, H, W) long: Net-I's pseudo label I_q = argmax q (no noise); ``region``: the :meth:`barrier`."""
+        if region is None:
+            region = self.barrier(normals)
+        return self.net1.encode(normals, self.frame_prior(region)).argmax(1)
 
     def stage_masks(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         """(B, H, W) bool masks of every stage from the input to Net-II's output (:mod:`psvnet.diagnose`):
         ``prior`` (fixed 0.5 region), ``geometric``, ``barrier`` (training-free cues of the normals),
         ``frame_prior`` (Net-I's prior of the frame, 0.5 region), ``net1`` (pseudo label), ``net2_target``
         (what Net-II is fitted to at 0 % labels), ``net2`` (E2's rendered output)."""
+        c = self.config
         x = batch["normals"].float()
         prior = navigable(self.prior)[None].expand(x.shape[0], -1, -1)
-        frame_prior = self.frame_prior(x)
-        pseudo = self.pseudo_label(x).bool()
-        target = column_runs(pseudo) if self.config.net2_target == "columns" else pseudo
-        return {"prior": prior, "geometric": prior & ~non_flat(x),
-                "barrier": column_runs(barrier_region(x, self.prior, self.config.barrier_floor,
-                                                      self.config.barrier_dilate)),
+        region = barrier_region(x, self.prior, c.barrier_floor, c.barrier_dilate)
+        used = region if self.reads_barrier else None
+        frame_prior = self.frame_prior(used)
+        pseudo = self.pseudo_label(x, used).bool()
+        return {"prior": prior, "geometric": prior & ~non_flat(x), "barrier": column_runs(region),
                 "frame_prior": prior if frame_prior is None else frame_prior > 0.5,
-                "net1": pseudo, "net2_target": target, "net2": self.predict(batch, "net2")["prob"] > 0.5}
+                "net1": pseudo, "net2_target": self.polyline_region(pseudo),
+                "net2": self.render(self.polylines(batch, used), hard=True) > 0.5}
 
     def net1_epochs(self, epochs: int) -> int:
         """Epochs Net-I trains in a run of ``epochs`` (``freeze_net1_at`` of them, at least 1)."""
@@ -369,12 +435,13 @@ class PSVMethod(Method):
         label = torch.where(batch["has_label"].view(-1, 1, 1).bool(), label, torch.full_like(label, IGNORE))
         valid = label != IGNORE
         out: dict[str, torch.Tensor] = {}
+        region = self.barrier(x)
         if self.net1_frozen:
             with torch.no_grad():
-                pseudo = self.pseudo_label(x)
+                pseudo = self.pseudo_label(x, region)
             loss1 = x.new_zeros(())
         else:
-            frame_prior = self.frame_prior(x)
+            frame_prior = self.frame_prior(region)
             logits, q, recons = self.net1(x, self.gumbel_temperature, c.mc_samples, frame_prior)
             terms = neti_loss(x, recons, q, self.prior if frame_prior is None else frame_prior, c.sigma, c.kl_weight,
                               observed_normals(x) if c.masked_likelihood else None, c.kl_per_pixel)
@@ -385,10 +452,9 @@ class PSVMethod(Method):
                 loss1 = loss1 + c.ce_weight * ce
                 out["ce"] = ce.detach()
             pseudo = q.detach().argmax(1)
-        if c.net2_target == "columns":
-            pseudo = column_runs(pseudo.bool()).long()
+        pseudo = self.polyline_region(pseudo.bool()).long()
         target = torch.where(valid, label, pseudo).float()
-        polyline = self.net2(self.net2_image(batch))[-1]
+        polyline = self.polylines(batch, region)
         loss2 = l2_loss(target, self.render(polyline), c.lambda_ssim, c.lambda_mse).mean()
         out["l2"] = loss2.detach()
         if c.edge_weight > 0:
@@ -421,11 +487,11 @@ class PSVMethod(Method):
         :func:`barrier_region` (no training): the flat ground reachable from the bottom border, the
         training-free reference of ``prior_mode: barrier``."""
         if head in (None, "net2"):
-            polyline = self.net2(self.net2_image(batch))[-1]
+            polyline = self.polylines(batch)
             return {"prob": self.render(polyline, hard=True).float(), "polyline": polyline}
         if head == "net1":
             x = batch["normals"].float()
-            return {"prob": self.net1.encode(x, self.frame_prior(x)).softmax(1)[:, 1]}
+            return {"prob": self.net1.encode(x, self.frame_prior(self.barrier(x))).softmax(1)[:, 1]}
         if head == "prior":
             return {"prob": self.prior.expand(batch["normals"].shape[0], *self.prior.shape).clone()}
         if head == "init":

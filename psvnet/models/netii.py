@@ -104,12 +104,15 @@ class NetII(nn.Module):
         y = moved[..., 1].clamp(-0.5, h - 0.5 + m)
         return torch.stack([x, y], -1)
 
-    def forward(self, image: torch.Tensor) -> list[torch.Tensor]:
-        """(B, C, H, W) image -> [vertices after move 1, after move 2], each (B, T, 2) pixel coordinates."""
+    def forward(self, image: torch.Tensor, init: torch.Tensor | None = None) -> list[torch.Tensor]:
+        """(B, C, H, W) image -> [vertices after move 1, after move 2], each (B, T, 2) pixel coordinates.
+
+        ``init``: optional (B, T, 2) per-frame start vertices with the x of :attr:`init` (default: the
+        fixed :attr:`init` for every frame)."""
         if tuple(image.shape[-2:]) != self.size:
             raise ValueError(f"Net-II expects images of size {self.size}, got {tuple(image.shape[-2:])}")
         maps = self.ife(image)
-        v0 = self.init.to(image.dtype).expand(image.shape[0], -1, -1)
+        v0 = self.init.to(image.dtype).expand(image.shape[0], -1, -1) if init is None else init.to(image.dtype)
         off1, hidden = self.gcn1(sample_features(maps, v0, self.size, self.norms))
         v1 = self._move(v0, off1)
         off2, _ = self.gcn2(torch.cat([sample_features(maps, v1, self.size, self.norms), hidden], -1))
