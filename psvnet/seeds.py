@@ -121,12 +121,12 @@ def comparisons(result: dict[str, Any]) -> list[dict[str, Any]]:
         add(f"{method} Net-II - {method} Net-I", net2, _per_seed(result, method, "net1"))
         add(f"{method} Net-II - barrier cue (no training)", net2, refs["barrier"]["iou"])
         for name in result.get("cross", []):
-            add(f"{method} Net-II - prior, {dataset} -> {name}", _per_seed(result, method, "net2", name),
+            add(f"{method} Net-II - prior", _per_seed(result, method, "net2", name),
                 refs[f"{name}:prior"]["iou"], 0.0, f"{dataset} -> {name}")
     if "psv" in methods and "psvx" in methods:
         add("psvx Net-II - psv Net-II", _per_seed(result, "psvx", "net2"), _per_seed(result, "psv", "net2"))
         for name in result.get("cross", []):
-            add(f"psvx Net-II - psv Net-II, {dataset} -> {name}", _per_seed(result, "psvx", "net2", name),
+            add("psvx Net-II - psv Net-II", _per_seed(result, "psvx", "net2", name),
                 _per_seed(result, "psv", "net2", name), 0.0, f"{dataset} -> {name}")
     return rows
 
@@ -134,6 +134,10 @@ def comparisons(result: dict[str, Any]) -> list[dict[str, Any]]:
 def _mean(values: list[Any]) -> float | None:
     values = [v for v in values if v is not None]
     return float(np.mean(values)) if values else None
+
+
+def _seed_means(table: np.ndarray) -> str:
+    return " / ".join(f"{v:.3f}" for v in table.mean(axis=1))
 
 
 def _cell(value: float | None) -> str:
@@ -148,25 +152,27 @@ def seeds_markdown(result: dict[str, Any]) -> str:
              f"seeds {seeds}; GT pairwise IoU {_cell(gt)}. mIoU = per-image IoU averaged over images and seeds; "
              "pairwise = mean IoU between the masks of different frames (frame dependence; the bar of the PSV-Net "
              f"issue: within {PAIRWISE_MARGIN} of the GT's).", "",
-             "| row | mIoU | pairwise | runs converged |", "|---|---|---|---|"]
+             "| row | mIoU | per seed | pairwise | runs converged |", "|---|---|---|---|---|"]
     for head in REFERENCES:
-        lines.append(f"| {head} (no training) | {np.mean(refs[head]['iou']):.3f} | {_cell(refs[head]['pairwise_iou'])} "
-                     "| n/a |")
+        lines.append(f"| {head} (no training) | {np.mean(refs[head]['iou']):.3f} | n/a | "
+                     f"{_cell(refs[head]['pairwise_iou'])} | n/a |")
     for method, entry in result["methods"].items():
         runs = entry["runs"]
         done = sum(1 for r in runs if r["converged"])
         for head in HEADS:
-            lines.append(f"| {method} {head} | {_per_seed(result, method, head).mean():.3f} | "
+            table = _per_seed(result, method, head)
+            lines.append(f"| {method} {head} | {table.mean():.3f} | {_seed_means(table)} | "
                          f"{_cell(_mean([r['heads'][head]['pairwise_iou'] for r in runs]))} | {done} of {len(runs)} |")
         for name in result.get("cross", []):
             cross_gt = refs[f"{name}:prior"]["gt_pairwise_iou"]
+            table = _per_seed(result, method, "net2", name)
             lines.append(f"| {method} net2, {result['dataset']} -> {name} (GT pairwise {_cell(cross_gt)}) | "
-                         f"{_per_seed(result, method, 'net2', name).mean():.3f} | "
+                         f"{table.mean():.3f} | {_seed_means(table)} | "
                          f"{_cell(_mean([r['cross'][name]['net2']['pairwise_iou'] for r in runs]))} | "
                          f"{done} of {len(runs)} |")
     for name in result.get("cross", []):
         prior = refs[f"{name}:prior"]
-        lines.append(f"| prior (no training), {result['dataset']} -> {name} | {np.mean(prior['iou']):.3f} | "
+        lines.append(f"| prior (no training), {result['dataset']} -> {name} | {np.mean(prior['iou']):.3f} | n/a | "
                      f"{_cell(prior['pairwise_iou'])} | n/a |")
     lines += ["", "Paired bootstrap over test images x seeds (10 000 replicates, 95 % percentile interval); "
               "\"holds\" only when the whole interval is above the margin.", "",

@@ -61,6 +61,7 @@ OVERRIDES: dict[str, Any] = {
         "off": {"embed_dim": 32},
     },
     "evaluate": {"examples": 1},
+    "seeds": {"seeds": "0,1"},
     "report": {"qualitative_frames": 1, "indoor_frames": 1},
     "speed": {"repeats": 1, "size": "32x96", "variants": "demo"},
     # the short route of tests/test_planner_route.py (reaches its goal without a collision)
@@ -215,6 +216,9 @@ def test_every_evaluation_has_metrics(pipeline: dict[str, Any]) -> None:
     for path in paths:
         _per_image_iou(path)
     assert (evals / "indoor" / "psv" / "labels_0" / "metrics.json").is_file()
+    for dataset in DATASETS:  # the seeds stage: both PSV-Net rows under 2 seeds, with intervals
+        seeds = json.loads((evals / "seeds" / f"{dataset}.json").read_text())
+        assert seeds["seeds"] == [0, 1] and set(seeds["methods"]) == {"psv", "psvx"} and seeds["comparisons"]
     assert (evals / "speed.json").is_file()
 
 

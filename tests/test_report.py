@@ -347,3 +347,24 @@ def test_old_style_metrics_without_the_new_keys(runs, tmp_path):
     readme = (out / "README.md").read_text()
     assert "- **OFF-Net**: no training record (evaluations written before it existed)" in readme
     assert "| Prior alone | 0.700 ± 0.100 |" in readme
+
+
+def test_the_seed_study_reaches_the_report_and_its_claims(runs, tmp_path):
+    """``<runs>/seeds/<dataset>.json`` (``psvnet seeds``) becomes a report section and interval claims."""
+    tree = tmp_path / "evals"
+    shutil.copytree(runs / "runs", tree)
+    comparison = {"comparison": "psvx Net-II - psv Net-II", "dataset": "kitti", "margin": 0.0, "mean": 0.103,
+                  "low": 0.014, "high": 0.21, "seeds": 3, "images": 10, "verdict": "holds"}
+    (tree / "seeds").mkdir()
+    (tree / "seeds" / "kitti.json").write_text(json.dumps({"dataset": "kitti", "seeds": [0, 1, 2],
+                                                            "comparisons": [comparison]}))
+    (tree / "seeds" / "kitti.md").write_text("| comparison | test set | mean |\n|---|---|---|\n| the seeds table |\n")
+    out = tmp_path / "reports"
+    summary = report([tree], out, ReportConfig(methods=THREE))
+    assert [c["comparison"] for c in summary["seed_claims"]] == ["psvx Net-II - psv Net-II"]
+    assert summary["seed_claims"][0]["seeds"] == [0, 1, 2]
+    readme = (out / "README.md").read_text()
+    assert "- **holds**: psvx Net-II - psv Net-II on kitti: +0.103 [+0.014, +0.210], seeds 0, 1, 2" in readme
+    assert "## PSV-Net at 0 % labels over training seeds" in readme and "| the seeds table |" in readme
+    bare = report([runs / "runs"], tmp_path / "bare", ReportConfig(methods=THREE))
+    assert bare["seed_claims"] == [] and "Not measured: `psvnet seeds" in (tmp_path / "bare" / "README.md").read_text()

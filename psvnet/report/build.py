@@ -56,6 +56,7 @@ from psvnet.report.collect import (
     percent_text,
     prior_key,
     run_flags,
+    seed_studies,
     trained,
 )
 from psvnet.report.readme import readme
@@ -274,10 +275,13 @@ def report(sources: list[str | Path], out: str | Path, config: ReportConfig = Re
                "untrained": runs["untrained"], "dataflow": dataflow_info,
                "speed_methods": speed_table["present"], "files": sorted(p.name for p in [*written,
                                                                                          out / "README.md"])}
+    studies = seed_studies(list(sources), list(config.curve_datasets))
+    summary["seed_claims"] = [{**c, "seeds": s["seeds"], "source": s["_path"]}
+                              for s in studies.values() for c in s["comparisons"]]
     routes = route_runs(out / ROUTES_DIR)  # psvnet plan --route --world W --out reports/planner_route/W/...
     summary["routes"] = [r for r in routes if not r["missing"]]
     write_text(out / "README.md", readme(summary, curves, domain, ablation, speed_table, runs["frame"], config,
-                                         route_section(routes)))
+                                         route_section(routes), studies))
     write_json(out / "summary.json", summary)
     steps.update()
     steps.close()

@@ -114,6 +114,22 @@ def collect(sources: list[str | Path]) -> tuple[dict[RunKey, dict[str, Any]], li
     return found, warnings
 
 
+def seed_studies(sources: list[str | Path], datasets: list[str]) -> dict[str, dict[str, Any]]:
+    """The ``psvnet seeds`` result of each dataset found as ``<source>/seeds/<dataset>.json`` under a source
+    folder (the first source that has it), with its tables (the ``.md`` beside it) as ``markdown``; datasets
+    without one are left out."""
+    studies: dict[str, dict[str, Any]] = {}
+    for dataset in datasets:
+        for source in sources:
+            path = Path(source) / "seeds" / f"{dataset}.json"
+            if path.is_file():
+                table = path.with_suffix(".md")
+                studies[dataset] = {**json.loads(path.read_text()), "_path": str(path),
+                                    "markdown": table.read_text() if table.is_file() else ""}
+                break
+    return studies
+
+
 def examples_dir(metrics: dict[str, Any]) -> Path | None:
     """The prediction-examples folder of an evaluation (None when it saved none or it is gone)."""
     rel = metrics.get("examples_dir")

@@ -137,11 +137,26 @@ def _training_section(summary: dict[str, Any], training: pd.DataFrame, config: A
     return [*lines, ""]
 
 
+def _seeds_section(studies: dict[str, dict[str, Any]]) -> list[str]:
+    """The ``psvnet seeds`` tables of each dataset (``evals/seeds/<dataset>.md``), or how to make them."""
+    lines = ["## PSV-Net at 0 % labels over training seeds (paired bootstrap intervals)", ""]
+    if not studies:
+        return lines + ["Not measured: `psvnet seeds --dataset D --out evals/seeds/D.json` (the `seeds` stage) "
+                        "retrains both PSV-Net rows under several seeds.", ""]
+    lines += ["The one-seed cells above move by up to a tenth from seed to seed; these tables retrain both "
+              "PSV-Net rows at 0 % labels under several training seeds (seed 0 = the run above) and judge each "
+              "comparison by a paired bootstrap over test images x seeds.", ""]
+    for dataset, study in studies.items():
+        lines += [f"### {_name(dataset)} (`{study['_path']}`)", "", study["markdown"].rstrip(), ""]
+    return lines
+
+
 def readme(summary: dict[str, Any], curves: dict[str, pd.DataFrame], domain: dict[str, Any],
            ablation: dict[str, Any], speed: dict[str, Any], training: pd.DataFrame, config: Any,
-           routes: list[str] | None = None) -> str:
+           routes: list[str] | None = None, studies: dict[str, dict[str, Any]] | None = None) -> str:
     """The Markdown text of ``reports/README.md`` (``training``: the frame of the per-run training table;
-    ``routes``: the lines of :func:`psvnet.report.routes.route_section`)."""
+    ``routes``: the lines of :func:`psvnet.report.routes.route_section`; ``studies``: the ``psvnet seeds``
+    results by dataset, :func:`psvnet.report.collect.seed_studies`)."""
     lines = ["# Results: PSV-Net and its baselines", "",
              f"These numbers were produced from {DATA_SOURCE_TEXT[summary['data_source']]}", "",
              f"{summary['n_evaluations']} evaluations were found. mIoU is the mean ± standard deviation over test "
@@ -223,6 +238,13 @@ def readme(summary: dict[str, Any], curves: dict[str, pd.DataFrame], domain: dic
               "**not established**: the comparison rests on a collapsed or unconverged evaluation (named in the "
               "claim), so it is no evidence either way.", ""]
     lines += [f"- **{c['status']}**: {c['claim']} ({c['detail']})" for c in summary["claims"]] + [""]
+    if summary.get("seed_claims"):
+        lines += ["Over training seeds (a paired bootstrap 95 % interval over test images x seeds; **holds** only "
+                  "when the whole interval is past the margin):", ""]
+        lines += [f"- **{c['verdict']}**: {c['comparison']} on {c['dataset']}: {c['mean']:+.3f} "
+                  f"[{c['low']:+.3f}, {c['high']:+.3f}], seeds {', '.join(str(s) for s in c['seeds'])}"
+                  for c in summary["seed_claims"]] + [""]
+    lines += _seeds_section(studies or {})
 
     lines += routes or []
 
