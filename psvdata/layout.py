@@ -31,13 +31,15 @@ import numpy as np
 import pandas as pd
 
 from psvdata.errors import DataError
-from psvdata.io import read_json, read_png, read_png_u16
+from psvdata.io import missing_reason, read_json, read_png, read_png_u16
+from psvdata.labels import IGNORE, NAVIGABLE, NON_NAVIGABLE
 
 INDEX_FILE = "index.csv"
 PARTIAL_INDEX_FILE = "index.partial.csv"  # frames finished by an unfinished conversion (resume only)
 MANIFEST_FILE = "manifest.json"
 DEPTH_SCALE = 256.0  # prepared depth PNG: metres = value / DEPTH_SCALE
 MODALITIES = ("rgb", "depth", "normals", "label", "calib")
+LABEL_VALUES = (NON_NAVIGABLE, NAVIGABLE, IGNORE)  # the only values of a prepared label PNG
 EXTENSIONS = {"rgb": ".png", "depth": ".png", "normals": ".npy", "label": ".png", "calib": ".json"}
 INDEX_COLUMNS = (
     "frame", "split", "category", "sequence", "has_label", "height", "width",
@@ -79,6 +81,32 @@ def load_manifest(root: str | Path) -> dict[str, Any]:
     return read_json(Path(root) / MANIFEST_FILE)
 
 
+def read_normals(path: str | Path, shape: tuple[int, int, int]) -> np.ndarray:
+    """A float32 normals ``.npy`` of ``shape`` = (3, H, W).
+
+    Raises:
+        DataError: naming the file when it is missing, truncated or not a numpy array, of another dtype or
+            shape, or holds NaN / infinite values (decision: a prepared normal is never non-finite, ``psvdata
+            convert`` writes (0, 0, -1) where there is none, so a non-finite one means a damaged file; it
+            would blank the whole frame in the resize).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise DataError(path, "a normals .npy file", missing_reason(path))
+    try:
+        normals = np.load(path)
+    except (OSError, ValueError, EOFError) as exc:  # truncated data, a damaged header, not a .npy file
+        raise DataError(path, "a complete numpy .npy file of normals", f"a file numpy cannot read ({exc})",
+                        "the file is truncated or damaged; rerun `psvdata convert`") from exc
+    if normals.shape != tuple(shape) or normals.dtype != np.float32:
+        raise DataError(path, f"float32 normals of shape {tuple(shape)}", f"{normals.dtype} {normals.shape}")
+    bad = ~np.isfinite(normals)
+    if bad.any():
+        raise DataError(path, "finite normals", f"{int(bad.sum())} NaN or infinite values of {normals.size}",
+                        "the file is damaged; rerun `psvdata convert`")
+    return normals
+
+
 @dataclass(frozen=True)
 class PreparedFrame:
     """One frame of a prepared folder, loaded lazily; arrays in numpy.
@@ -108,22 +136,24 @@ class PreparedFrame:
         return read_png_u16(self.root / self.row["depth"]).astype(np.float32) / DEPTH_SCALE
 
     def normals(self) -> np.ndarray:
-        """(3, H, W) float32 unit normals (camera axes: x right, y down, z forward)."""
-        path = self.root / self.row["normals"]
-        if not path.is_file():
-            raise DataError(path, "a normals .npy file", "no such file")
-        normals = np.load(path)
-        expected = (3, int(self.row["height"]), int(self.row["width"]))
-        if normals.shape != expected or normals.dtype != np.float32:
-            raise DataError(path, f"float32 normals of shape {expected}", f"{normals.dtype} {normals.shape}")
-        return normals
+        """(3, H, W) float32 unit normals (camera axes: x right, y down, z forward); see :func:`read_normals`."""
+        return read_normals(self.root / self.row["normals"], (3, int(self.row["height"]), int(self.row["width"])))
 
     def label(self) -> np.ndarray:
-        """(H, W) uint8 label 1 / 0 / 255; error if the frame has none."""
+        """(H, W) uint8 label 1 / 0 / 255; error if the frame has none or the PNG holds any other value."""
         if not self.has_label:
             raise DataError(self.root / INDEX_FILE, f"a label for frame {self.frame}",
                             "has_label = False", "this split carries no ground truth")
-        return read_png(self.root / self.row["label"], mode="gray")
+        path = self.root / self.row["label"]
+        label = read_png(path, mode="gray")
+        counts = np.bincount(label.ravel(), minlength=256)
+        counts[list(LABEL_VALUES)] = 0
+        if counts.any():
+            found = ", ".join(f"{v} x {counts[v]}" for v in np.flatnonzero(counts)[:8])
+            raise DataError(path, "label values 0 (not navigable), 1 (navigable), 255 (ignore)",
+                            f"values {found} ({int(counts.sum())} of {label.size} pixels)",
+                            "a prepared label is written by `psvdata convert`; rerun it")
+        return label
 
     def calib(self) -> dict[str, np.ndarray]:
         """Camera matrices of the frame: ``K`` (3, 3) always; KITTI adds P2, R0_rect, Tr_* ."""

@@ -24,6 +24,7 @@ Example::
 
 from __future__ import annotations
 
+import math
 import tempfile
 from pathlib import Path
 from typing import Any, Literal
@@ -47,6 +48,53 @@ HORIZON_MASK_DATASETS = ("kitti",)  # psvdata convert's default: the SNE horizon
 
 def _as_tensor(x: Any, device: torch.device) -> torch.Tensor:
     return (x if torch.is_tensor(x) else torch.from_numpy(np.ascontiguousarray(x))).to(device)
+
+
+def _stacked(x: Any, name: str) -> Any:
+    """A list / tuple of frames stacked into one batch (torch when its items are), else ``x`` itself."""
+    if not isinstance(x, (list, tuple)):
+        return x
+    sizes = list(dict.fromkeys(tuple(np.shape(item)) for item in x))
+    if len(sizes) != 1:
+        raise ValueError(f"{name}: expected a batch of frames of one size, found "
+                         f"{'sizes ' + ', '.join(map(str, sizes)) if sizes else 'an empty list'} "
+                         "(predict frames of different sizes in separate calls)")
+    return torch.stack([torch.as_tensor(i) for i in x]) if torch.is_tensor(x[0]) else np.stack(x)
+
+
+def _checked_K(K: Any, shape: tuple[int, int, int]) -> np.ndarray:
+    """``K`` as float64 (3, 3|4) or (B, 3, 3|4), when finite with fx, fy > 0 and the principal point inside the
+    (H, W) image (pixel centres at integers: ``-0.5 <= cx <= W - 0.5``, likewise cy), else a ValueError."""
+    b, h, w = shape
+    k = K.detach().cpu().double().numpy() if torch.is_tensor(K) else np.asarray(K, np.float64)
+    if k.shape[-2:] not in ((3, 3), (3, 4)) or k.ndim not in (2, 3) or k.ndim == 3 and k.shape[0] not in (1, b):
+        raise ValueError(f"K: expected (3, 3) or (3, 4), or ({b}, 3, 3) / ({b}, 3, 4) per frame, found {k.shape}")
+    if not np.isfinite(k).all():
+        raise ValueError(f"K: expected finite intrinsics, found {int((~np.isfinite(k)).sum())} NaN or infinite entries")
+    for i, m in enumerate(k.reshape(-1, *k.shape[-2:])):
+        fx, fy, cx, cy = m[0, 0], m[1, 1], m[0, 2], m[1, 2]
+        where = f" (frame {i})" if k.ndim == 3 and b > 1 else ""
+        if fx <= 0 or fy <= 0:
+            raise ValueError(f"K: expected focal lengths fx, fy > 0 (pixels), found fx = {fx:g}, fy = {fy:g}{where}")
+        if not (-0.5 <= cx <= w - 0.5 and -0.5 <= cy <= h - 0.5):
+            raise ValueError(f"K: expected a principal point inside the {h}x{w} (HxW) image (cx in [-0.5, {w - 0.5}], "
+                             f"cy in [-0.5, {h - 0.5}]), found cx = {cx:g}, cy = {cy:g}{where} (K at another "
+                             "image size?)")
+    return k
+
+
+def _check_depth(z: torch.Tensor) -> None:
+    """ValueError unless the (B, 1, H, W) depth is finite and >= 0 with some depth > 0 in every frame."""
+    flat = z.flatten(1)
+    low, high = torch.stack([flat.amin(1), flat.amax(1)]).tolist()  # one pass each; NaN propagates
+    if not all(0.0 <= lo and hi < math.inf for lo, hi in zip(low, high, strict=True)):  # NaN fails too
+        nan, inf, negative = torch.stack([z.isnan().sum(), z.isinf().sum(), ((z < 0) & z.isfinite()).sum()]).tolist()
+        raise ValueError(f"depth: expected finite Z-depth in metres >= 0 (0 = no depth), found {nan} NaN, {inf} "
+                         f"infinite and {negative} negative of {z.numel()} values (mark missing depth with 0)")
+    empty = [i for i, hi in enumerate(high) if hi == 0]
+    if empty:
+        raise ValueError(f"depth: expected some depth > 0 in every frame, found none (all zero) in frame"
+                         f"{'s' if len(empty) > 1 else ''} {', '.join(map(str, empty))} of {len(high)}")
 
 
 def _e2_session(method: Method, device: torch.device, head: str | None) -> Any:
@@ -133,27 +181,39 @@ class Predictor:
         """Predict the navigable region of one frame or a batch.
 
         Args:
-            depth: Z-depth in metres (0 = none): numpy (H, W) or (B, H, W), torch (H, W), (B, H, W) or (B, 1, H, W).
-            K: intrinsics (3, 3) / (3, 4), or per frame (B, 3, 3) / (B, 3, 4) (numpy or torch), at the depth's size.
+            depth: Z-depth in metres (0 = none): numpy (H, W) or (B, H, W), torch (H, W), (B, H, W) or (B, 1, H, W),
+                or a list of (H, W) frames of one size. (H, W, 1) is refused, as are NaN, infinite or negative
+                values and a frame without any depth > 0.
+            K: intrinsics (3, 3) / (3, 4), or per frame (B, 3, 3) / (B, 3, 4) (numpy or torch), at the depth's size:
+                finite, fx, fy > 0, principal point inside the image.
             rgb: the image, when the method reads it (PSV-Net with ``net2_input`` rgb/both, SNE-RoadSeg,
-                OFF-Net): numpy uint8 (H, W, 3) / (B, H, W, 3), or torch (3, H, W) / (B, 3, H, W), uint8 or
-                float in [0, 1].
+                OFF-Net): numpy (H, W, 3) / (B, H, W, 3), or torch (3, H, W) / (B, 3, H, W) (or a list of frames),
+                uint8 0..255 or float in [0, 1] (float above 1 is refused).
+
+        Raises:
+            ValueError: an input outside this contract, saying which input, what was expected and what was found.
 
         Returns:
             ``(mask, polyline)``: mask (H, W) / (B, H, W) bool at the depth's resolution; polyline (T, 2) /
             (B, T, 2) float32 vertex (x, y) pixel coordinates there (pixel centres at integers), or None for
             methods without a polyline. numpy in, numpy out; torch in, torch out (on the predictor's device).
         """
+        depth, rgb = _stacked(depth, "depth"), _stacked(rgb, "rgb")
         as_numpy = not torch.is_tensor(depth)
         z = _as_tensor(depth, self.device).float()
         single = z.ndim == 2
+        if z.ndim == 3 and z.shape[-1] == 1:
+            raise ValueError(f"depth: expected (H, W) or (B, H, W), found {tuple(z.shape)}, an (H, W, 1) image with "
+                             "a channel axis (pass depth[..., 0])")
         if z.ndim == 2:
             z = z[None, None]
         elif z.ndim == 3:
             z = z[:, None]
         if z.ndim != 4 or z.shape[1] != 1:
-            raise ValueError(f"depth: expected (H, W), (B, H, W) or (B, 1, H, W), got {tuple(np.shape(depth))}")
+            raise ValueError(f"depth: expected (H, W), (B, H, W) or (B, 1, H, W), found {tuple(np.shape(depth))}")
         b, _, h, w = z.shape
+        K = _checked_K(K, (b, h, w))
+        _check_depth(z)
         image = None if rgb is None else self._rgb(rgb, (b, h, w))
         if self.needs_rgb and image is None:
             raise ValueError(f"this {self.method.name} checkpoint reads the RGB image (head {self.head}); pass rgb=")
@@ -210,7 +270,8 @@ class Predictor:
         return prob, None
 
     def _rgb(self, rgb: Any, shape: tuple[int, int, int]) -> torch.Tensor:
-        """numpy (H, W, 3) / (B, H, W, 3) uint8 or torch (3, H, W) / (B, 3, H, W) -> (B, 3, H, W) float [0, 1]."""
+        """numpy (H, W, 3) / (B, H, W, 3) or torch (3, H, W) / (B, 3, H, W), uint8 or float in [0, 1] (else a
+        ValueError) -> (B, 3, H, W) float [0, 1]."""
         b, h, w = shape
         if torch.is_tensor(rgb):
             x = rgb.to(self.device)
@@ -223,4 +284,13 @@ class Predictor:
             layout = "(B, 3, H, W)" if torch.is_tensor(rgb) else "(B, H, W, 3)"
             raise ValueError(f"rgb: expected {layout} matching the depth's batch and size {(b, h, w)}, "
                              f"got {tuple(np.shape(rgb))}")
-        return x.float() / 255.0 if x.dtype == torch.uint8 else x.float()
+        if x.dtype == torch.uint8:
+            return x.float() / 255.0
+        dtype = str(x.dtype).removeprefix("torch.")
+        if not x.is_floating_point():
+            raise ValueError(f"rgb: expected uint8 (0..255) or float in [0, 1], found dtype {dtype}")
+        low, high = torch.stack([x.min(), x.max()]).float().tolist()
+        if not 0.0 <= low <= high <= 1.0:  # NaN fails too
+            raise ValueError(f"rgb: expected uint8 (0..255) or float in [0, 1], found {dtype} values in "
+                             f"[{low:g}, {high:g}] (divide float 0..255 images by 255, or pass uint8)")
+        return x.float()

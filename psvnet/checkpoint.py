@@ -28,7 +28,7 @@ from typing import Any
 import torch
 
 from psvdata.errors import DataError
-from psvdata.io import atomic_path
+from psvdata.io import atomic_path, missing_reason
 from psvdata.layout import MANIFEST_FILE
 from psvnet import __version__
 from psvnet.methods import build_method
@@ -105,10 +105,14 @@ def _check_format(path: Path, ckpt: Any) -> dict[str, Any]:
 
 
 def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> dict[str, Any]:
-    """Load a checkpoint dict with a clear error for a missing, foreign or unreadable-format file."""
+    """Load a checkpoint dict with a clear error for a missing, foreign or unreadable-format file, or a folder."""
     path = Path(path)
+    if path.is_dir():
+        inside = path / "model.pt"
+        raise DataError(path, "a psvnet checkpoint file (model.pt written by `psvnet train`)", "a directory",
+                        f"pass {inside}" if inside.is_file() else "pass the model.pt file of a training run")
     if not path.is_file():
-        raise DataError(path, "a psvnet checkpoint (.pt) written by `psvnet train`", "no such file")
+        raise DataError(path, "a psvnet checkpoint (.pt) written by `psvnet train`", missing_reason(path))
     try:
         ckpt = torch.load(path, map_location=map_location, weights_only=False)
     except Exception as exc:  # torch raises many types for foreign or truncated files

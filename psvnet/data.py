@@ -5,6 +5,8 @@ Every sample is a dict of tensors at the training size (H, W):
     ``rgb`` (3, H, W) float32 in [0, 1],
     ``label`` (H, W) int64 with 1 / 0 / 255 ignore (nearest resize; all 255 when unlabelled or when
     the frame is outside the labelled subset), ``has_label`` () bool, ``index`` () int64.
+Frames are read by :class:`psvdata.layout.PreparedFrame`: a damaged normals file (truncated, non-finite) or a
+label value outside 1 / 0 / 255 is a DataError naming the file, never a blank or mis-scored frame.
 """
 
 from __future__ import annotations

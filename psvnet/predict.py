@@ -11,7 +11,8 @@ other methods' probabilities are resized bilinearly to the original size and thr
 Inputs (decision): a prepared folder (``index.csv``; all frames, or one ``split``), or a folder of
 plain images ``*.png|*.jpg``. Normals cannot be computed from a plain RGB image, so an image folder
 is accepted only when the method needs no normals (PSV-Net with ``net2_input: rgb``) or when every
-image ``<stem>.png`` has a partner ``normals/<stem>.npy`` (float32 (3, H, W), as in a prepared folder).
+image ``<stem>.png`` has a partner ``normals/<stem>.npy`` (float32 (3, H, W), finite, as in a prepared
+folder: :func:`psvdata.layout.read_normals`).
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ from tqdm import tqdm
 from psvdata.errors import DataError
 from psvdata.io import read_png, write_json, write_png
 from psvdata.labels import IGNORE, NAVIGABLE_COLOUR
-from psvdata.layout import INDEX_FILE
+from psvdata.layout import INDEX_FILE, read_normals
 from psvnet.checkpoint import load_method
 from psvnet.data import PreparedDataset
 from psvnet.methods import METHODS, method_class
@@ -111,11 +112,7 @@ class ImageFolder(Dataset):
         small = cv2.resize(rgb[top:bottom, left:right], (w, h), interpolation=cv2.INTER_AREA)
         normals = np.zeros((3, h, w), np.float32)
         if self.with_normals:
-            npath = self.root / "normals" / f"{path.stem}.npy"
-            raw = np.load(npath)
-            if raw.shape != (3, h0, w0):
-                raise DataError(npath, f"float32 normals of shape (3, {h0}, {w0}) matching {path.name}",
-                                f"shape {raw.shape}")
+            raw = read_normals(self.root / "normals" / f"{path.stem}.npy", (3, h0, w0))  # checked as prepared ones
             normals = np.clip(resize_normals(raw[:, top:bottom, left:right], (h, w)), -1, 1)
         return {
             "normals": torch.from_numpy(np.ascontiguousarray(normals, dtype=np.float32)),

@@ -244,7 +244,7 @@ def plan_one(config: PlannerConfig, goal: Goal, *, mask_path: Path | None = None
         image = None if image_path is None else read_png(image_path, mode="rgb")
         if image is not None and image.shape[:2] != mask.shape:
             raise DataError(image_path, f"an image of the mask's size {mask.shape}", f"size {image.shape[:2]}")
-        calib = None if calib_path is None else read_checked_calib(calib_path)
+        calib = None if calib_path is None else read_checked_calib(calib_path, calib_size or mask.shape)
         item = PlanInput(mask, image, calib, calib_size,
                          {"mask": str(mask_path), "image": None if image_path is None else str(image_path),
                           "calib": None if calib_path is None else str(calib_path)})
@@ -252,9 +252,11 @@ def plan_one(config: PlannerConfig, goal: Goal, *, mask_path: Path | None = None
     return item, planner, result
 
 
-def read_checked_calib(path: Path) -> dict:
-    """The calibration of ``--calib`` when its ``K`` is a valid pinhole matrix and every number in it is
-    finite, else a DataError naming the file."""
+def read_checked_calib(path: Path, image_size: tuple[int, int]) -> dict:
+    """The calibration of ``--calib`` when every number in it is finite and its ``K`` (and ``P2``, when present)
+    is a valid pinhole matrix for an image of ``image_size`` = (H, W), principal point within its central
+    half (:func:`psvdata.readers.base.check_intrinsics`: a calibration of another image size fails), else a
+    DataError naming the file."""
     from psvdata.readers.base import check_finite, check_intrinsics
     from psvnet.planner.files import read_calib
 
@@ -271,5 +273,9 @@ def read_checked_calib(path: Path) -> dict:
             check_finite(path, key, value)
     if np.shape(calib["K"]) != (3, 3):
         raise DataError(path, "'K' of shape 3x3", f"shape {np.shape(calib['K'])}")
-    check_intrinsics(path, calib["K"])
+    check_intrinsics(path, calib["K"], image_size)
+    if "P2" in calib:
+        if np.size(calib["P2"]) != 12:
+            raise DataError(path, "'P2' of shape 3x4", f"shape {np.shape(calib['P2'])}")
+        check_intrinsics(path, np.reshape(calib["P2"], (3, 4))[:, :3], image_size, key="P2")
     return calib

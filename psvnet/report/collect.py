@@ -27,6 +27,9 @@ FRAME_INDEPENDENT_IOU = 0.95  # pairwise IoU of predictions across test frames a
 DATASET_NAMES = {"kitti": "KITTI", "cityscapes": "Cityscapes", "orfd": "ORFD", "indoor": "INDOOR"}
 PRIOR = "prior"  # the tables' reference row: the Net-I prior alone (``psvnet evaluate --head prior``)
 ROW_NAMES = {**METHOD_NAMES, PRIOR: "Prior alone"}
+# keys every psvnet evaluate metrics file has and the report reads (None allowed where evaluate writes None)
+REQUIRED_KEYS = ("method", "train_dataset", "test_dataset", "label_fraction", "head", "fit", "n_images", "per_image",
+                 "pooled")
 FLAGS = ("collapsed", "unconverged")  # why an evaluation is not evidence (see run_flags)
 
 
@@ -67,7 +70,13 @@ def key_for(method: str, train: str, test: str, fraction: float, head: str | Non
 
 
 def read_metrics(path: str | Path) -> dict[str, Any] | None:
-    """One metrics file as a dict (with ``_path``), or None when the JSON is not a psvnet metrics file."""
+    """One metrics file as a dict (with ``_path``), or None when the JSON is not a psvnet metrics file.
+
+    Raises:
+        DataError: unparsable JSON, or a file of the metrics schema without one of :data:`REQUIRED_KEYS`
+            (decision: an error even inside a searched folder, as it claims to be an evaluation; skipping it
+            would list the run as missing).
+    """
     path = Path(path)
     try:
         data = json.loads(path.read_text())
@@ -75,6 +84,10 @@ def read_metrics(path: str | Path) -> dict[str, Any] | None:
         raise DataError(path, "a JSON metrics file from `psvnet evaluate`", f"unparsable JSON ({exc})") from exc
     if not isinstance(data, dict) or data.get("schema") != SCHEMA:
         return None
+    missing = [key for key in REQUIRED_KEYS if key not in data]
+    if missing:
+        raise DataError(path, f"a metrics file of schema {SCHEMA!r} with keys {', '.join(REQUIRED_KEYS)}",
+                        f"no {', '.join(missing)}", "rerun `psvnet evaluate` for this run")
     return {**data, "_path": path}
 
 
@@ -86,7 +99,8 @@ def collect(sources: list[str | Path]) -> tuple[dict[RunKey, dict[str, Any]], li
         adds a warning naming both files.
 
     Raises:
-        DataError: a source path does not exist, or a file named explicitly is not a metrics file.
+        DataError: a source path does not exist, a file named explicitly is not a metrics file, or a metrics
+            file lacks keys (:func:`read_metrics`).
     """
     found: dict[RunKey, dict[str, Any]] = {}
     warnings: list[str] = []
