@@ -1,9 +1,12 @@
 """End to end: the real ``dvc repro`` of dvc.yaml on a shrunken demo profile, in a temporary copy of the project.
 
-Every stage runs (synth -> convert -> prior -> train matrix -> evaluate / cross-evaluate / ablation /
-evaluate-indoor -> speed -> plan -> report); the test then checks the report stage's outputs (read from
-dvc.yaml, so it follows the pipeline), the planner's route, every evaluation's metrics, and that a second
-``dvc repro`` has nothing left to do.
+Every stage kind runs (synth -> convert -> prior -> train matrix -> evaluate / cross-evaluate / ablation /
+evaluate-indoor -> seeds -> speed -> plan -> routes -> report); the test then checks the report stage's outputs
+(read from dvc.yaml, so it follows the pipeline), the planner's route, every evaluation's metrics, and that a
+second ``dvc repro`` has nothing left to do. To keep ``make test`` short the copy's matrices are shrunk
+(:data:`MATRIX`): the train / evaluate stages run on KITTI at 0 % and 100 % labels only (every dataset is
+still synthesised, converted and given its prior), 61 stages instead of 125: the stage definitions, not the
+matrix values, are what this test guards.
 """
 
 from __future__ import annotations
@@ -28,9 +31,10 @@ BIN = Path(sys.executable).parent
 DVC = BIN / "dvc"
 TIMEOUT_S = 1800  # measured: 619 s alone on 2 idle cores, ~11 min beside the other tests under `make test` (-n 2)
 
-DATASETS = ("kitti", "cityscapes")
+DATASETS = ("kitti",)
 METHODS = ("psv", "sne", "off", "psvx")  # psvx: "PSV-Net, ours"
-LABELS = (0, 1, 30, 100)
+LABELS = (0, 100)
+MATRIX = {"dataset": list(DATASETS), "labels": list(LABELS)}  # the copy's matrix values (dvc.yaml: both, 0/1/30/100)
 
 # The shrunken profile, merged into the real params.yaml (nested dicts are merged, everything else replaced).
 OVERRIDES: dict[str, Any] = {
@@ -62,7 +66,8 @@ OVERRIDES: dict[str, Any] = {
     },
     "evaluate": {"examples": 1},
     "seeds": {"seeds": "0,1"},
-    "report": {"qualitative_frames": 1, "indoor_frames": 1},
+    "report": {"qualitative_frames": 1, "indoor_frames": 1, "fractions": [0.0, 1.0], "curve_datasets": ["kitti"],
+               "ablation_datasets": ["kitti"]},
     "speed": {"repeats": 1, "size": "32x96", "variants": "demo"},
     # the short route of tests/test_planner_route.py (reaches its goal without a collision)
     "planner": {"route": {"image_size": [94, 310], "straight_m": 12.0, "bend_deg": 20.0, "bend_length_m": 16.0,
@@ -82,6 +87,26 @@ def _merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
             out[key] = _merge(out[key], value)
         else:
             out[key] = value
+    return out
+
+
+def _shrink(stages: dict[str, Any]) -> dict[str, Any]:
+    """The stages with :data:`MATRIX`'s values in every matrix, the other datasets' items dropped from the
+    per-dataset ``foreach`` stages after the priors, and the report's outputs of those datasets left out."""
+    dropped = [d for d in ("kitti", "cityscapes") if d not in DATASETS]
+    out = {}
+    for name, stage in stages.items():
+        stage = dict(stage)
+        if "matrix" in stage:
+            stage["matrix"] = {k: MATRIX.get(k, v) for k, v in stage["matrix"].items()}
+        elif name in ("evaluate-reference", "evaluate-prior", "seeds"):
+            items = stage["foreach"]
+            keep = (lambda key: not any(key.startswith(d) for d in dropped))
+            stage["foreach"] = ({k: v for k, v in items.items() if keep(k)} if isinstance(items, dict)
+                                else [k for k in items if keep(k)])
+        elif name == "report":
+            stage["outs"] = [o for o in stage["outs"] if not any(d in str(o) for d in dropped)]
+        out[name] = stage
     return out
 
 
@@ -125,8 +150,9 @@ def pipeline(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Any
         pytest.skip(f"dvc not found next to {sys.executable} (expected {DVC}); install the project's dependencies")
     root = tmp_path_factory.mktemp("pipeline")
     try:
-        shutil.copy2(PROJECT_ROOT / "dvc.yaml", root / "dvc.yaml")
         dvc_yaml = yaml.safe_load((PROJECT_ROOT / "dvc.yaml").read_text())
+        dvc_yaml["stages"] = _shrink(dvc_yaml["stages"])
+        (root / "dvc.yaml").write_text(yaml.safe_dump(dvc_yaml, sort_keys=False))
         for top in sorted(_dvc_deps(dvc_yaml["stages"])):
             source = PROJECT_ROOT / top
             if source.is_dir():
@@ -212,7 +238,7 @@ def test_every_evaluation_has_metrics(pipeline: dict[str, Any]) -> None:
     paths += [evals / d / f"{m}_net1" / "labels_0" / "metrics.json" for d in DATASETS for m in ("psv", "psvx")]
     paths += [evals / d / f"psv_{h}" / "labels_0" / "metrics.json" for d in DATASETS for h in ("init", "geometric",
                                                                                              "barrier")]
-    assert len(paths) == 2 * 4 * 4 + 4 * 4 + 4 + 6
+    assert len(paths) == len(DATASETS) * (len(METHODS) * len(LABELS) + 2 + 3) + len(METHODS) * len(LABELS)
     for path in paths:
         _per_image_iou(path)
     assert (evals / "indoor" / "psv" / "labels_0" / "metrics.json").is_file()
@@ -230,7 +256,7 @@ def test_readme_and_summary(pipeline: dict[str, Any]) -> None:
     summary = json.loads((reports / "summary.json").read_text())
     assert summary["data_source"] == "synthetic"
     assert summary["missing"] == [], f"missing runs: {summary['missing']}"
-    assert summary["n_evaluations"] >= 2 * 4 * 4 + 4 * 4 + 4
+    assert summary["n_evaluations"] >= len(DATASETS) * len(METHODS) * len(LABELS) + len(METHODS) * len(LABELS)
 
 
 @pytest.mark.slow

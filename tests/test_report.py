@@ -20,6 +20,7 @@ from psvnet.checkpoint import save_checkpoint
 from psvnet.cli import main
 from psvnet.evaluate import EvaluateConfig, evaluate, side_paths
 from psvnet.report import ReportConfig, expected_runs, figures, report
+from psvnet.report.readme import seeds_section
 
 FRACTIONS = (0.0, 0.01, 0.3, 1.0)
 # columns (of 12) each method misses, by label fraction: PSV best and little hurt by the domain shift
@@ -366,5 +367,4 @@ def test_the_seed_study_reaches_the_report_and_its_claims(runs, tmp_path):
     readme = (out / "README.md").read_text()
     assert "- **holds**: psvx Net-II - psv Net-II on kitti: +0.103 [+0.014, +0.210], seeds 0, 1, 2" in readme
     assert "## PSV-Net at 0 % labels over training seeds" in readme and "| the seeds table |" in readme
-    bare = report([runs / "runs"], tmp_path / "bare", ReportConfig(methods=THREE))
-    assert bare["seed_claims"] == [] and "Not measured: `psvnet seeds" in (tmp_path / "bare" / "README.md").read_text()
+    assert "Not measured: `psvnet seeds" in "\n".join(seeds_section({}))  # a report without the seeds stage

@@ -137,7 +137,7 @@ def _training_section(summary: dict[str, Any], training: pd.DataFrame, config: A
     return [*lines, ""]
 
 
-def _seeds_section(studies: dict[str, dict[str, Any]]) -> list[str]:
+def seeds_section(studies: dict[str, dict[str, Any]]) -> list[str]:
     """The ``psvnet seeds`` tables of each dataset (``evals/seeds/<dataset>.md``), or how to make them."""
     lines = ["## PSV-Net at 0 % labels over training seeds (paired bootstrap intervals)", ""]
     if not studies:
@@ -244,7 +244,7 @@ def readme(summary: dict[str, Any], curves: dict[str, pd.DataFrame], domain: dic
         lines += [f"- **{c['verdict']}**: {c['comparison']} on {c['dataset']}: {c['mean']:+.3f} "
                   f"[{c['low']:+.3f}, {c['high']:+.3f}], seeds {', '.join(str(s) for s in c['seeds'])}"
                   for c in summary["seed_claims"]] + [""]
-    lines += _seeds_section(studies or {})
+    lines += seeds_section(studies or {})
 
     lines += routes or []
 
