@@ -687,6 +687,8 @@ stages:
       - reports/planner_route/outdoor/predicted
       - reports/planner_route/indoor/exact
       - reports/planner_route/indoor/predicted
+      - reports/planner_route/outdoor/predicted_ours
+      - reports/planner_route/indoor/predicted_ours
       - psvdata/__init__.py
       - psvdata/cli/__init__.py
       - psvdata/cli/common.py
@@ -890,6 +892,48 @@ stages:
       outs:
         - runs/route_${key}/psv/labels_0
 
+  route-train-ours:           # "PSV-Net, ours" (psvx) in the same worlds: train.psv + train.psvx
+    foreach:
+      outdoor: {dataset: route_outdoor, prior: data/priors/route_outdoor.npy}
+      indoor: {dataset: indoor, prior: data/priors/route_indoor.npy}
+    do:
+      cmd: >-
+        psvnet train --prepared data/prepared/route_${key} --dataset ${item.dataset} --prior ${item.prior}
+        --method psvx --labels 0% --out runs/route_${key}/psvx/labels_0
+      deps:
+        - data/prepared/route_${key}
+        - ${item.prior}
+        - psvdata/__init__.py
+        - psvdata/cli/__init__.py
+        - psvdata/cli/common.py
+        - psvdata/config.py
+        - psvdata/errors.py
+        - psvdata/io.py
+        - psvdata/labels.py
+        - psvdata/layout.py
+        - psvdata/lazycli.py
+        - psvdata/prior.py
+        - psvnet/__init__.py
+        - psvnet/checkpoint.py
+        - psvnet/cli/train.py
+        - psvnet/data.py
+        - psvnet/losses.py
+        - psvnet/methods
+        - psvnet/metrics.py
+        - psvnet/models
+        - psvnet/render.py
+        - psvnet/resample.py
+        - psvnet/train.py
+        - psvnet/train_config.py
+        - psvnet/train_monitor.py
+      params:
+        - train.common
+        - train.psv
+        - train.psvx
+        - datasets.${item.dataset}
+      outs:
+        - runs/route_${key}/psvx/labels_0
+
   route-exact:                # control: the test routes (planner.route.<world>.seeds) on exact masks
     foreach: [outdoor, indoor]
     do:
@@ -959,6 +1003,43 @@ stages:
         - planner
       outs:
         - reports/planner_route/${item}/predicted:
+            cache: false
+
+  route-predicted-ours:       # the same test routes on "PSV-Net, ours" (E2 of the route_<world> psvx run)
+    foreach: [outdoor, indoor]
+    do:
+      cmd: >-
+        psvnet plan --route --world ${item} --checkpoint runs/route_${item}/psvx/labels_0/model.pt
+        --out reports/planner_route/${item}/predicted_ours --no-progress
+      deps:
+        - runs/route_${item}/psvx/labels_0
+        - psvdata/__init__.py
+        - psvdata/cli/__init__.py
+        - psvdata/cli/common.py
+        - psvdata/config.py
+        - psvdata/errors.py
+        - psvdata/geometry
+        - psvdata/io.py
+        - psvdata/labels.py
+        - psvdata/layout.py
+        - psvdata/lazycli.py
+        - psvdata/readers
+        - psvdata/synth
+        - psvnet/__init__.py
+        - psvnet/checkpoint.py
+        - psvnet/cli/plan.py
+        - psvnet/data.py
+        - psvnet/losses.py
+        - psvnet/methods
+        - psvnet/metrics.py
+        - psvnet/models
+        - psvnet/planner
+        - psvnet/render.py
+        - psvnet/resample.py
+      params:
+        - planner
+      outs:
+        - reports/planner_route/${item}/predicted_ours:
             cache: false
 
 plots:                        # `dvc plots show`: label-efficiency curves (mIoU against % labels)

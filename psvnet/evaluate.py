@@ -19,11 +19,15 @@ Outputs (paths derived from ``out``):
     ``<stem>_history.csv``        the checkpoint's training curves (psvnet/train.py's history.csv rows)
     ``examples_dir/<frame>_{rgb,label,normals,prob}.png`` + ``<frame>.json`` (polyline at the
     original size) for the first ``examples`` frames of the split (qualitative figures).
+
+Reruns (decision): before the checkpoint is read, the outputs of an earlier evaluation into ``out`` are
+removed (:func:`remove_outputs`), so a failed run leaves no earlier metrics that look like its result.
 """
 
 from __future__ import annotations
 
 import os
+import shutil
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -100,6 +104,33 @@ def side_paths(out: str | Path) -> dict[str, Path]:
     out = Path(out)
     return {"per_image": out.with_name(out.stem + "_per_image.csv"), "pr": out.with_name(out.stem + "_pr.csv"),
             "history": out.with_name(out.stem + "_history.csv"), "examples": out.with_name(out.stem + "_examples")}
+
+
+EXAMPLE_SUFFIXES = ("_rgb.png", "_normals.png", "_prob.png", "_label.png")
+
+
+def remove_outputs(out: str | Path, examples_dir: str | Path | None = None) -> list[Path]:
+    """Remove what an earlier evaluation into ``out`` wrote (``out``, its :func:`side_paths` files and its
+    examples), so a failed run leaves no earlier result beside its arguments; returns the removed paths.
+
+    The default ``<stem>_examples`` folder belongs to ``out`` and goes whole; from a given ``examples_dir``
+    only the example files go (``<frame>_rgb.png`` and its partners, ``<frame>.json``).
+    """
+    out = Path(out)
+    paths = side_paths(out)
+    removed = [p for p in (out, paths["per_image"], paths["pr"], paths["history"]) if p.is_file()]
+    examples = Path(examples_dir) if examples_dir is not None else paths["examples"]
+    if examples_dir is None and examples.is_dir():
+        removed.append(examples)
+        shutil.rmtree(examples)
+    elif examples.is_dir():
+        frames = {p.name[: -len("_rgb.png")] for p in examples.glob("*_rgb.png")}
+        removed += [examples / f"{frame}{suffix}" for frame in sorted(frames) for suffix in (*EXAMPLE_SUFFIXES, ".json")
+                    if (examples / f"{frame}{suffix}").is_file()]
+    for path in removed:
+        if path.is_file():
+            path.unlink()
+    return removed
 
 
 def normals_image(normals: np.ndarray) -> np.ndarray:
@@ -196,6 +227,9 @@ def evaluate(checkpoint: str | Path, prepared: str | Path, dataset: str, out: st
     """
     out = Path(out)
     paths = side_paths(out)
+    if out.resolve() == Path(checkpoint).resolve():
+        raise DataError(out, "a metrics.json path for --out", "the checkpoint itself", "choose another --out")
+    remove_outputs(out, examples_dir)  # a failure below leaves no earlier result looking current
     method, ckpt = load_method(checkpoint, map_location=config.device)
     check_inputs(ckpt, checkpoint, prepared, dataset, config)
     input_size = (int(ckpt["input_size"][0]), int(ckpt["input_size"][1]))

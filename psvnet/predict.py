@@ -13,6 +13,10 @@ plain images ``*.png|*.jpg``. Normals cannot be computed from a plain RGB image,
 is accepted only when the method needs no normals (PSV-Net with ``net2_input: rgb``) or when every
 image ``<stem>.png`` has a partner ``normals/<stem>.npy`` (float32 (3, H, W), finite, as in a prepared
 folder: :func:`psvdata.layout.read_normals`).
+
+Reruns (decision): before anything else, the ``*_mask.png`` / ``*_overlay.png`` / ``*_polyline.json`` files of
+an earlier run in ``out`` are removed (:func:`remove_outputs`), so a failed run leaves no earlier masks that
+look like its result; other files in ``out`` stay.
 """
 
 from __future__ import annotations
@@ -38,6 +42,21 @@ from psvnet.metrics import navigable
 from psvnet.resample import at_original_size, crop_box, resize_normals
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
+
+
+OUTPUT_SUFFIXES = ("_mask.png", "_overlay.png", "_polyline.json")
+
+
+def remove_outputs(out: str | Path) -> list[Path]:
+    """Remove the files an earlier ``predict`` wrote into the folder ``out`` (``<frame>_mask.png``,
+    ``_overlay.png``, ``_polyline.json``; other files stay); returns them."""
+    out = Path(out)
+    if not out.is_dir():
+        return []
+    removed = sorted(p for p in out.iterdir() if p.name.endswith(OUTPUT_SUFFIXES) and p.is_file())
+    for path in removed:
+        path.unlink()
+    return removed
 
 
 def check_head(ckpt: dict, head: str | None, path: str | Path) -> None:
@@ -177,6 +196,7 @@ def overlay_image(rgb: np.ndarray, mask: np.ndarray, polyline: np.ndarray | None
 def predict(config: PredictConfig) -> list[Path]:
     """Run the checkpoint over the input and write masks, overlays and polylines; returns the mask paths."""
     device = torch.device(config.device)
+    remove_outputs(config.out)  # a failure below leaves no earlier masks looking current
     method, ckpt = load_method(config.checkpoint, map_location=device, expect_method=config.method)
     check_head(ckpt, config.head, config.checkpoint)
     size = tuple(ckpt["input_size"])

@@ -28,15 +28,26 @@ Run directory contract::
 
     RUNDIR/model.pt      final (selected) checkpoint, psvnet.checkpoint.load_method; its ``training``
                          dict is the run's summary (see :func:`training_summary`)
-    RUNDIR/last.pt       resume state, written after an epoch when ``RESUME_EVERY_S`` have passed since
-                         the last write, and after the last epoch (a 1 % run has one step per epoch:
-                         rewriting a 300 MB state 200 times cost more than its training)
+    RUNDIR/last.pt       resume state, written after the epoch that reaches a multiple of
+                         ``RESUME_EVERY_STEPS`` optimiser steps, after an epoch when ``RESUME_EVERY_S``
+                         have passed since the last write, and after the last epoch (not after every
+                         epoch: a 1 % run has one step per epoch, and rewriting a 300 MB state 200 times
+                         cost more than its training)
     RUNDIR/history.csv   one row per epoch: epoch, step (cumulative), mean of every loss term over the
                          epoch's steps, lr<k> of each optimiser, seconds, train_iou, val_iou (empty
                          where not monitored)
     RUNDIR/live/         the same curves through dvclive (``metrics.json``, ``plots/metrics/*.tsv``):
                          ``dvc plots show``/``diff`` and ``dvc exp show`` read them
     RUNDIR/config.json   resolved config, method params, frames, git revision, ``trained``, warnings
+    RUNDIR/.lock         held by the training writing the folder (pid, host, start), removed at its end
+
+One run folder, one run (see docs/bad-input.md): the writer (rank 0) holds ``RUNDIR/.lock`` for the whole
+run, so a second training into the folder fails at once naming the holder's pid; a lock whose process no
+longer runs is taken over. Before writing anything a fresh run removes the earlier run's files (the
+files above, and leftover ``*.tmp`` of an interrupted write); a resumed run keeps them but ``model.pt``,
+which it rewrites at its end. A resume whose prior, method, params, input size, labels or frames differ
+from ``last.pt``'s is refused before anything is written; ``--resume`` without ``last.pt`` says so and
+starts from scratch.
 
 Reproducibility: the method is built right after seeding; the shuffle of epoch ``e`` is seeded with
 ``seed + e``; monitoring runs under a forked RNG, so it never changes the training trajectory;
@@ -47,7 +58,7 @@ CPU, nccl on CUDA), shards frames with a DistributedSampler and wraps the method
 DistributedDataParallel (``find_unused_parameters=True``), rebuilt whenever the set of trainable
 parameters changes (PSV-Net's Net-I freeze). Only rank 0 monitors and writes.
 
-Length (~350 lines): the loop, resume and DDP; the config is :mod:`psvnet.train_config`, what is
+Length (~500 lines): the loop, resume, DDP and the run-folder lock; the config is :mod:`psvnet.train_config`, what is
 monitored and recorded :mod:`psvnet.train_monitor`.
 """
 
@@ -57,7 +68,13 @@ import copy
 import math
 import os
 import random
+import shutil
+import signal
+import socket
+import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -87,7 +104,11 @@ from psvnet.train_monitor import (
     training_summary,
 )
 
-RESUME_EVERY_S = 60.0  # last.pt is rewritten at most this often (and after the last epoch)
+RESUME_EVERY_STEPS = 25  # last.pt is rewritten after the epoch reaching a multiple of this many steps
+RESUME_EVERY_S = 60.0  # ... or after an epoch when this long has passed since the last write (and after the last)
+LOCK_FILE = ".lock"
+RUN_FILES = ("model.pt", "last.pt", "history.csv", "config.json", "live")
+"""What ``psvnet train`` writes into a run folder (a fresh run removes them first)."""
 RESUME_KEYS = ("prepared", "dataset", "split", "seed", "label_seed", "batch_size", "val_fraction", "select")
 """Settings a resumed run must share with its ``last.pt`` (the budget may grow: a resume may train on)."""
 
@@ -118,10 +139,115 @@ def train(config: TrainConfig) -> TrainResult:
             torch.cuda.set_device(device)
         dist.init_process_group("nccl" if device.type == "cuda" else "gloo")
     try:
-        return _Run(config, device, rank, world).run()
+        if rank != 0:
+            return _Run(config, device, rank, world).run()
+        with run_lock(Path(config.out)):
+            return _Run(config, device, rank, world).run()
     finally:
         if distributed and dist.is_initialized():
             dist.destroy_process_group()
+
+
+def _pid_running(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's live process
+        return True
+    except OSError:
+        return False
+    return True
+
+
+def _read_lock(path: Path) -> tuple[int | None, str, str]:
+    """(pid, host, started) of a lock file; pid None when unreadable or malformed."""
+    try:
+        parts = path.read_text().split()
+    except OSError:
+        return None, "", ""
+    try:
+        pid = int(parts[0])
+    except (IndexError, ValueError):
+        return None, "", ""
+    return pid, parts[1] if len(parts) > 1 else "", parts[2] if len(parts) > 2 else ""
+
+
+def _terminate(signum: int, frame: Any) -> None:
+    raise SystemExit(128 + signum)
+
+
+@contextmanager
+def run_lock(out: Path) -> Iterator[Path]:
+    """Hold ``out/.lock`` (created with O_CREAT | O_EXCL, holding pid, host and start time) while the block runs.
+
+    A lock of a running process (on this host, or of another host: its liveness cannot be checked) is a
+    DataError naming the folder and the pid; one whose process no longer runs is taken over (logged). The
+    lock is removed when the block ends, also on an error, Ctrl-C or SIGTERM (turned into exit code 143
+    while the lock is held); a folder the lock created and nothing else filled is removed with it.
+    """
+    from psvdata.io import ensure_dir
+
+    created = not out.exists()
+    ensure_dir(out)
+    lock = out / LOCK_FILE
+    host = socket.gethostname()
+    started = time.strftime("%Y-%m-%dT%H:%M:%S")
+    for _ in range(3):
+        try:
+            fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+        except FileExistsError:
+            pid, holder_host, since = _read_lock(lock)
+            other_host = holder_host not in ("", host)
+            if pid is not None and (other_host or _pid_running(pid)):
+                where = f" on host {holder_host}" if other_host else ""
+                raise DataError(out, "a run folder no other training is writing",
+                                f"{lock} held by running process {pid}{where}"
+                                + (f" (started {since})" if since else ""),
+                                "wait for that training to end or use another --out; remove the lock file only if "
+                                "that process is not a psvnet training") from None
+            print(f"taking over the stale lock {lock} of process {pid if pid is not None else '?'} "
+                  "(no longer running)")
+            try:
+                lock.unlink()
+            except FileNotFoundError:
+                pass
+            continue
+        with os.fdopen(fd, "w") as f:
+            f.write(f"{os.getpid()} {host} {started}\n")
+        break
+    else:
+        raise DataError(out, "a run folder no other training is writing", f"{lock} taken by another process")
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _terminate) if main_thread else None
+    try:
+        yield lock
+    finally:
+        if main_thread:
+            signal.signal(signal.SIGTERM, previous)
+        if _read_lock(lock)[0] == os.getpid():
+            lock.unlink(missing_ok=True)
+        if created:
+            try:
+                out.rmdir()  # only when empty: a run that failed before writing anything
+            except OSError:
+                pass
+
+
+def _clear(out: Path, names: tuple[str, ...] | list[str], why: str) -> None:
+    """Remove the files / folders ``names`` of ``out`` that exist; one log line naming them."""
+    removed = []
+    for name in names:
+        path = out / name
+        if path.is_dir() and not path.is_symlink():
+            shutil.rmtree(path)
+        elif path.exists() or path.is_symlink():
+            path.unlink()
+        else:
+            continue
+        removed.append(name)
+    if removed:
+        print(f"removed {why} in {out}: {', '.join(removed)}")
 
 
 class _Run:
@@ -208,6 +334,16 @@ class _Run:
             print(f"warning: {line}")
         if self.writer:
             out.mkdir(parents=True, exist_ok=True)
+            _clear(out, sorted(p.name for p in out.glob("*.tmp")), "leftover temporary files of an interrupted write")
+        start = 0
+        if config.resume and self.mode != "none":
+            if (out / "last.pt").is_file():
+                start = self._resume(out / "last.pt")  # refuses another run before anything is written
+            else:
+                print(f"nothing to resume in {out} (no last.pt): starting from scratch")
+        if self.writer:
+            _clear(out, RUN_FILES if start == 0 else ("model.pt",),
+                   "the earlier run's files" if start == 0 else "the model.pt this resumed run rewrites")
             write_json(out / "config.json", self.resolved)
         if self.mode == "none":
             if self.writer:
@@ -215,10 +351,7 @@ class _Run:
                 write_text(out / "history.csv", "epoch\n")
             print(f"{config.method}: nothing to train at labels={config.labels}; untrained model -> {out / 'model.pt'}")
             return TrainResult(out, out / "model.pt", [], False)
-        start = 0
-        if config.resume and (out / "last.pt").is_file():
-            start = self._resume(out / "last.pt")
-        live = LiveCurves(out if self.writer else None, resume=start > 0)
+        live = LiveCurves(out if self.writer else None, resume=start > 0, after_epoch=start)
         ddp: torch.nn.Module | None = None
         trainable: tuple[str, ...] = ()
         saved = time.monotonic()
@@ -233,7 +366,9 @@ class _Run:
             row = self.epoch(ddp if ddp is not None else self.method, epoch)
             if self.writer:
                 live.log(row)
-                if epoch + 1 == self.epochs or time.monotonic() - saved >= RESUME_EVERY_S:
+                done = (epoch + 1) * self.steps_per_epoch
+                due = done // RESUME_EVERY_STEPS > (done - self.steps_per_epoch) // RESUME_EVERY_STEPS
+                if epoch + 1 == self.epochs or due or time.monotonic() - saved >= RESUME_EVERY_S:
                     save_checkpoint(out / "last.pt", self.payload(epoch + 1, resumable=True))
                     saved = time.monotonic()
                 write_text(out / "history.csv", history_csv(self.history))
@@ -342,6 +477,13 @@ class _Run:
         changed = [f"{k}: {ckpt.get(k)!r} -> {v!r}" for k, v in mine.items() if ckpt.get(k) != v]
         changed += [f"{k}: {stored_config.get(k)!r} -> {getattr(config, k)!r}" for k in RESUME_KEYS
                     if stored_config.get(k) != getattr(config, k)]
+        stored_prior = ckpt.get("prior")
+        if (stored_prior is None) != (self.prior is None) or (
+                self.prior is not None and not np.array_equal(np.asarray(stored_prior), self.prior)):
+            changed.append(f"prior: {stored_config.get('prior')!r} -> {config.prior!r} (the arrays differ)")
+        for key in ("n_frames", "labelled_frames", "val_frames"):  # the prepared folder's frames
+            if key in stored_config and stored_config[key] != self.resolved[key]:
+                changed.append(f"{key} of {config.prepared}: changed since the interrupted run")
         if changed:
             raise DataError(path, "a resume state of the same run", "a run with other settings: " + "; ".join(changed),
                             "use another --out, or drop --resume to start afresh")

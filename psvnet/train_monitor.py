@@ -115,14 +115,42 @@ def training_summary(config: TrainConfig, history: list[dict[str, Any]], frames:
     }
 
 
-class LiveCurves:
-    """dvclive logger of the per-epoch curves (rank 0 only), or nothing when ``out`` is None."""
+def truncate_curves(folder: Path, after_step: int) -> None:
+    """Drop the rows of every dvclive ``*.tsv`` under ``folder`` whose ``step`` is above ``after_step``:
+    points an interrupted run logged after its resume state, which the resumed run logs again."""
+    from psvdata.io import write_text
 
-    def __init__(self, out: Path | None, resume: bool) -> None:
+    for path in sorted(folder.rglob("*.tsv")):
+        lines = path.read_text().splitlines(keepends=True)
+        if not lines:
+            continue
+        header = lines[0].rstrip("\n").split("\t")
+        if "step" not in header:
+            continue
+        col = header.index("step")
+        kept = [line for line in lines[1:] if _step_of(line, col) <= after_step]
+        if len(kept) != len(lines) - 1:
+            write_text(path, "".join([lines[0], *kept]))
+
+
+def _step_of(line: str, col: int) -> float:
+    try:
+        return float(line.rstrip("\n").split("\t")[col])
+    except (IndexError, ValueError):
+        return float("inf")
+
+
+class LiveCurves:
+    """dvclive logger of the per-epoch curves (rank 0 only), or nothing when ``out`` is None. A resumed run
+    (``after_epoch`` epochs done) first drops the points logged after that epoch, so none appears twice."""
+
+    def __init__(self, out: Path | None, resume: bool, after_epoch: int = 0) -> None:
         self.live = None
         if out is not None:
             from dvclive import Live  # imported lazily: it pulls in dvc
 
+            if resume and (out / "live").is_dir():
+                truncate_curves(out / "live", after_epoch)
             self.live = Live(dir=str(out / "live"), resume=resume, save_dvc_exp=False, dvcyaml=False)
 
     def log(self, row: dict[str, Any]) -> None:

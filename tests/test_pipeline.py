@@ -101,9 +101,8 @@ def _shrink(stages: dict[str, Any]) -> dict[str, Any]:
             stage["matrix"] = {k: MATRIX.get(k, v) for k, v in stage["matrix"].items()}
         elif name in ("evaluate-reference", "evaluate-prior", "seeds"):
             items = stage["foreach"]
-            keep = (lambda key: not any(key.startswith(d) for d in dropped))
-            stage["foreach"] = ({k: v for k, v in items.items() if keep(k)} if isinstance(items, dict)
-                                else [k for k in items if keep(k)])
+            kept = [k for k in items if not any(k.startswith(d) for d in dropped)]
+            stage["foreach"] = {k: items[k] for k in kept} if isinstance(items, dict) else kept
         elif name == "report":
             stage["outs"] = [o for o in stage["outs"] if not any(d in str(o) for d in dropped)]
         out[name] = stage
@@ -223,7 +222,8 @@ def test_deployment_routes_were_driven(pipeline: dict[str, Any]) -> None:
     # route-frames -> route-convert -> route-train (0 % labels) -> route-exact / route-predicted, each world
     for world in ("outdoor", "indoor"):
         assert (pipeline["root"] / "runs" / f"route_{world}" / "psv" / "labels_0" / "model.pt").is_file()
-        for masks in ("exact", "predicted"):
+        assert (pipeline["root"] / "runs" / f"route_{world}" / "psvx" / "labels_0" / "model.pt").is_file()
+        for masks in ("exact", "predicted", "predicted_ours"):
             route = pipeline["root"] / "reports" / "planner_route" / world / masks / "seed_0" / "route.json"
             summary = json.loads(route.read_text())
             assert summary["world"] == world and summary["frames"] >= 1, (world, masks, summary)

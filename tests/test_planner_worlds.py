@@ -196,7 +196,8 @@ def test_report_lists_route_runs_and_shows_a_failed_route_as_failed(tmp_path) ->
     drive_routes(planner_config, dataclasses.replace(config, max_steps=2), tmp_path / "indoor" / "exact",
                  progress=False)
     runs = route_runs(tmp_path)
-    assert [(r["world"], r["source"], r["missing"]) for r in runs][:2] == [("outdoor", "predicted", True),
+    assert [(r["world"], r["source"], r["missing"]) for r in runs][:3] == [("outdoor", "predicted", True),
+                                                                          ("outdoor", "predicted_ours", True),
                                                                           ("outdoor", "exact", True)]
     text = "\n".join(route_section(runs))
     assert "| indoor | exact | 0 | **failed** (max_steps) | 0 |" in text

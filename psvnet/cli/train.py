@@ -60,7 +60,9 @@ def parse_labels(value: str | None) -> float | None:
 @click.option("--device", help="cpu, cuda, cuda:0 ...")
 @click.option("--num-workers", type=int)
 @click.option("--select", type=click.Choice(["last", "best_val"]), help="weights kept: last or best validation IoU")
-@click.option("--resume/--no-resume", default=None, help="continue an interrupted run from OUT/last.pt")
+@click.option("--resume/--no-resume", default=None,
+              help="continue an interrupted run from OUT/last.pt (refused when its settings or prior differ; "
+                   "without last.pt it says so and starts afresh)")
 @click.option("--set", "sets", multiple=True, help="method parameter override key=value (repeatable)")
 @params_option("train (and datasets.<dataset>)")
 @user_errors

@@ -16,7 +16,7 @@ from psvnet.report.tables import markdown_table
 
 ROUTES_DIR = "planner_route"  # under the reports folder
 WORLDS = ("outdoor", "indoor")
-SOURCES = ("predicted", "exact")
+SOURCES = ("predicted", "predicted_ours", "exact")  # the paper's PSV-Net, "PSV-Net, ours" (psvx), the exact masks
 
 
 def route_runs(root: str | Path) -> list[dict[str, Any]]:
@@ -63,14 +63,15 @@ def route_section(runs: list[dict[str, Any]]) -> list[str]:
                      _number(r.get("median_step_ms"), 1)])
     present = [r for r in runs if not r["missing"]]
     passed = sum(r["status"] == "reached" and r["collisions"] == 0 for r in present)
-    wrong = [f"- {r['world']} seed {r['seed']}: " + ", ".join(
+    wrong = [f"- {r['world']} {r['source']} seed {r['seed']}: " + ", ".join(
                  f"{name} {share:.2f}" for name, share in sorted(r["called_free_by_surface"].items(),
                                                                  key=lambda kv: -kv[1]) if share >= 0.05)
              + f"; navigable pixels missed {r['missed_free_share']:.2f}"
-             for r in present if r["source"] == "predicted" and r.get("called_free_by_surface")]
+             for r in present if r["source"] != "exact" and r.get("called_free_by_surface")]
     return ["## Closed-loop routes (planner on predicted and exact masks)", "",
             "Each test route (seeds of `planner.route.<world>.seeds`, never trained on) driven by the receding-"
-            "horizon planner on PSV-Net's predictions (0 % labels, trained on frames of the world's other seeds) "
+            "horizon planner on PSV-Net's predictions (0 % labels, trained on frames of the world's other seeds; "
+            "`predicted`: the paper's PSV-Net, `predicted_ours`: \"PSV-Net, ours\", psvx, trained alike) "
             "and, as the control, on the exact free space. A route that does not reach its goal or collides is "
             "**failed**. Mean mask IoU: the planned-on mask against the exact free space, over the frames; "
             "times are medians per step (prediction includes the SNE normals; step: prediction + planning). "
