@@ -5,7 +5,7 @@ evaluate-indoor -> seeds -> speed -> plan -> routes -> report); the test then ch
 (read from dvc.yaml, so it follows the pipeline), the planner's route, every evaluation's metrics, and that a
 second ``dvc repro`` has nothing left to do. To keep ``make test`` short the copy's matrices are shrunk
 (:data:`MATRIX`): the train / evaluate stages run on KITTI at 0 % and 100 % labels only (every dataset is
-still synthesised, converted and given its prior), 61 stages instead of 125: the stage definitions, not the
+still synthesised, converted and given its prior), 65 stages instead of 128: the stage definitions, not the
 matrix values, are what this test guards.
 """
 
