@@ -35,7 +35,7 @@ import torch.nn.functional as F
 
 from psvdata.geometry.normals import sne_normals
 from psvdata.memory import keep_freed_memory
-from psvnet.checkpoint import load_method
+from psvnet.checkpoint import load_method, training_horizon_mask
 from psvnet.methods.base import Method
 from psvnet.metrics import navigable
 from psvnet.resample import area_resize, crop_box, resize_normals_batch
@@ -43,7 +43,6 @@ from psvnet.resample_numba import resize_normals_cpu
 
 Fit = Literal["resize", "bottom_crop"]
 Engine = Literal["torch", "onnxruntime"]
-HORIZON_MASK_DATASETS = ("kitti",)  # psvdata convert's default: the SNE horizon mask is on for KITTI only
 
 
 def _as_tensor(x: Any, device: torch.device) -> torch.Tensor:
@@ -108,14 +107,6 @@ def _e2_session(method: Method, device: torch.device, head: str | None) -> Any:
         path = Path(folder) / "e2.onnx"
         save_e2(method, path)
         return onnx_session(path, torch.get_num_threads())
-
-
-def training_horizon_mask(ckpt: dict[str, Any]) -> bool:
-    """Whether the checkpoint's training normals used SNE's horizon mask: the ``horizon_mask`` of the
-    conversion recorded in its data record, else True for KITTI-trained checkpoints (psvdata convert's
-    default), False otherwise."""
-    convert = (ckpt.get("data") or {}).get("convert") or {}
-    return bool(convert.get("horizon_mask", ckpt.get("dataset") in HORIZON_MASK_DATASETS))
 
 
 class Predictor:

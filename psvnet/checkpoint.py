@@ -40,6 +40,8 @@ PROVENANCE_KEYS = ("torch_version", "saved_at", "data")  # added by format 2
 METRICS_FILE = "metrics.json"  # written by psvnet evaluate
 HISTORY_FILE = "history.csv"  # written by psvnet train into the run directory
 
+HORIZON_MASK_DATASETS = ("kitti",)  # psvdata convert's default: the SNE horizon mask is on for KITTI only
+
 
 def git_revision(cwd: str | Path | None = None) -> str:
     """The current git commit (with ``-dirty`` when the tree has changes), or ``unknown``."""
@@ -70,6 +72,14 @@ def data_record(train_config: dict[str, Any] | None) -> dict[str, Any] | None:
                       convert=manifest.get("parameters"), counts=manifest.get("counts"),
                       labelled=manifest.get("labelled"), psvdata_version=manifest.get("psvdata_version"))
     return record
+
+
+def training_horizon_mask(ckpt: dict[str, Any]) -> bool:
+    """Whether the checkpoint's training normals used SNE's horizon mask: the ``horizon_mask`` of the
+    conversion recorded in its data record, else True for KITTI-trained checkpoints (psvdata convert's
+    default), False otherwise."""
+    convert = (ckpt.get("data") or {}).get("convert") or {}
+    return bool(convert.get("horizon_mask", ckpt.get("dataset") in HORIZON_MASK_DATASETS))
 
 
 def save_checkpoint(path: str | Path, payload: dict[str, Any]) -> None:

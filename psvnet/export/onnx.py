@@ -38,7 +38,7 @@ from torch import nn
 
 from psvdata.errors import ConfigError
 from psvdata.io import atomic_path
-from psvnet.checkpoint import load_method
+from psvnet.checkpoint import load_method, training_horizon_mask
 from psvnet.resample import area_resize, resize_normals_batch
 
 OPSET = 17
@@ -210,8 +210,6 @@ def export_onnx(checkpoint: str | Path, out: str | Path, size: tuple[int, int] |
             difference against PyTorch (vertices) and ``sne_normals`` (normals).
         sne_out: also write the SNE graph for depth maps of that size (horizon mask as the training data).
     """
-    from psvnet.api import training_horizon_mask
-
     method, ckpt = load_method(checkpoint)
     out = Path(out)
     graph, channels = save_e2(method, out, size, {"method": ckpt["method"], "git_rev": str(ckpt.get("git_rev")),
