@@ -113,3 +113,18 @@ def write_tiny_prior(prepared: str | Path, path: str | Path, n: int = 10, seed: 
     path = Path(path)
     write_npy(path, prior.astype(np.float32))
     return path
+
+
+def write_tiny_psv_params(folder: str | Path, n_test: int = 2, extra_train: str = "") -> Path:
+    """In ``folder``: a tiny prepared folder (4 training frames of 48x160, ``n_test`` test frames), its prior and
+    a ``params.yaml`` whose KITTI dataset trains a tiny PSV-Net for 2 steps at 24x80, half the labelled
+    frames held out for validation; ``extra_train``: more lines of its ``train`` section. Returns the params."""
+    folder = Path(folder)
+    prepared = write_tiny_prepared(folder / "prepared", n_train=4, n_test=n_test, size=(48, 160))
+    prior = write_tiny_prior(prepared, folder / "prior.npy")
+    params = folder / "params.yaml"
+    params.write_text(
+        "train:\n  common: {steps: 2, batch_size: 2, val_fraction: 0.5, monitor_frames: 0}\n"
+        "  psv: {vertices: 8, net1_base: 4, net1_levels: 2, net2_base: 2, gcn_hidden: 8, gcn_blocks: 1}\n"
+        f"{extra_train}datasets:\n  kitti: {{prepared: {prepared}, prior: {prior}, input_size: [24, 80]}}\n")
+    return params

@@ -7,20 +7,14 @@ from pathlib import Path
 
 import pytest
 from click.testing import CliRunner
-from prepared_fixture import write_tiny_prepared, write_tiny_prior
+from prepared_fixture import write_tiny_psv_params
 
 from psvnet.cli import main
 from psvnet.departures import DEPARTURES, PAPER
 
 
 def test_departures_train_each_setting_and_write_the_table(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    prepared = write_tiny_prepared(tmp_path / "prepared", n_train=4, n_test=2, size=(48, 160))
-    prior = write_tiny_prior(prepared, tmp_path / "prior.npy")
-    params = tmp_path / "params.yaml"
-    params.write_text(
-        "train:\n  common: {steps: 2, batch_size: 2, val_fraction: 0.5, monitor_frames: 0}\n"
-        "  psv: {vertices: 8, net1_base: 4, net1_levels: 2, net2_base: 2, gcn_hidden: 8, gcn_blocks: 1}\n"
-        f"datasets:\n  kitti: {{prepared: {prepared}, prior: {prior}, input_size: [24, 80]}}\n")
+    params = write_tiny_psv_params(tmp_path)
     out = tmp_path / "departures" / "kitti.json"
     import psvdata.layout
     import psvnet.data
@@ -60,13 +54,7 @@ def test_departures_train_each_setting_and_write_the_table(tmp_path: Path, monke
 
 def test_departures_only_adds_rows_to_an_earlier_table(tmp_path: Path) -> None:
     """``--only`` trains the named rows and keeps the earlier table's other rows and references."""
-    prepared = write_tiny_prepared(tmp_path / "prepared", n_train=4, n_test=2, size=(48, 160))
-    prior = write_tiny_prior(prepared, tmp_path / "prior.npy")
-    params = tmp_path / "params.yaml"
-    params.write_text(
-        "train:\n  common: {steps: 2, batch_size: 2, val_fraction: 0.5, monitor_frames: 0}\n"
-        "  psv: {vertices: 8, net1_base: 4, net1_levels: 2, net2_base: 2, gcn_hidden: 8, gcn_blocks: 1}\n"
-        f"datasets:\n  kitti: {{prepared: {prepared}, prior: {prior}, input_size: [24, 80]}}\n")
+    params = write_tiny_psv_params(tmp_path)
     out = tmp_path / "kitti.json"
     args = ["departures", "--dataset", "kitti", "--out", str(out), "--runs", str(tmp_path / "runs"), "--params",
             str(params)]

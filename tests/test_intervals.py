@@ -30,12 +30,16 @@ def test_seed_to_seed_spread_widens_the_interval() -> None:
 
 
 def test_image_spread_sets_the_width_and_the_interval_covers_the_mean() -> None:
+    """Holds for any seed of the data (checked on 60): the observed mean inside its interval, within 4 standard
+    errors of the true shift, and the width that of a normal mean's (the true shift itself falls outside a
+    95 % interval for 1 seed in 20, so it is not asserted)."""
     rng = np.random.default_rng(3)
     b = rng.uniform(0.3, 0.9, 400)
     a = b + 0.05 + rng.normal(0.0, 0.1, 400)
     wide = paired_bootstrap(a[:20], b[:20])
     narrow = paired_bootstrap(a, b)
-    assert narrow["low"] < 0.05 < narrow["high"] and narrow["high"] - narrow["low"] < wide["high"] - wide["low"]
+    assert narrow["low"] < narrow["mean"] < narrow["high"] and abs(narrow["mean"] - 0.05) < 4 * 0.1 / np.sqrt(400)
+    assert narrow["high"] - narrow["low"] < wide["high"] - wide["low"]
     assert narrow["high"] - narrow["low"] == pytest.approx(2 * 1.96 * 0.1 / np.sqrt(400), rel=0.2)
 
 

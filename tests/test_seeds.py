@@ -7,23 +7,16 @@ from pathlib import Path
 
 import numpy as np
 from click.testing import CliRunner
-from prepared_fixture import write_tiny_prepared, write_tiny_prior
+from prepared_fixture import write_tiny_prepared, write_tiny_psv_params
 
 from psvnet.cli import main
 
 
 def test_seeds_trains_each_method_and_seed_and_writes_the_intervals(tmp_path: Path) -> None:
-    prepared = write_tiny_prepared(tmp_path / "prepared", n_train=4, n_test=3, size=(48, 160))
+    params = write_tiny_psv_params(tmp_path, n_test=3, extra_train="  psvx: {prior_mode: barrier}\n")
     other = write_tiny_prepared(tmp_path / "other", n_train=1, n_test=2, size=(48, 160), seed=5)
     manifest = json.loads((other / "manifest.json").read_text())
     (other / "manifest.json").write_text(json.dumps({**manifest, "dataset": "orfd"}))
-    prior = write_tiny_prior(prepared, tmp_path / "prior.npy")
-    params = tmp_path / "params.yaml"
-    params.write_text(
-        "train:\n  common: {steps: 2, batch_size: 2, val_fraction: 0.5, monitor_frames: 0}\n"
-        "  psv: {vertices: 8, net1_base: 4, net1_levels: 2, net2_base: 2, gcn_hidden: 8, gcn_blocks: 1}\n"
-        "  psvx: {prior_mode: barrier}\n"
-        f"datasets:\n  kitti: {{prepared: {prepared}, prior: {prior}, input_size: [24, 80]}}\n")
     out = tmp_path / "seeds" / "kitti.json"
     result = CliRunner().invoke(main, ["seeds", "--dataset", "kitti", "--seeds", "0,1", "--out", str(out),
                                        "--runs", str(tmp_path / "runs"), "--params", str(params),
@@ -42,9 +35,10 @@ def test_seeds_trains_each_method_and_seed_and_writes_the_intervals(tmp_path: Pa
     assert "psvx Net-II - psv Net-II" in names and "psv Net-II - psv Net-I" in names
     first = table["comparisons"][0]
     psv_net2 = np.array([r["heads"]["net2"]["iou"] for r in table["methods"]["psv"]["runs"]])
-    assert first["mean"] == np.float64((psv_net2 - np.array(table["references"]["prior"]["iou"])).mean())
-    assert first["low"] <= first["mean"] <= first["high"] and first["verdict"] in ("holds", "does not hold",
-                                                                                  "not established")
+    cells = psv_net2 - np.array(table["references"]["prior"]["iou"])
+    assert first["mean"] == np.float64(cells.mean())
+    assert cells.min() <= first["low"] <= first["high"] <= cells.max()  # a resampled mean of those cells
+    assert first["verdict"] in ("holds", "does not hold", "not established")
     markdown = out.with_suffix(".md").read_text()
     assert "| psvx net2 |" in markdown and "95 % interval" in markdown and "kitti -> orfd" in markdown
 

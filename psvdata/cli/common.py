@@ -94,6 +94,15 @@ def comma_list(text: str | None) -> list[str] | None:
     return [part.strip() for part in text.split(",") if part.strip()] if text else None
 
 
+def comma_integers(text: str, hint: str) -> tuple[int, ...]:
+    """``"0,1,2"`` -> (0, 1, 2) (an option's comma-separated integers, e.g. seeds); a click.BadParameter for
+    the option ``hint`` otherwise."""
+    try:
+        return tuple(int(part) for part in text.split(","))
+    except ValueError as exc:
+        raise click.BadParameter(f"expected comma-separated integers, got {text!r}", param_hint=hint) from exc
+
+
 def check_device(name: str) -> str:
     """``name`` when torch can run on it; ConfigError for a malformed name or CUDA where there is none."""
     import torch

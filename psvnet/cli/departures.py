@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from psvdata.cli.common import user_errors
+from psvdata.cli.common import comma_integers, user_errors
 
 
 @click.command()
@@ -24,9 +24,5 @@ def departures(dataset: str, out: Path, runs: Path, seeds: str, only: tuple[str,
     """Train PSV-Net at 0 % labels with each departure from the paper undone, one at a time, and score it."""
     from psvnet.departures import run_departures
 
-    try:
-        seed_list = tuple(int(s) for s in seeds.split(","))
-    except ValueError as exc:
-        raise click.BadParameter(f"expected comma-separated integers, got {seeds!r}", param_hint="--seeds") from exc
-    result = run_departures(params_path, dataset, out, runs / dataset, seed_list, only)
+    result = run_departures(params_path, dataset, out, runs / dataset, comma_integers(seeds, "--seeds"), only)
     click.echo(f"departures: {len(result['rows'])} settings on {dataset} -> {out} and {out.with_suffix('.md')}")

@@ -6,14 +6,7 @@ from pathlib import Path
 
 import click
 
-from psvdata.cli.common import user_errors
-
-
-def _integers(text: str, hint: str) -> tuple[int, ...]:
-    try:
-        return tuple(int(s) for s in text.split(","))
-    except ValueError as exc:
-        raise click.BadParameter(f"expected comma-separated integers, got {text!r}", param_hint=hint) from exc
+from psvdata.cli.common import comma_integers, user_errors
 
 
 @click.command()
@@ -41,6 +34,6 @@ def seeds(dataset: str, methods: str, seeds: str, out: Path, runs: Path, cross: 
         if not sep or not name or not prepared:
             raise click.BadParameter(f"expected DATASET=PREPARED, got {item!r}", param_hint="--cross")
         pairs[name] = prepared
-    result = run_seeds(params_path, dataset, tuple(m for m in methods.split(",") if m), _integers(seeds, "--seeds"),
-                       out, runs / dataset, pairs)
+    names = tuple(m for m in methods.split(",") if m)
+    result = run_seeds(params_path, dataset, names, comma_integers(seeds, "--seeds"), out, runs / dataset, pairs)
     click.echo(f"seeds: {len(result['comparisons'])} comparisons on {dataset} -> {out} and {out.with_suffix('.md')}")
