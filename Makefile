@@ -2,7 +2,7 @@
 PY := .venv/bin/python
 STAMP := .venv/.installed
 
-.PHONY: setup demo test lint bench
+.PHONY: setup demo reproduce test lint bench
 # bench: the README's speed figures (evals/bench_data.json, evals/bench_model.json); the pipeline's `speed`
 # stage writes its own short evals/speed.json for the report.
 
@@ -20,9 +20,13 @@ $(STAMP): pyproject.toml
 
 setup: $(STAMP)
 
+# demo: the quick profile (params.yaml + params-quick.yaml) of every stage, in demo/, one process (psvnet/demo.py).
 demo: $(STAMP)
-	PATH="$(CURDIR)/.venv/bin:$$PATH" dvc repro
-	@$(PY) -m psvnet.demo_summary
+	PATH="$(CURDIR)/.venv/bin:$$PATH" $(PY) -m psvnet.demo
+
+# reproduce: the evidence run, `dvc repro` of params.yaml; its outputs are the committed evals/ and reports/.
+reproduce: $(STAMP)
+	PATH="$(CURDIR)/.venv/bin:$$PATH" $(PY) -m psvnet.demo --evidence
 
 test: $(STAMP)
 	PATH="$(CURDIR)/.venv/bin:$$PATH" $(PY) -m pytest -q -n 2 --dist loadfile
