@@ -43,10 +43,12 @@ def merge(base: dict[str, Any], overlay: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def quick_params(project: Path, overlay: str = QUICK_OVERLAY) -> dict[str, Any]:
-    """The quick profile: ``project/params.yaml`` with ``project/overlay`` merged in."""
+def quick_params(project: Path, overlay: str | dict[str, Any] = QUICK_OVERLAY) -> dict[str, Any]:
+    """The quick profile: ``project/params.yaml`` with the ``overlay`` (a file of ``project`` or a dict) merged in."""
     base = yaml.safe_load((project / "params.yaml").read_text())
-    return merge(base, yaml.safe_load((project / overlay).read_text()) or {})
+    if isinstance(overlay, str):
+        overlay = yaml.safe_load((project / overlay).read_text()) or {}
+    return merge(base, overlay)
 
 
 def make_workspace(project: Path, workspace: Path, params: dict[str, Any]) -> None:
@@ -97,15 +99,16 @@ def run_command(command: str) -> int:
     return 0
 
 
-def run_quick(project: Path, workspace: Path, overlay: str = QUICK_OVERLAY) -> int:
+def run_quick(project: Path, workspace: Path, overlay: str | dict[str, Any] = QUICK_OVERLAY) -> int:
     """Build the workspace, run every stage in order; 0 when all succeed (stops at the first failure)."""
     t_start = time.perf_counter()
     make_workspace(project, workspace, quick_params(project, overlay))
     stages = dag_stages(workspace)
     logs = workspace / "logs"
     logs.mkdir()
-    print(f"quick demo: {len(stages)} stages of dvc.yaml, profile params.yaml + {overlay}, in {workspace}/ "
-          f"(logs in {logs}/)", flush=True)
+    profile = f"params.yaml + {overlay}" if isinstance(overlay, str) else "params.yaml + an overlay"
+    print(f"quick demo: {len(stages)} stages of dvc.yaml, profile {profile}, in {workspace}/ (logs in {logs}/)",
+          flush=True)
     here = Path.cwd()
     os.chdir(workspace)
     try:

@@ -1,12 +1,15 @@
-"""End to end: the real ``dvc repro`` of dvc.yaml on a shrunken demo profile, in a temporary copy of the project.
+"""End to end: every stage of dvc.yaml on a toy profile, then a real ``dvc repro`` of a part of it.
 
-Every stage kind runs (synth -> convert -> prior -> train matrix -> evaluate / cross-evaluate / ablation /
-evaluate-indoor -> seeds -> speed -> plan -> routes -> report); the test then checks the report stage's outputs
-(read from dvc.yaml, so it follows the pipeline), the planner's route, every evaluation's metrics, and that a
-second ``dvc repro`` has nothing left to do. To keep ``make test`` short the copy's matrices are shrunk
-(:data:`MATRIX`): the train / evaluate stages run on KITTI at 0 % and 100 % labels only (every dataset is
-still synthesised, converted and given its prior), 65 stages instead of 128: the stage definitions, not the
-matrix values, are what this test guards.
+1. The quick demo's runner (:func:`psvnet.demo.run_quick`) runs all stages of ``dvc.yaml`` -- the whole matrix,
+   every stage kind (synth -> convert -> prior -> train matrix -> evaluate / cross-evaluate / ablation /
+   evaluate-indoor -> seeds -> speed -> plan -> routes -> report) -- in this process, in DVC's order, at the toy
+   sizes of :data:`OVERRIDES`, checking that every stage writes the outputs it declares.
+2. ``dvc repro`` itself (a subprocess, with the project's sources copied into the workspace: the stages depend
+   on them) runs one path through the DAG (:data:`REPRO_TARGETS`: synth -> convert -> prior -> train -> evaluate
+   of KITTI, PSV-Net at 0 %), twice: the second run must have nothing left to do.
+
+The tests then check the report's outputs (read from dvc.yaml, so they follow the pipeline), the planner's
+route, every evaluation's metrics and the deployment routes.
 """
 
 from __future__ import annotations
@@ -26,15 +29,17 @@ from typing import Any
 import pytest
 import yaml
 
+from psvnet.demo import run_quick
+
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
 DVC = BIN / "dvc"
-TIMEOUT_S = 1800  # measured: 619 s alone on 2 idle cores, ~11 min beside the other tests under `make test` (-n 2)
+TIMEOUT_S = 900  # for each dvc subprocess
 
-DATASETS = ("kitti",)
+DATASETS = ("kitti", "cityscapes")
 METHODS = ("psv", "sne", "off", "psvx")  # psvx: "PSV-Net, ours"
-LABELS = (0, 100)
-MATRIX = {"dataset": list(DATASETS), "labels": list(LABELS)}  # the copy's matrix values (dvc.yaml: both, 0/1/30/100)
+LABELS = (0, 1, 30, 100)
+REPRO_TARGETS = ("evaluate@kitti-psv-0", "evaluate-prior@kitti")
 
 # The shrunken profile, merged into the real params.yaml (nested dicts are merged, everything else replaced).
 OVERRIDES: dict[str, Any] = {
@@ -59,15 +64,14 @@ OVERRIDES: dict[str, Any] = {
         "route_outdoor": {"input_size": [24, 78], "steps": 2, "psv": {"vertices": 8}},
     },
     "train": {
-        "common": {"steps": None, "epochs": 1, "batch_size": 2, "monitor_frames": 1},
-        "psv": {"epochs": 1, "net1_base": 4, "net1_levels": 2, "net2_base": 4, "gcn_hidden": 16, "gcn_blocks": 1,
+        "common": {"steps": 6, "batch_size": 2, "monitor_frames": 1, "val_every": 3},
+        "psv": {"net1_base": 4, "net1_levels": 2, "net2_base": 4, "gcn_hidden": 16, "gcn_blocks": 1,
                 "freeze_net1_at": 0.5},
         "off": {"embed_dim": 32},
     },
     "evaluate": {"examples": 1},
     "seeds": {"seeds": "0,1"},
-    "report": {"qualitative_frames": 1, "indoor_frames": 1, "fractions": [0.0, 1.0], "curve_datasets": ["kitti"],
-               "ablation_datasets": ["kitti"]},
+    "report": {"qualitative_frames": 1, "indoor_frames": 1},
     "speed": {"repeats": 1, "size": "32x96", "variants": "demo"},
     # the short route of tests/test_planner_route.py (reaches its goal without a collision)
     "planner": {"route": {"image_size": [94, 310], "straight_m": 12.0, "bend_deg": 20.0, "bend_length_m": 16.0,
@@ -78,35 +82,6 @@ OVERRIDES: dict[str, Any] = {
                           "indoor": {"image_size": [24, 32], "straight_m": 2.0, "bend_length_m": 1.5,
                                      "max_steps": 3, "seeds": [0], "train_seeds": [100]}}},
 }
-
-
-def _merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
-    out = dict(base)
-    for key, value in override.items():
-        if isinstance(value, dict) and isinstance(out.get(key), dict):
-            out[key] = _merge(out[key], value)
-        else:
-            out[key] = value
-    return out
-
-
-def _shrink(stages: dict[str, Any]) -> dict[str, Any]:
-    """The stages with :data:`MATRIX`'s values in every matrix, the other datasets' items dropped from the
-    per-dataset ``foreach`` stages after the priors, and the report's outputs of those datasets left out."""
-    dropped = [d for d in ("kitti", "cityscapes") if d not in DATASETS]
-    out = {}
-    for name, stage in stages.items():
-        stage = dict(stage)
-        if "matrix" in stage:
-            stage["matrix"] = {k: MATRIX.get(k, v) for k, v in stage["matrix"].items()}
-        elif name in ("evaluate-reference", "evaluate-prior", "seeds"):
-            items = stage["foreach"]
-            kept = [k for k in items if not any(k.startswith(d) for d in dropped)]
-            stage["foreach"] = {k: items[k] for k in kept} if isinstance(items, dict) else kept
-        elif name == "report":
-            stage["outs"] = [o for o in stage["outs"] if not any(d in str(o) for d in dropped)]
-        out[name] = stage
-    return out
 
 
 def _dvc_deps(stages: dict[str, Any]) -> set[str]:
@@ -141,48 +116,38 @@ def _tail(proc: subprocess.CompletedProcess[str], n: int = 6000) -> str:
 
 @pytest.fixture(scope="module")
 def pipeline(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Any]]:
-    """Run ``dvc repro`` twice in a shrunken copy of the project; yields the copy and both runs.
+    """Every stage in process, then ``dvc repro`` of :data:`REPRO_TARGETS` twice, in one temporary workspace.
 
-    The copy is removed afterwards: its runs (SNE-RoadSeg checkpoints of ~230 MB each) and DVC cache take GBs.
+    The workspace is removed afterwards: its runs (SNE-RoadSeg checkpoints of ~230 MB each) take GBs.
     """
     if not DVC.is_file():
         pytest.skip(f"dvc not found next to {sys.executable} (expected {DVC}); install the project's dependencies")
-    root = tmp_path_factory.mktemp("pipeline")
+    root = tmp_path_factory.mktemp("pipeline") / "workspace"
     try:
-        dvc_yaml = yaml.safe_load((PROJECT_ROOT / "dvc.yaml").read_text())
-        dvc_yaml["stages"] = _shrink(dvc_yaml["stages"])
-        (root / "dvc.yaml").write_text(yaml.safe_dump(dvc_yaml, sort_keys=False))
+        t0 = time.perf_counter()
+        status = run_quick(PROJECT_ROOT, root, OVERRIDES)
+        quick_s = time.perf_counter() - t0
+        logs = sorted((root / "logs").glob("*.log"), key=lambda p: p.stat().st_mtime)
+        assert status == 0, f"a stage failed; its log:\n{logs[-1].read_text()[-6000:] if logs else ''}"
+        dvc_yaml = yaml.safe_load((root / "dvc.yaml").read_text())
         for top in sorted(_dvc_deps(dvc_yaml["stages"])):
             source = PROJECT_ROOT / top
             if source.is_dir():
                 shutil.copytree(source, root / top, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
             else:
                 shutil.copy2(source, root / top)
-
-        params = _merge(yaml.safe_load((PROJECT_ROOT / "params.yaml").read_text()), OVERRIDES)
-        text = yaml.safe_dump(params, sort_keys=False)
-        reloaded = yaml.safe_load(text)
-        assert "off" in reloaded["train"] and False not in reloaded["train"], "the key 'off' must stay a string"
-        assert reloaded == params
-        (root / "params.yaml").write_text(text)
-
         env = {**os.environ, "PATH": f"{BIN}{os.pathsep}{os.environ.get('PATH', '')}", "DVC_NO_ANALYTICS": "1"}
-        init = _run([str(DVC), "init", "--no-scm", "-q"], root, env)
-        assert init.returncode == 0, _tail(init)
         shutil.copy2(PROJECT_ROOT / ".dvc" / "config", root / ".dvc" / "config")
-        # the copy is no git repository (no_scm); hardlinked cache: the checkpoints are not copied into .dvc/cache
+        # the workspace is no git repository (no_scm); hardlinked cache: outputs are not copied into .dvc/cache
         for key, value in (("core.analytics", "false"), ("core.no_scm", "true"), ("cache.type", "hardlink,copy")):
             config = _run([str(DVC), "config", key, value], root, env)
             assert config.returncode == 0, _tail(config)
-
-        t0 = time.perf_counter()
-        first = _run([str(DVC), "repro"], root, env)
-        first_s = time.perf_counter() - t0
+        first = _run([str(DVC), "repro", *REPRO_TARGETS], root, env)
         assert first.returncode == 0, f"dvc repro failed\n{_tail(first)}"
         t0 = time.perf_counter()
-        second = _run([str(DVC), "repro"], root, env)
+        second = _run([str(DVC), "repro", *REPRO_TARGETS], root, env)
         second_s = time.perf_counter() - t0
-        print(f"\ndvc repro: {first_s:.1f} s; second (up to date): {second_s:.1f} s")
+        print(f"\nevery stage in process: {quick_s:.1f} s; second dvc repro (up to date): {second_s:.1f} s")
         yield {"root": root, "dvc": dvc_yaml, "first": first, "second": second, "second_s": second_s}
     finally:
         shutil.rmtree(root, ignore_errors=True)
@@ -266,4 +231,7 @@ def test_second_repro_is_up_to_date(pipeline: dict[str, Any]) -> None:
     output = (second.stdout + second.stderr).lower()
     assert "up to date" in output or "nothing to reproduce" in output, _tail(second)
     assert "running stage" not in output, _tail(second)
+    first = pipeline["first"].stdout + pipeline["first"].stderr
+    for stage in ("synth@kitti", "convert@kitti", "prior@kitti", "train@kitti-psv-0", *REPRO_TARGETS):
+        assert f"Running stage '{stage}'" in first, _tail(pipeline["first"])
     assert pipeline["second_s"] < 60, f"second dvc repro took {pipeline['second_s']:.1f} s"
