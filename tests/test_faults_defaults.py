@@ -18,8 +18,8 @@ from psvdata.prior import PriorConfig
 from psvdata.synth import generator
 from psvnet.evaluate import EvaluateConfig
 from psvnet.planner import PlannerConfig
-from psvnet.planner.route import RouteConfig
 from psvnet.planner.run import WORLD_DEFAULTS, WORLD_SECTIONS
+from psvnet.planner.world import RouteConfig
 from psvnet.report.build import ReportConfig
 
 PARAMS = yaml.safe_load((Path(__file__).resolve().parents[1] / "params.yaml").read_text())

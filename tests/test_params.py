@@ -14,8 +14,8 @@ from psvdata.prior import PriorConfig
 from psvdata.synth import generator
 from psvnet.evaluate import EvaluateConfig
 from psvnet.methods import METHODS, method_class
-from psvnet.planner.route import WORLDS
 from psvnet.planner.run import route_configs
+from psvnet.planner.world import WORLDS
 from psvnet.report.build import ReportConfig
 from psvnet.train_config import load_train_config
 

@@ -19,7 +19,8 @@ from psvnet.cli import main
 from psvnet.methods import METHODS
 from psvnet.methods.base import Method
 from psvnet.planner import GroundCamera
-from psvnet.planner.route import RouteConfig, make_world, render
+from psvnet.planner.route import make_world, render
+from psvnet.planner.world import RouteConfig
 
 SIZE = (125, 414)
 K_SMALL = np.array([[240.5, 0.0, 203.0], [0.0, 240.5, 57.6], [0.0, 0.0, 1.0]])

@@ -18,7 +18,8 @@ from psvnet.planner.bench import bench_planner
 from psvnet.planner.camera import GroundCamera
 from psvnet.planner.config import PlannerConfig
 from psvnet.planner.plan import Goal, Planner, PlanResult, make_planner
-from psvnet.planner.route import RouteConfig, RouteResult, run_route
+from psvnet.planner.route import RouteResult, run_route
+from psvnet.planner.world import RouteConfig
 
 __all__ = ["GroundCamera", "Goal", "Planner", "PlanResult", "PlannerConfig", "RouteConfig", "RouteResult",
            "bench_planner", "make_planner", "plan", "run_route"]

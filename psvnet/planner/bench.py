@@ -11,7 +11,8 @@ import numpy as np
 
 from psvnet.planner.config import PlannerConfig
 from psvnet.planner.plan import Goal, make_planner
-from psvnet.planner.route import RouteConfig, make_world, render
+from psvnet.planner.route import make_world, render
+from psvnet.planner.world import RouteConfig
 
 
 def bench_planner(repeats: int = 50, size: tuple[int, int] = (375, 1242), n_primitives: int = 21,

@@ -22,7 +22,8 @@ from psvnet.metrics import navigable
 from psvnet.planner.config import PlannerConfig
 from psvnet.planner.figure import plan_figure
 from psvnet.planner.plan import Goal, Planner, PlanResult, make_planner
-from psvnet.planner.route import CSV_COLUMNS, Predictor, RouteConfig, RouteResult
+from psvnet.planner.route import CSV_COLUMNS, Predictor, RouteResult
+from psvnet.planner.world import RouteConfig
 
 PLAN_JSON = "plan.json"
 PLAN_PNG = "plan.png"

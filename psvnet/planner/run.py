@@ -7,7 +7,7 @@
   INDOOR layout that ``psvdata convert indoor`` prepares.
 - :func:`plan_one`: one planning step on a mask file or on a checkpoint's prediction of a prepared frame.
 
-Decision (``params.yaml`` ``planner.route``): the keys of :class:`~psvnet.planner.route.RouteConfig` describe
+Decision (``params.yaml`` ``planner.route``): the keys of :class:`~psvnet.planner.world.RouteConfig` describe
 the ``plain`` world; the sub-sections ``outdoor`` and ``indoor`` override any of them for that world, and
 their ``planner`` sub-section overrides the ``planner`` keys (camera, vehicle scale), so one file holds the
 three worlds and every run saves the resolved configs beside its outputs.
@@ -29,8 +29,9 @@ from psvdata.errors import ConfigError, DataError
 from psvdata.io import write_json, write_png
 from psvnet.planner.config import PlannerConfig
 from psvnet.planner.plan import Goal, Planner, PlanResult, make_planner
-from psvnet.planner.route import WORLDS, Predictor, RouteConfig, RouteResult, run_route, view_of
+from psvnet.planner.route import Predictor, RouteResult, run_route, view_of
 from psvnet.planner.scene import Rays
+from psvnet.planner.world import WORLDS, RouteConfig
 
 SUMMARY_JSON = "summary.json"
 CAMERA_JSON = "camera.json"  # psvdata.readers.indoor.CAMERA_FILE

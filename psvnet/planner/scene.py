@@ -19,7 +19,6 @@ datasets' materials (:func:`psvdata.synth.render.render_view`).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -27,9 +26,7 @@ from psvdata.synth.raycast import Hits, Scene
 from psvdata.synth.shading import mat
 from psvnet.planner.camera import GroundCamera
 from psvnet.planner.primitives import to_world
-
-if TYPE_CHECKING:
-    from psvnet.planner.route import World
+from psvnet.planner.world import World
 
 SKY_RGB = (150, 190, 235)
 GROUND_RGB = (165, 165, 160)  # off the road

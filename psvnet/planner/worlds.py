@@ -1,6 +1,6 @@
 """Route worlds whose free space geometry can see: an outdoor road between curbs, an indoor corridor.
 
-Decision (how the worlds are built): the route centreline of :func:`psvnet.planner.route.centreline`
+Decision (how the worlds are built): the route centreline of :func:`psvnet.planner.world.centreline`
 (straight, bend, straight, and a second bend: both ways when its sign differs) bounds a corridor of
 ``road_width_m``; everything is a primitive of the datasets' ray caster (:mod:`psvdata.synth.raycast`) on
 one ground plane ``z = 0`` (material ``road`` / ``floor``), placed along the centreline in segments (boxes
@@ -30,8 +30,6 @@ shadows) and carry their SNE path: the planner's predictor receives
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import cv2
 import numpy as np
 
@@ -41,9 +39,7 @@ from psvdata.synth.render import render_view as render_scene
 from psvdata.synth.shading import MATERIAL_ID, mat
 from psvnet.planner.primitives import to_world
 from psvnet.planner.scene import Rays, View, route_point, scene_from_vehicle, scene_point
-
-if TYPE_CHECKING:
-    from psvnet.planner.route import RouteConfig, World
+from psvnet.planner.world import RouteConfig, World, centreline, route_length
 
 GROUND_MATERIAL = {"outdoor": "road", "indoor": "floor"}
 VERGE_GRASS_M = 1.6  # outdoor: the vegetated verge reaches this far past verge_width_m, to the boundary
@@ -96,8 +92,6 @@ def _side_boxes(scene: Scene, frames: _Frames, s0: float, s1: float, inner: floa
 
 def make_scene_world(config: RouteConfig, margin_m: float = 12.0) -> World:
     """Build the ``outdoor`` or ``indoor`` world of ``config`` (module docstring)."""
-    from psvnet.planner.route import World, centreline, route_length
-
     kind = config.world
     res = config.resolution_m
     rng = np.random.default_rng([int(config.seed), MATERIAL_ID[GROUND_MATERIAL[kind]]])
