@@ -24,6 +24,7 @@ import shutil
 import subprocess
 import sys
 import time
+import traceback
 from pathlib import Path
 from typing import Any
 
@@ -35,11 +36,13 @@ WORKSPACE = "demo"
 CLIS = {"psvdata": "psvdata.cli:main", "psvnet": "psvnet.cli:main"}
 
 
-def merge(base: dict[str, Any], overlay: dict[str, Any]) -> dict[str, Any]:
-    """``base`` with ``overlay`` merged in: nested dicts merged key by key, every other value replaced."""
+def merge_overlay(base: dict[str, Any], overlay: dict[str, Any]) -> dict[str, Any]:
+    """``base`` with ``overlay`` merged in: nested dicts merged key by key, every other value replaced (unlike
+    :func:`psvdata.config.merge`, the flat merge of CLI flags over a section)."""
     out = dict(base)
     for key, value in overlay.items():
-        out[key] = merge(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
+        nested = isinstance(value, dict) and isinstance(out.get(key), dict)
+        out[key] = merge_overlay(out[key], value) if nested else value
     return out
 
 
@@ -48,7 +51,7 @@ def quick_params(project: Path, overlay: str | dict[str, Any] = QUICK_OVERLAY) -
     base = yaml.safe_load((project / "params.yaml").read_text())
     if isinstance(overlay, str):
         overlay = yaml.safe_load((project / overlay).read_text()) or {}
-    return merge(base, overlay)
+    return merge_overlay(base, overlay)
 
 
 def make_workspace(project: Path, workspace: Path, params: dict[str, Any]) -> None:
@@ -120,8 +123,6 @@ def run_quick(project: Path, workspace: Path, overlay: str | dict[str, Any] = QU
                 try:
                     status = run_command(command)
                 except Exception:  # a stage's traceback goes to its log; the demo stops and names it
-                    import traceback
-
                     traceback.print_exc()
                     status = 1
             elapsed = time.perf_counter() - t0

@@ -41,8 +41,8 @@ def _key_paths(tree: dict[str, Any], prefix: tuple[str, ...] = ()) -> list[tuple
     return paths
 
 
-def test_merge_keeps_unnamed_keys_and_replaces_leaves() -> None:
-    merged = demo.merge({"a": {"b": 1, "c": [1, 2]}, "d": 3}, {"a": {"c": [5]}, "e": 4})
+def test_merge_overlay_keeps_unnamed_keys_and_replaces_leaves() -> None:
+    merged = demo.merge_overlay({"a": {"b": 1, "c": [1, 2]}, "d": 3}, {"a": {"c": [5]}, "e": 4})
     assert merged == {"a": {"b": 1, "c": [5]}, "d": 3, "e": 4}
 
 
