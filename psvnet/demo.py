@@ -7,7 +7,8 @@ and ``reports/`` is never touched. DVC expands the stages (matrix / foreach) and
 (:func:`dag_stages`); each stage's command then runs **in this one process** (:func:`run_command`), so
 the demo pays one Python + torch start instead of one per stage, and no ``dvc.lock`` rewrite per stage
 (together ~4 s a stage, measured: 9 of the evidence run's minutes). Each stage's output goes to
-``demo/logs/<stage>.log``; one progress line per stage goes to stdout. Its numbers are a smoke test.
+``demo/logs/<stage>.log``; one progress line per stage goes to stdout, and the seconds of each stage to
+``demo/stage_times.csv`` (written when every stage succeeded). Its numbers are a smoke test.
 
 Evidence run (``--evidence``): ``dvc repro`` of the repository itself (the demo profile of
 ``params.yaml``, whose outputs are the committed ``evals/`` and ``reports/``), with a progress line per
@@ -30,6 +31,8 @@ from typing import Any
 
 import click
 import yaml
+
+from psvdata.io import write_text
 
 QUICK_OVERLAY = "params-quick.yaml"
 WORKSPACE = "demo"
@@ -114,6 +117,7 @@ def run_quick(project: Path, workspace: Path, overlay: str | dict[str, Any] = QU
           flush=True)
     here = Path.cwd()
     os.chdir(workspace)
+    times = ["stage,seconds"]
     try:
         for k, (name, command, outs) in enumerate(stages, 1):
             t0 = time.perf_counter()
@@ -127,6 +131,7 @@ def run_quick(project: Path, workspace: Path, overlay: str | dict[str, Any] = QU
                     status = 1
             elapsed = time.perf_counter() - t0
             total = time.perf_counter() - t_start
+            times.append(f"{name},{elapsed:.2f}")
             print(f"[{k:3d}/{len(stages)}] {name:<36s} {elapsed:6.1f} s  (total {total / 60:4.1f} min)", flush=True)
             missing = [out for out in outs if not Path(out).exists()]
             if status != 0 or missing:
@@ -135,7 +140,9 @@ def run_quick(project: Path, workspace: Path, overlay: str | dict[str, Any] = QU
                 return 1
     finally:
         os.chdir(here)
-    minutes = (time.perf_counter() - t_start) / 60
+    total = time.perf_counter() - t_start
+    write_text(workspace / "stage_times.csv", "\n".join(times + [f"total,{total:.2f}"]) + "\n")
+    minutes = total / 60
     print(f"quick demo finished in {minutes:.1f} min: its report is {workspace}/reports/README.md, its figures "
           f"in {workspace}/reports/.")
     print("These numbers are a smoke test of every stage at toy sizes, not evidence. The committed evidence "

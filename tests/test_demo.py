@@ -81,6 +81,9 @@ def test_run_quick_runs_every_stage_in_order_and_writes_into_the_workspace(tmp_p
     assert not (project / "data").exists()  # nothing outside the workspace
     assert yaml.safe_load((workspace / "params.yaml").read_text())["synth"]["indoor"]["width"] == 80
     assert "$ psvdata synth indoor" in (workspace / "logs" / "synth.log").read_text()
+    rows = [line.split(",") for line in (workspace / "stage_times.csv").read_text().splitlines()]
+    assert [r[0] for r in rows] == ["stage", "synth", "convert", "total"]
+    assert float(rows[-1][1]) >= float(rows[1][1]) + float(rows[2][1])
     assert Path.cwd() != workspace
 
 
@@ -92,6 +95,7 @@ def test_run_quick_stops_at_a_failing_stage_and_names_it(tmp_path: Path, capsys)
     assert demo.run_quick(project, project / "demo") == 1
     err = capsys.readouterr().err
     assert "stage again failed (exit status 2)" in err and "again.log" in err
+    assert not (project / "demo" / "stage_times.csv").exists()  # no timing table for a run that failed
     assert "data/raw/missing" in (project / "demo" / "logs" / "again.log").read_text()
 
 
