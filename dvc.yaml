@@ -123,9 +123,15 @@ stages:
       - psvnet/cli/train.py
       - psvnet/data.py
       - psvnet/losses.py
-      - psvnet/methods
+      - psvnet/methods/__init__.py
+      - psvnet/methods/base.py
+      - psvnet/methods/pixelwise.py
+      - psvnet/methods/${item.method}.py
       - psvnet/metrics.py
-      - psvnet/models
+      - psvnet/normal_cues.py
+      - psvnet/models/__init__.py
+      - psvnet/models/weights.py
+      - psvnet/models/${item.method}
       - psvnet/render.py
       - psvnet/resample.py
       - psvnet/train.py
@@ -161,9 +167,13 @@ stages:
       - psvnet/cli/train.py
       - psvnet/data.py
       - psvnet/losses.py
-      - psvnet/methods
+      - psvnet/methods/__init__.py
+      - psvnet/methods/base.py
+      - psvnet/methods/psv.py
       - psvnet/metrics.py
-      - psvnet/models
+      - psvnet/normal_cues.py
+      - psvnet/models/__init__.py
+      - psvnet/models/psv
       - psvnet/render.py
       - psvnet/resample.py
       - psvnet/train.py
@@ -197,9 +207,13 @@ stages:
       - psvnet/cli/train.py
       - psvnet/data.py
       - psvnet/losses.py
-      - psvnet/methods
+      - psvnet/methods/__init__.py
+      - psvnet/methods/base.py
+      - psvnet/methods/psv.py
       - psvnet/metrics.py
-      - psvnet/models
+      - psvnet/normal_cues.py
+      - psvnet/models/__init__.py
+      - psvnet/models/psv
       - psvnet/render.py
       - psvnet/resample.py
       - psvnet/train.py
@@ -215,7 +229,7 @@ stages:
   evaluate:
     matrix:
       dataset: [kitti, cityscapes]
-      method: [psv, sne, "off", psvx]
+      method: [psv, sne, "off"]
       labels: [0, 1, 30, 100]
     cmd: >-
       psvnet evaluate --checkpoint runs/${item.dataset}/${item.method}/labels_${item.labels}/model.pt
@@ -243,9 +257,15 @@ stages:
       - psvnet/evaluate.py
       - psvnet/export
       - psvnet/losses.py
-      - psvnet/methods
+      - psvnet/methods/__init__.py
+      - psvnet/methods/base.py
+      - psvnet/methods/pixelwise.py
+      - psvnet/methods/${item.method}.py
       - psvnet/metrics.py
-      - psvnet/models
+      - psvnet/normal_cues.py
+      - psvnet/models/__init__.py
+      - psvnet/models/weights.py
+      - psvnet/models/${item.method}
       - psvnet/predict.py
       - psvnet/render.py
       - psvnet/resample.py
@@ -264,9 +284,64 @@ stages:
       - evals/${item.dataset}/${item.method}/labels_${item.labels}/metrics_pr.csv
       - evals/${item.dataset}/${item.method}/labels_${item.labels}/metrics_examples
 
+  evaluate-ours:          # "PSV-Net, ours" (psvx): its networks are PSV-Net's
+    matrix:
+      dataset: [kitti, cityscapes]
+      labels: [0, 1, 30, 100]
+    cmd: >-
+      psvnet evaluate --checkpoint runs/${item.dataset}/psvx/labels_${item.labels}/model.pt
+      --prepared data/prepared/${item.dataset} --dataset ${item.dataset}
+      --out evals/${item.dataset}/psvx/labels_${item.labels}/metrics.json
+    deps:
+      - runs/${item.dataset}/psvx/labels_${item.labels}
+      - data/prepared/${item.dataset}
+      - psvdata/__init__.py
+      - psvdata/cli/__init__.py
+      - psvdata/cli/common.py
+      - psvdata/config.py
+      - psvdata/errors.py
+      - psvdata/geometry
+      - psvdata/io.py
+      - psvdata/labels.py
+      - psvdata/layout.py
+      - psvdata/lazycli.py
+      - psvdata/readers
+      - psvnet/__init__.py
+      - psvnet/checkpoint.py
+      - psvnet/cli/evaluate.py
+      - psvnet/data.py
+      - psvnet/diagnose.py
+      - psvnet/evaluate.py
+      - psvnet/export
+      - psvnet/losses.py
+      - psvnet/methods/__init__.py
+      - psvnet/methods/base.py
+      - psvnet/methods/psv.py
+      - psvnet/metrics.py
+      - psvnet/normal_cues.py
+      - psvnet/models/__init__.py
+      - psvnet/models/psv
+      - psvnet/predict.py
+      - psvnet/render.py
+      - psvnet/resample.py
+    params:
+      - evaluate
+    metrics:
+      - evals/${item.dataset}/psvx/labels_${item.labels}/metrics.json:
+          cache: false
+    plots:
+      - evals/${item.dataset}/psvx/labels_${item.labels}/metrics_history.csv:
+          cache: false
+          x: step
+          y: val_iou
+    outs:
+      - evals/${item.dataset}/psvx/labels_${item.labels}/metrics_per_image.csv
+      - evals/${item.dataset}/psvx/labels_${item.labels}/metrics_pr.csv
+      - evals/${item.dataset}/psvx/labels_${item.labels}/metrics_examples
+
   cross-evaluate:
     matrix:
-      method: [psv, sne, "off", psvx]
+      method: [psv, sne, "off"]
       labels: [0, 1, 30, 100]
     cmd: >-
       psvnet evaluate --checkpoint runs/kitti/${item.method}/labels_${item.labels}/model.pt
@@ -294,9 +369,15 @@ stages:
       - psvnet/evaluate.py
       - psvnet/export
       - psvnet/losses.py
-      - psvnet/methods
+      - psvnet/methods/__init__.py
+      - psvnet/methods/base.py
+      - psvnet/methods/pixelwise.py
+      - psvnet/methods/${item.method}.py
       - psvnet/metrics.py
-      - psvnet/models
+      - psvnet/normal_cues.py
+      - psvnet/models/__init__.py
+      - psvnet/models/weights.py
+      - psvnet/models/${item.method}
       - psvnet/predict.py
       - psvnet/render.py
       - psvnet/resample.py
@@ -314,6 +395,60 @@ stages:
       - evals/kitti_to_orfd/${item.method}/labels_${item.labels}/metrics_per_image.csv
       - evals/kitti_to_orfd/${item.method}/labels_${item.labels}/metrics_pr.csv
       - evals/kitti_to_orfd/${item.method}/labels_${item.labels}/metrics_examples
+
+  cross-evaluate-ours:          # "PSV-Net, ours" (psvx): its networks are PSV-Net's
+    matrix:
+      labels: [0, 1, 30, 100]
+    cmd: >-
+      psvnet evaluate --checkpoint runs/kitti/psvx/labels_${item.labels}/model.pt
+      --prepared data/prepared/orfd --dataset orfd --fit bottom_crop
+      --out evals/kitti_to_orfd/psvx/labels_${item.labels}/metrics.json
+    deps:
+      - runs/kitti/psvx/labels_${item.labels}
+      - data/prepared/orfd
+      - psvdata/__init__.py
+      - psvdata/cli/__init__.py
+      - psvdata/cli/common.py
+      - psvdata/config.py
+      - psvdata/errors.py
+      - psvdata/geometry
+      - psvdata/io.py
+      - psvdata/labels.py
+      - psvdata/layout.py
+      - psvdata/lazycli.py
+      - psvdata/readers
+      - psvnet/__init__.py
+      - psvnet/checkpoint.py
+      - psvnet/cli/evaluate.py
+      - psvnet/data.py
+      - psvnet/diagnose.py
+      - psvnet/evaluate.py
+      - psvnet/export
+      - psvnet/losses.py
+      - psvnet/methods/__init__.py
+      - psvnet/methods/base.py
+      - psvnet/methods/psv.py
+      - psvnet/metrics.py
+      - psvnet/normal_cues.py
+      - psvnet/models/__init__.py
+      - psvnet/models/psv
+      - psvnet/predict.py
+      - psvnet/render.py
+      - psvnet/resample.py
+    params:
+      - evaluate
+    metrics:
+      - evals/kitti_to_orfd/psvx/labels_${item.labels}/metrics.json:
+          cache: false
+    plots:
+      - evals/kitti_to_orfd/psvx/labels_${item.labels}/metrics_history.csv:
+          cache: false
+          x: step
+          y: val_iou
+    outs:
+      - evals/kitti_to_orfd/psvx/labels_${item.labels}/metrics_per_image.csv
+      - evals/kitti_to_orfd/psvx/labels_${item.labels}/metrics_pr.csv
+      - evals/kitti_to_orfd/psvx/labels_${item.labels}/metrics_examples
 
   ablation:                   # Net-I of each PSV-Net variant's 0 % run (its Net-II is the evaluate stage's)
     matrix:
@@ -345,9 +480,13 @@ stages:
       - psvnet/evaluate.py
       - psvnet/export
       - psvnet/losses.py
-      - psvnet/methods
+      - psvnet/methods/__init__.py
+      - psvnet/methods/base.py
+      - psvnet/methods/psv.py
       - psvnet/metrics.py
-      - psvnet/models
+      - psvnet/normal_cues.py
+      - psvnet/models/__init__.py
+      - psvnet/models/psv
       - psvnet/predict.py
       - psvnet/render.py
       - psvnet/resample.py
@@ -403,9 +542,13 @@ stages:
         - psvnet/evaluate.py
         - psvnet/export
         - psvnet/losses.py
-        - psvnet/methods
+        - psvnet/methods/__init__.py
+        - psvnet/methods/base.py
+        - psvnet/methods/psv.py
         - psvnet/metrics.py
-        - psvnet/models
+        - psvnet/normal_cues.py
+        - psvnet/models/__init__.py
+        - psvnet/models/psv
         - psvnet/predict.py
         - psvnet/render.py
         - psvnet/resample.py
@@ -452,9 +595,13 @@ stages:
         - psvnet/evaluate.py
         - psvnet/export
         - psvnet/losses.py
-        - psvnet/methods
+        - psvnet/methods/__init__.py
+        - psvnet/methods/base.py
+        - psvnet/methods/psv.py
         - psvnet/metrics.py
-        - psvnet/models
+        - psvnet/normal_cues.py
+        - psvnet/models/__init__.py
+        - psvnet/models/psv
         - psvnet/predict.py
         - psvnet/render.py
         - psvnet/resample.py
@@ -495,9 +642,13 @@ stages:
       - psvnet/evaluate.py
       - psvnet/export
       - psvnet/losses.py
-      - psvnet/methods
+      - psvnet/methods/__init__.py
+      - psvnet/methods/base.py
+      - psvnet/methods/psv.py
       - psvnet/metrics.py
-      - psvnet/models
+      - psvnet/normal_cues.py
+      - psvnet/models/__init__.py
+      - psvnet/models/psv
       - psvnet/predict.py
       - psvnet/render.py
       - psvnet/resample.py
@@ -539,6 +690,7 @@ stages:
       - psvnet/losses.py
       - psvnet/methods
       - psvnet/metrics.py
+      - psvnet/normal_cues.py
       - psvnet/models
       - psvnet/planner
       - psvnet/render.py
@@ -575,6 +727,7 @@ stages:
       - psvnet/losses.py
       - psvnet/methods
       - psvnet/metrics.py
+      - psvnet/normal_cues.py
       - psvnet/models
       - psvnet/planner
       - psvnet/render.py
@@ -608,9 +761,13 @@ stages:
       - psvnet/cli/plan.py
       - psvnet/data.py
       - psvnet/losses.py
-      - psvnet/methods
+      - psvnet/methods/__init__.py
+      - psvnet/methods/base.py
+      - psvnet/methods/psv.py
       - psvnet/metrics.py
-      - psvnet/models
+      - psvnet/normal_cues.py
+      - psvnet/models/__init__.py
+      - psvnet/models/psv
       - psvnet/planner
       - psvnet/render.py
       - psvnet/resample.py
@@ -651,9 +808,13 @@ stages:
         - psvnet/export
         - psvnet/intervals.py
         - psvnet/losses.py
-        - psvnet/methods
+        - psvnet/methods/__init__.py
+        - psvnet/methods/base.py
+        - psvnet/methods/psv.py
         - psvnet/metrics.py
-        - psvnet/models
+        - psvnet/normal_cues.py
+        - psvnet/models/__init__.py
+        - psvnet/models/psv
         - psvnet/predict.py
         - psvnet/render.py
         - psvnet/resample.py
@@ -710,6 +871,7 @@ stages:
       - psvnet/losses.py
       - psvnet/methods
       - psvnet/metrics.py
+      - psvnet/normal_cues.py
       - psvnet/models
       - psvnet/predict.py
       - psvnet/render.py
@@ -788,6 +950,7 @@ stages:
         - psvnet/losses.py
         - psvnet/methods
         - psvnet/metrics.py
+        - psvnet/normal_cues.py
         - psvnet/models
         - psvnet/planner
         - psvnet/render.py
@@ -877,9 +1040,13 @@ stages:
         - psvnet/cli/train.py
         - psvnet/data.py
         - psvnet/losses.py
-        - psvnet/methods
+        - psvnet/methods/__init__.py
+        - psvnet/methods/base.py
+        - psvnet/methods/psv.py
         - psvnet/metrics.py
-        - psvnet/models
+        - psvnet/normal_cues.py
+        - psvnet/models/__init__.py
+        - psvnet/models/psv
         - psvnet/render.py
         - psvnet/resample.py
         - psvnet/train.py
@@ -918,9 +1085,13 @@ stages:
         - psvnet/cli/train.py
         - psvnet/data.py
         - psvnet/losses.py
-        - psvnet/methods
+        - psvnet/methods/__init__.py
+        - psvnet/methods/base.py
+        - psvnet/methods/psv.py
         - psvnet/metrics.py
-        - psvnet/models
+        - psvnet/normal_cues.py
+        - psvnet/models/__init__.py
+        - psvnet/models/psv
         - psvnet/render.py
         - psvnet/resample.py
         - psvnet/train.py
@@ -958,6 +1129,7 @@ stages:
         - psvnet/losses.py
         - psvnet/methods
         - psvnet/metrics.py
+        - psvnet/normal_cues.py
         - psvnet/models
         - psvnet/planner
         - psvnet/render.py
@@ -993,9 +1165,13 @@ stages:
         - psvnet/cli/plan.py
         - psvnet/data.py
         - psvnet/losses.py
-        - psvnet/methods
+        - psvnet/methods/__init__.py
+        - psvnet/methods/base.py
+        - psvnet/methods/psv.py
         - psvnet/metrics.py
-        - psvnet/models
+        - psvnet/normal_cues.py
+        - psvnet/models/__init__.py
+        - psvnet/models/psv
         - psvnet/planner
         - psvnet/render.py
         - psvnet/resample.py
@@ -1030,9 +1206,13 @@ stages:
         - psvnet/cli/plan.py
         - psvnet/data.py
         - psvnet/losses.py
-        - psvnet/methods
+        - psvnet/methods/__init__.py
+        - psvnet/methods/base.py
+        - psvnet/methods/psv.py
         - psvnet/metrics.py
-        - psvnet/models
+        - psvnet/normal_cues.py
+        - psvnet/models/__init__.py
+        - psvnet/models/psv
         - psvnet/planner
         - psvnet/render.py
         - psvnet/resample.py

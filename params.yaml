@@ -8,9 +8,13 @@ raw:                          # raw dataset roots read by `convert` (paper profi
   indoor: data/raw/indoor
 
 synth:                        # psvdata synth <dataset>: procedural scenes in the raw formats
-  kitti: {frames: 20, test_frames: 1, categories: [um, umm, uu], width: 1242, height: 375, seed: 0, jobs: 2}
-  cityscapes: {frames: 16, val_frames: 6, width: 768, height: 384, seed: 1, jobs: 2}
-  orfd: {frames: 4, val_frames: 2, test_frames: 8, frames_per_sequence: 4, width: 640, height: 360, seed: 2, jobs: 2}
+  # Sizes of the evidence (frames are seeded one by one, so adding frames keeps the earlier ones): KITTI 40 per
+  # category (um + umm converted: 80 labelled, 20 test, 60 train of which 12 validation), Cityscapes 48 train (10
+  # validation) + 30 val (its test split), ORFD 40 test frames: validation large enough to choose on, tests large
+  # enough for bootstrap intervals of about +-0.03.
+  kitti: {frames: 40, test_frames: 1, categories: [um, umm, uu], width: 1242, height: 375, seed: 0, jobs: 2}
+  cityscapes: {frames: 48, val_frames: 30, width: 768, height: 384, seed: 1, jobs: 2}
+  orfd: {frames: 4, val_frames: 2, test_frames: 40, frames_per_sequence: 4, width: 640, height: 360, seed: 2, jobs: 2}
   indoor: {frames: 6, frames_per_sequence: 3, width: 640, height: 480, seed: 3, jobs: 2}
 
 convert:                      # psvdata convert <dataset>: raw tree -> prepared layout

@@ -48,6 +48,12 @@ DEPARTURES: dict[str, dict[str, Any]] = {
                                                                                    "target_gap": 4},
     "scene: barrier prior + barrier start + gaps of 4 rows bridged": {"prior_mode": "barrier", "net2_init": "barrier",
                                                                       "target_gap": 4},
+    "scene: Net-II's learned column start (fixed prior)": {"net2_init": "columns"},
+    "scene: barrier prior + Net-II's learned column start": {"prior_mode": "barrier", "net2_init": "columns"},
+    "scene: barrier prior + Net-II's learning rate decayed linearly over the run": {"prior_mode": "barrier",
+                                                                                  "net2_schedule": "linear"},
+    "scene: barrier prior + Net-II also sees the frame's barrier region": {"prior_mode": "barrier",
+                                                                          "net2_barrier": True},
 }
 REFERENCES = ("prior", "geometric", "barrier", "init")  # training-free heads, scored once (seed 0's run)
 

@@ -28,8 +28,8 @@ import torch
 
 from psvdata.labels import IGNORE, NAVIGABLE, NON_NAVIGABLE
 from psvnet.methods.base import Method
-from psvnet.methods.psv import OBSTACLE_ANGLE_DEG, non_flat
 from psvnet.metrics import navigable
+from psvnet.normal_cues import OBSTACLE_ANGLE_DEG, non_flat
 
 
 def _iou(a: np.ndarray, b: np.ndarray) -> float | None:

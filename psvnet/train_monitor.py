@@ -19,7 +19,38 @@ from psvnet.methods.base import Method
 from psvnet.metrics import confusion_counts, metrics_from_counts, navigable
 from psvnet.train_config import TrainConfig
 
-RISING_TOLERANCE = 0.02  # a run whose validation IoU rose more than this over its last quarter is unconverged
+RISING_TOLERANCE = 0.02  # a run whose fitted validation IoU rises more than this over its last half is unconverged
+
+
+def convergence(val: list[tuple[int, float]]) -> tuple[bool | None, str]:
+    """Whether a validation curve ``[(step, iou), ...]`` has stopped rising, and why (None: fewer than 2 points).
+
+    Rule (noise-aware): a least-squares line through the points of the last half of the run (steps >= half the
+    last step; at least 3, else the last 3) gives the rise over that half, ``slope x span``, and its standard
+    error. The run is unconverged when the rise exceeds :data:`RISING_TOLERANCE` by more than one standard error:
+    a curve still climbing steadily is flagged, one that swings around a plateau (batches of two frames swing
+    the IoU by +-0.05 between monitored points) is not. With 2 points the rise is their difference.
+    """
+    if len(val) < 2:
+        return None, "no validation frames" if not val else "one validation point"
+    half = [(s, v) for s, v in val if s >= 0.5 * val[-1][0]]
+    points = half if len(half) >= 3 else val[-3:]
+    steps = np.array([s for s, _ in points], dtype=np.float64)
+    ious = np.array([v for _, v in points], dtype=np.float64)
+    span = float(steps[-1] - steps[0])
+    if len(points) == 2 or span <= 0:
+        rise, se = float(ious[-1] - ious[0]), 0.0
+    else:
+        x = steps - steps.mean()
+        slope = float((x * (ious - ious.mean())).sum() / (x * x).sum())
+        residual = ious - ious.mean() - slope * x
+        se = float(np.sqrt((residual ** 2).sum() / (len(points) - 2) / (x * x).sum())) * span
+        rise = slope * span
+    converged = rise - se <= RISING_TOLERANCE
+    why = (f"validation IoU fitted rise {rise:+.3f} (standard error {se:.3f}) over the last {len(points)} "
+           f"validation points, steps {int(steps[0])}-{int(steps[-1])}"
+           + ("" if converged else f" (> {RISING_TOLERANCE} by more than its standard error: still rising)"))
+    return converged, why
 
 
 def history_csv(rows: list[dict[str, float]]) -> str:
@@ -90,13 +121,7 @@ def training_summary(config: TrainConfig, history: list[dict[str, Any]], frames:
     validation point with ``select: best_val``, else the last epoch.
     """
     val = [(row["step"], row["val_iou"]) for row in history if isinstance(row.get("val_iou"), float)]
-    converged, why = None, "no validation frames"
-    if len(val) >= 2:
-        quarter = [v for s, v in val if s <= 0.75 * val[-1][0]] or [val[0][1]]
-        rise = val[-1][1] - quarter[-1]
-        converged = rise <= RISING_TOLERANCE
-        why = (f"validation IoU rose {rise:+.3f} over the last quarter of the run"
-               + ("" if converged else f" (> {RISING_TOLERANCE}: still rising)"))
+    converged, why = convergence(val)
     last = history[-1] if history else {}
     select = config.select if val else "last"
     if select == "last" and history:

@@ -17,10 +17,10 @@ from psvnet.methods import build_method
 from psvnet.methods.off import OFFNetMethod
 from psvnet.methods.pixelwise import count_parameters, masked_cross_entropy
 from psvnet.methods.sne import SNERoadSegMethod
-from psvnet.models.mit import MixTransformer
-from psvnet.models.offnet import OFFNet
-from psvnet.models.resnet import ResNet, load_torchvision_weights
-from psvnet.models.sne_roadseg import SNERoadSeg
+from psvnet.models.off.mit import MixTransformer
+from psvnet.models.off.offnet import OFFNet
+from psvnet.models.sne.resnet import ResNet, load_torchvision_weights
+from psvnet.models.sne.sne_roadseg import SNERoadSeg
 
 SMALL = {"sne": {"depth": 18}, "off": {"variant": "b0"}}
 
@@ -239,6 +239,15 @@ def test_interface_settings() -> None:
             sched.step()
         assert lrs[24] == pytest.approx(1e-3) and lrs[25] == pytest.approx(0.9e-3)
         assert lrs[50] == pytest.approx(0.81e-3)
+        for steps_per_epoch in (1, 12):  # a 1 % run of one frame and a 100 % run of 12 steps an epoch
+            (opt,) = method.make_optimizers()
+            (sched,) = method.make_schedulers([opt], steps_per_epoch=steps_per_epoch, full_epoch_steps=12)
+            path = {}
+            for epoch in range(320 // steps_per_epoch):
+                path[epoch * steps_per_epoch] = opt.param_groups[0]["lr"]
+                opt.step()
+                sched.step()
+            assert path[288] == pytest.approx(1e-3) and path[300] == pytest.approx(0.9e-3)  # 25 epochs of 12 steps
     assert isinstance(build_method("sne", {}, (64, 96)), SNERoadSegMethod)
     assert isinstance(build_method("off", {}, (64, 96)), OFFNetMethod)
     with pytest.raises(ConfigError, match="unknown keys"):

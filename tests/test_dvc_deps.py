@@ -11,7 +11,11 @@ The code a command runs is found statically, from its module in the CLI's comman
 * except the body of a package's PEP 562 ``__getattr__`` (``psvnet.Predictor``, the re-exports of
   ``psvdata.convert``): importing a submodule does not run it.
 
-A dependency on a folder covers every file under it.
+Every matrix / foreach item is checked with its own command and deps, as DVC expands them. The method
+registry's strings count only for the methods the item runs (``--method M``, ``--methods A,B``, a
+checkpoint ``runs/.../M/labels_L``): a stage of one method depends on its own module and networks, not on
+the other methods' (so a change to PSV-Net does not rerun the baselines). An item that names no method
+loads any method by name and must depend on them all. A dependency on a folder covers every file under it.
 """
 
 from __future__ import annotations
@@ -21,11 +25,12 @@ import re
 from functools import cache
 from pathlib import Path
 
-import yaml
-
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("psvdata", "psvnet")
 MODULE_STRING = re.compile(r"^(psvdata|psvnet)(\.\w+)+(:\w+)?$")
+METHOD_REGISTRY = ROOT / "psvnet" / "methods" / "__init__.py"
+METHOD_NAMES = (re.compile(r"--method (\w+)"), re.compile(r"--methods ([\w,]+)"),
+                re.compile(r"--checkpoint runs/\S*?/(\w+)/labels_\d+"))
 
 
 def module_file(name: str) -> Path | None:
@@ -48,9 +53,27 @@ def _skipped_nodes(tree: ast.Module, path: Path) -> set[int]:
             for node in ast.walk(fn)}
 
 
+def method_registry() -> dict[str, str]:
+    """The method registry: name -> module (``METHODS`` of ``psvnet/methods/__init__.py``, read statically)."""
+    tree = ast.parse(METHOD_REGISTRY.read_text())
+    table = next(ast.literal_eval(node.value) for node in tree.body
+                 if isinstance(node, ast.Assign) and getattr(node.targets[0], "id", "") == "METHODS")
+    return {name: target.split(":")[0] for name, target in table.items()}
+
+
+def methods_run(cmd: str) -> frozenset[str] | None:
+    """The methods an expanded stage command runs, None when it names none (it may load any)."""
+    names: set[str] = set()
+    for pattern in METHOD_NAMES:
+        for match in pattern.finditer(cmd):
+            names.update(match.group(1).split(","))
+    return frozenset(names) if names else None
+
+
 @cache
-def direct_imports(path: Path) -> frozenset[Path]:
-    """Files of our modules that ``path`` imports (see the module docstring)."""
+def direct_imports(path: Path, methods: frozenset[str] | None = None) -> frozenset[Path]:
+    """Files of our modules that ``path`` imports (see the module docstring); ``methods``: the registry's
+    strings of the other methods are left out."""
     tree = ast.parse(path.read_text(), str(path))
     skip = _skipped_nodes(tree, path)
     names: list[str] = []
@@ -65,9 +88,13 @@ def direct_imports(path: Path) -> frozenset[Path]:
             names.append(node.module)
             names += [f"{node.module}.{a.name}" for a in node.names]  # submodules imported by name
     if loads_by_name:
-        names += [node.value.split(":")[0] for node in ast.walk(tree)
-                  if isinstance(node, ast.Constant) and isinstance(node.value, str) and id(node) not in skip
-                  and MODULE_STRING.match(node.value)]
+        strings = [node.value.split(":")[0] for node in ast.walk(tree)
+                   if isinstance(node, ast.Constant) and isinstance(node.value, str) and id(node) not in skip
+                   and MODULE_STRING.match(node.value)]
+        if path == METHOD_REGISTRY and methods is not None:
+            registry = method_registry()
+            strings = [m for m in strings if m not in registry.values() or any(registry.get(n) == m for n in methods)]
+        names += strings
     files = set()
     for name in names:
         parts = name.split(".")
@@ -77,14 +104,14 @@ def direct_imports(path: Path) -> frozenset[Path]:
     return frozenset(files - {path})
 
 
-def import_closure(path: Path) -> set[Path]:
-    """``path`` and every file of ours it imports, transitively."""
+def import_closure(path: Path, methods: frozenset[str] | None = None) -> set[Path]:
+    """``path`` and every file of ours it imports, transitively (``methods``: see :func:`direct_imports`)."""
     seen, todo = set(), [path]
     while todo:
         current = todo.pop()
         if current not in seen:
             seen.add(current)
-            todo += direct_imports(current)
+            todo += direct_imports(current, methods)
     return seen
 
 
@@ -98,22 +125,25 @@ def command_module(cmd: str) -> Path:
     return module_file(commands[name].split(":")[0])
 
 
+@cache
+def _expanded() -> tuple[tuple[str, str, tuple[str, ...]], ...]:
+    from dvc.repo import Repo
+
+    with Repo(str(ROOT)) as repo:
+        return tuple((stage.addressing.rsplit(":", 1)[-1], " ".join(str(stage.cmd).split()),
+                      tuple(str(d.def_path) for d in stage.deps)) for stage in repo.index.stages)
+
+
 def stages() -> dict[str, tuple[str, list[str]]]:
-    """stage name -> (command, code dependencies), foreach stages once (their code is the same per item)."""
-    spec = yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"]
-    out = {}
-    for name, stage in spec.items():
-        body = stage.get("do", stage)
-        code = [d for d in body.get("deps", []) if d.split("/")[0] in PACKAGES]
-        out[name] = (" ".join(str(body["cmd"]).split()), code)
-    return out
+    """stage name (every matrix / foreach item, as DVC expands it) -> (command, code dependencies)."""
+    return {name: (cmd, [d for d in deps if d.split("/")[0] in PACKAGES]) for name, cmd, deps in _expanded()}
 
 
 def test_every_stage_depends_on_the_code_it_imports() -> None:
     missing = {}
     for name, (cmd, deps) in stages().items():
         covered = [ROOT / d for d in deps]
-        needed = import_closure(command_module(cmd))
+        needed = import_closure(command_module(cmd), methods_run(cmd))
         lacking = sorted(str(f.relative_to(ROOT)) for f in needed
                          if not any(f == c or c in f.parents for c in covered))
         if lacking:
@@ -135,10 +165,27 @@ def test_a_missing_dependency_is_reported(monkeypatch) -> None:
     real = stages()
     name = next(n for n, (cmd, _) in real.items() if cmd.startswith("psvnet train"))
     cmd, deps = real[name]
-    monkeypatch.setitem(globals(), "stages", lambda: {name: (cmd, [d for d in deps if d != "psvnet/methods"])})
+    monkeypatch.setitem(globals(), "stages", lambda: {name: (cmd, [d for d in deps if d != "psvnet/methods/psv.py"])})
     try:
         test_every_stage_depends_on_the_code_it_imports()
     except AssertionError as exc:
         assert "psvnet/methods/psv.py" in str(exc)
     else:
-        raise AssertionError("a stage without psvnet/methods passed the dependency check")
+        raise AssertionError("a stage without psvnet/methods/psv.py passed the dependency check")
+
+
+def test_one_methods_stages_never_depend_on_another_methods_networks() -> None:
+    families = {"psv": "psv", "psvx": "psv", "sne": "sne", "off": "off"}
+    checked, leaks = 0, {}
+    for name, (cmd, deps) in stages().items():
+        methods = methods_run(cmd)
+        if methods is None:
+            continue
+        own = {families[m] for m in methods}
+        foreign = [d for d in deps if d in ("psvnet/methods", "psvnet/models")
+                   or any(d.startswith(f"psvnet/models/{f}") or d == f"psvnet/methods/{f}.py"
+                          for f in set(families.values()) - own)]
+        checked += 1
+        if foreign:
+            leaks[name] = foreign
+    assert checked >= 80 and leaks == {}, leaks

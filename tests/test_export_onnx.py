@@ -16,7 +16,7 @@ from tinypsv import TINY, ground_depth, write_tiny_psv
 import psvnet
 from psvdata.errors import ConfigError
 from psvnet.bench import BenchConfig, bench_onnx
-from psvnet.checkpoint import load_method
+from psvnet.checkpoint import load_method, save_checkpoint
 from psvnet.cli import main
 from psvnet.export.onnx import export_onnx, run_onnx
 
@@ -108,3 +108,19 @@ def test_sne_graph_matches_sne_normals_on_real_kitti_depth(tmp_path: Path, real_
     polyline = run_onnx(tmp_path / "e2.onnx", normals)[0]  # depth -> normals -> polyline, all in onnxruntime
     _, expected = psvnet.Predictor.from_checkpoint(checkpoint)(depth, K_real)
     assert np.abs(polyline - expected).max() < 1e-3
+
+
+def test_a_learned_column_start_exports_and_matches_pytorch(tmp_path: Path) -> None:
+    path = write_tiny_psv(tmp_path / "columns.pt", SIZE, params={"net2_init": "columns"})
+    method, record = load_method(path)
+    torch.manual_seed(3)
+    torch.nn.init.normal_(method.net2.column_start.score.weight, std=0.5)  # a score map that varies per frame
+    record["state_dict"] = method.state_dict()
+    save_checkpoint(path, record)
+    result = export_onnx(path, tmp_path / "columns.onnx")
+    assert result.max_error_px is not None and result.max_error_px < 1e-3
+    images = _normals(3, SIZE)
+    with torch.no_grad():
+        expected = method.net2(torch.from_numpy(images))[-1].numpy()
+    assert np.abs(expected[0] - expected[1]).max() > 0.01  # the start differs between frames
+    assert np.abs(run_onnx(tmp_path / "columns.onnx", images) - expected).max() < 1e-3

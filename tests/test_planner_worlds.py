@@ -73,7 +73,7 @@ def test_outdoor_curbs_and_walls_are_visible_to_the_sne_normals() -> None:
 def test_outdoor_verges_are_bumpy_and_posts_hide_the_ground_behind_them() -> None:
     """What lets the normals see the outdoor free space (worlds.py decision): the verge beyond the curb is
     shrubs, not flat, and a post taller than the camera leaves no free pixel above its base in its columns."""
-    from psvnet.methods.psv import OBSTACLE_ANGLE_DEG
+    from psvnet.normal_cues import OBSTACLE_ANGLE_DEG
 
     planner_config, config = configs(OUTDOOR, "outdoor")
     config = dataclasses.replace(config, image_size=(96, 312))

@@ -18,8 +18,8 @@ import torch
 
 from psvdata.errors import DataError
 from psvnet.methods import build_method
-from psvnet.models.mit import MixTransformer, load_mit_weights
-from psvnet.models.resnet import ResNet
+from psvnet.models.off.mit import MixTransformer, load_mit_weights
+from psvnet.models.sne.resnet import ResNet
 
 # --- torchvision ResNet -----------------------------------------------------------------------------
 

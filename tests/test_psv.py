@@ -11,9 +11,9 @@ import torch
 from psvdata.errors import ConfigError
 from psvnet.losses import categorical_kl, l2_loss, neti_loss, ssim
 from psvnet.methods import build_method
-from psvnet.models.gcn import GraphConv, chain_neighbour_sum
-from psvnet.models.netii import NetII, initial_polyline, sample_features
-from psvnet.models.vgg import VGG16P2M
+from psvnet.models.psv.gcn import GraphConv, chain_neighbour_sum
+from psvnet.models.psv.netii import NetII, initial_polyline, sample_features
+from psvnet.models.psv.vgg import VGG16P2M
 
 SIZE = (32, 64)
 
@@ -243,7 +243,7 @@ def test_geometric_head_is_the_prior_region_minus_the_steep_normals() -> None:
 
 
 def test_a_mixture_non_navigable_class_starts_at_the_prior_and_decodes_every_component() -> None:
-    from psvnet.models.neti import NetI
+    from psvnet.models.psv.neti import NetI
     prior = torch.from_numpy(_prior())
     net = NetI(prior, base=4, levels=2, nonnav_components=3)
     final = [m for m in net.encoder.modules() if isinstance(m, torch.nn.Conv2d)][-1]

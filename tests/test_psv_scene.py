@@ -6,7 +6,7 @@ import numpy as np
 import torch
 
 from psvnet.diagnose import Diagnostics
-from psvnet.losses import categorical_kl
+from psvnet.losses import categorical_kl, l2_loss
 from psvnet.methods import build_method
 from psvnet.methods.psv import barrier_region, bridge_gaps, column_runs, column_tops
 
@@ -151,3 +151,28 @@ def test_net2_starts_from_the_frames_barrier_outline_under_net2_init_barrier() -
     assert framed.required_inputs() == ("normals",)
     rgb = build_method("psv", {**TINY, "net2_init": "barrier", "net2_input": "rgb"}, SIZE, prior)
     assert rgb.required_inputs() == ("rgb", "normals") and rgb.reads_barrier and rgb.frame_prior(region) is None
+
+
+def test_the_learned_column_start_begins_near_the_prior_line_and_learns_each_frames_kerb() -> None:
+    torch.manual_seed(0)
+    learned = build_method("psv", {**TINY, "net2_init": "columns"}, SIZE, _prior().numpy())
+    normals = _flat(2)
+    normals[0, :, 6, :] = torch.tensor(WALL)[:, None]  # frame 0: the ground ends at row 7, frame 1 at row 17
+    normals[1, :, 16, :] = torch.tensor(WALL)[:, None]
+    start = learned.net2.column_start
+    untrained = start(normals, learned.net2.ife(normals)).detach()
+    inner = slice(2, 6)  # the vertices inside the prior's 0.5 region (its line at y = 11.5)
+    assert torch.allclose(untrained[0], untrained[1]) and (untrained[:, inner] - 11.5).abs().max() < 0.5
+    assert learned.required_inputs() == ("normals",) and learned.start_vertices(None) is None
+    target = torch.zeros((2, *SIZE))
+    target[0, 7:], target[1, 17:] = 1.0, 1.0
+    optimiser = torch.optim.Adam(learned.net2.parameters(), lr=5e-3)
+    for _ in range(150):
+        loss = l2_loss(target, learned.render(learned.net2(normals)[-1]), 0.8, 0.2).mean()
+        optimiser.zero_grad()
+        loss.backward()
+        optimiser.step()
+    ys = learned.net2(normals)[-1][:, 1:-1, 1].detach()
+    assert (ys[0] - 6.5).abs().max() < 1.0 and (ys[1] - 16.5).abs().max() < 1.0  # each frame's own edge
+    fixed = build_method("psv", TINY, SIZE, _prior().numpy())
+    assert fixed.net2.column_start is None

@@ -165,10 +165,12 @@ def e2_graph(method: Any, size: tuple[int, int] | None = None) -> tuple[E2Graph,
     if not method.renders_polyline:
         raise ConfigError(f"export onnx: only PSV-Net (method 'psv') has the polyline encoder E2; got method "
                           f"{getattr(method, 'name', type(method).__name__)!r}")
-    if getattr(method.config, "net2_init", "prior") != "prior":
-        raise ConfigError("export onnx: this PSV-Net starts Net-II from each frame's barrier region "
-                          "(net2_init: barrier, a connected-component labelling outside the graph); only a fixed "
-                          "initial polyline exports to ONNX: use the torch engine")
+    config = method.config
+    if getattr(config, "net2_init", "prior") == "barrier" or getattr(config, "net2_barrier", False):
+        raise ConfigError("export onnx: this PSV-Net starts Net-II from each frame's barrier region (net2_init: "
+                          "barrier) or reads it as an input channel (net2_barrier), a connected-component labelling "
+                          "outside the graph; only a fixed or a learned (net2_init: columns) start exports to ONNX: "
+                          "use the torch engine")
     size = tuple(method.input_size) if size is None else (int(size[0]), int(size[1]))
     if min(size) < 8:
         raise ConfigError(f"export onnx: --size must be at least 8x8 pixels, got {size[0]}x{size[1]}")

@@ -10,8 +10,8 @@ import torch
 import torch.nn.functional as F
 
 from psvnet.methods.pixelwise import PixelwiseConfig, PixelwiseMethod
-from psvnet.models.mit import load_mit_weights
-from psvnet.models.offnet import OFFNet
+from psvnet.models.off.mit import load_mit_weights
+from psvnet.models.off.offnet import OFFNet
 
 
 @dataclass(frozen=True)
@@ -25,7 +25,7 @@ class OFFConfig(PixelwiseConfig):
     Attributes:
         variant: Mix Transformer variant (``b0``, ``b1``, ``b2``); demo b0 (3.7 M parameters).
         pretrained: path of a local MiT ImageNet weights file of that variant (NVlabs ``mit_b*.pth``,
-            HuggingFace or mmsegmentation layout, see :func:`~psvnet.models.mit.load_mit_weights`),
+            HuggingFace or mmsegmentation layout, see :func:`~psvnet.models.off.mit.load_mit_weights`),
             or None (from scratch); loaded at the start of training, see :class:`OFFNetMethod`.
         embed_dim: all-MLP head width (256).
         drop_path_rate: encoder stochastic depth (SegFormer's 0.1).

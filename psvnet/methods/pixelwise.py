@@ -36,7 +36,8 @@ class PixelwiseConfig:
         pretrained: local ImageNet weights file of the encoder, or None (from scratch).
         rgb_norm: ``imagenet`` (standardise RGB with ImageNet mean/std) or ``none`` (feed [0, 1]).
         lr, momentum, weight_decay: SGD settings (both published recipes).
-        lr_step_epochs, lr_gamma: StepLR period (epochs) and factor.
+        lr_step_epochs, lr_gamma: step-decay period (epochs of the whole training pool, converted to optimiser
+            steps: see :meth:`PixelwiseMethod.make_schedulers`) and factor.
     """
 
     pretrained: str | None = None
@@ -138,10 +139,16 @@ class PixelwiseMethod(Method):
         c = self.config
         return [torch.optim.SGD(self.parameters(), lr=c.lr, momentum=c.momentum, weight_decay=c.weight_decay)]
 
-    def make_schedulers(self, optimizers: list[torch.optim.Optimizer]) -> list[Any]:
-        """StepLR: lr x ``lr_gamma`` every ``lr_step_epochs`` epochs (stepped once per epoch)."""
+    def make_schedulers(self, optimizers: list[torch.optim.Optimizer], steps_per_epoch: int = 1,
+                        full_epoch_steps: int = 1) -> list[Any]:
+        """The published step decay, defined in optimiser steps: lr x ``lr_gamma`` every ``lr_step_epochs``
+        epochs *of the whole training pool* (``lr_step_epochs x full_epoch_steps`` steps), applied at the
+        epoch boundaries of this run. A 1 % run of one frame (one step an epoch) and a 100 % run then follow
+        the same learning-rate path over their common step budget (with per-run epochs, the 1 % run of 200
+        epochs decayed 8 times, to 0.43 x, while the 100 % run never did)."""
         c = self.config
-        return [torch.optim.lr_scheduler.StepLR(opt, step_size=c.lr_step_epochs, gamma=c.lr_gamma)
+        period = max(1, c.lr_step_epochs * full_epoch_steps)
+        return [torch.optim.lr_scheduler.LambdaLR(opt, lambda e: c.lr_gamma ** ((e * steps_per_epoch) // period))
                 for opt in optimizers]
 
     def trains_on(self, label_fraction: float) -> str:

@@ -42,8 +42,8 @@ Decisions (model-spec [decide] items; the numbers were chosen on the synthetic s
   image"; normals carry the geometry the pseudo labels come from and transfer across domains
   (KITTI -> ORFD) far better than RGB appearance. ``rgb`` and ``both`` (6 channels) are options.
 * Net-I's logits start at the prior (its log-odds are a fixed offset of E1's output), which
-  avoids the collapse of the categorical VAE to one class (see :class:`psvnet.models.neti.NetI`).
-* Initial polyline: the 0.5 level line of the prior (see :func:`psvnet.models.netii.initial_polyline`).
+  avoids the collapse of the categorical VAE to one class (see :class:`psvnet.models.psv.neti.NetI`).
+* Initial polyline: the 0.5 level line of the prior (see :func:`psvnet.models.psv.netii.initial_polyline`).
 * Renderer: polygon mode (measured faster than the triangle route, no seams; see
   :mod:`psvnet.render`), tau = 1 px at the network input size, 3 auxiliary bottom points placed
   ``render_margin`` px outside the image (the end vertices slide on vertical lines as far outside).
@@ -57,7 +57,7 @@ Decisions (model-spec [decide] items; the numbers were chosen on the synthetic s
   routes by an earlier revision, `reports/planner_route`).
   GT labels, where a frame has them, stay Net-II's target as they are.
 * Net-II's vertices keep their x within +-0.45 of the initial spacing and y is hard-clamped to the
-  image (see :class:`psvnet.models.netii.NetII`); each IFE level's samples pass a LayerNorm.
+  image (see :class:`psvnet.models.psv.netii.NetII`); each IFE level's samples pass a LayerNorm.
 
 Demo profile (``params.yaml``): the common budget of 200 optimiser steps at batch 2 and 64x208 inputs
 (17 epochs of the 24 KITTI training frames), Net-I trained for the first 60 % (about 120 steps: with
@@ -68,7 +68,6 @@ is the prior minus the non-flat pixels (README, "Results on the synthetic demo")
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -80,13 +79,13 @@ from psvdata.labels import IGNORE
 from psvnet.losses import l2_loss, neti_loss
 from psvnet.methods.base import Method
 from psvnet.metrics import navigable
-from psvnet.models.neti import NetI
-from psvnet.models.netii import NetII, initial_polyline
+from psvnet.models.psv.neti import NetI
+from psvnet.models.psv.netii import NetII, initial_polyline
+from psvnet.normal_cues import non_flat, observed_normals
 from psvnet.render import render_region
 
 Net2Input = Literal["normals", "rgb", "both"]
 MIN_NET1_STEPS = 100  # optimiser steps Net-I needs before it freezes (measured on the synthetic demo)
-OBSTACLE_ANGLE_DEG = 20.0  # a measured normal this far from vertical is an obstacle's (cars, walls, kerb faces)
 
 
 @dataclass(frozen=True)
@@ -138,10 +137,19 @@ class PSVConfig:
         net2_init: Net-II's start: ``prior`` (the paper: the prior's 0.5 level line, the same polyline for
             every frame) or ``barrier`` (the top of the frame's :func:`barrier_region` at each vertex's x;
             the GCN refines a frame-dependent outline instead of having to find the kerb from a fixed line;
-            no ONNX export, the labelling runs outside the graph).
+            no ONNX export, the labelling runs outside the graph) or ``columns`` (learned: a soft-argmax over the
+            rows of each vertex's column of a boundary score map that E2 computes from its own input and IFE
+            levels, :class:`psvnet.models.psv.netii.ColumnStart`; exports to ONNX, no labelling outside E2).
         target_gap: Net-II's target bridges vertical gaps of at most this many rows between navigable
             pixels of a column (:func:`bridge_gaps`) before its :func:`column_runs` (0 = none, the paper): a
             stereo-noise speckle or lane mark inside the road otherwise ends the column's run early.
+        net2_schedule: Net-II's learning rate over the run: ``constant`` (the paper: Adam at ``lr2``) or
+            ``linear`` (decayed per epoch from ``lr2`` to ``lr2 / epochs`` in the last epoch): with batches of two
+            frames E2's training IoU swings by +-0.1 between monitored epochs up to the end of a constant-rate
+            run, and its last weights are what PSV-Net keeps.
+        net2_barrier: E2 also sees the frame's :func:`barrier_region` (its :func:`column_runs`, 0 / 1) as one more
+            input channel: the per-frame cue Net-I's barrier prior reads, which E2 otherwise has to infer from the
+            normals of a few dozen training frames (no ONNX export: the labelling runs outside the graph).
     """
 
     vertices: int = 30
@@ -180,16 +188,10 @@ class PSVConfig:
     barrier_floor: float = 0.2
     barrier_dilate: int = 1
     prior_temperature: float = 1.0
-    net2_init: Literal["prior", "barrier"] = "prior"
+    net2_init: Literal["prior", "barrier", "columns"] = "prior"
     target_gap: int = 0
-
-
-def observed_normals(normals: torch.Tensor, tol: float = 1e-3) -> torch.Tensor:
-    """(B, 1, H, W) float mask of measured normals: SNE writes exactly (0, 0, -1) where depth is
-    missing (above the LiDAR's top row, holes), and those pixels carry no evidence for Net-I;
-    without this mask the VAE's most salient binary split is "measured vs missing", not road."""
-    missing = (normals - normals.new_tensor([0.0, 0.0, -1.0]).view(1, 3, 1, 1)).abs().amax(1, keepdim=True) <= tol
-    return (~missing).float()
+    net2_schedule: Literal["constant", "linear"] = "constant"
+    net2_barrier: bool = False
 
 
 def column_runs(mask: torch.Tensor) -> torch.Tensor:
@@ -216,18 +218,11 @@ def bridge_gaps(mask: torch.Tensor, rows: int) -> torch.Tensor:
 def column_tops(region: torch.Tensor, xs: torch.Tensor) -> torch.Tensor:
     """(B, H, W) bool region whose columns are runs from the bottom (:func:`column_runs`) -> (B, T, 2) vertices:
     x = ``xs`` (T,), y = the top edge of the region in the column nearest x (the bottom border where the column
-    is empty), the rule of :func:`psvnet.models.netii.initial_polyline` applied to one frame."""
+    is empty), the rule of :func:`psvnet.models.psv.netii.initial_polyline` applied to one frame."""
     h, w = region.shape[1:]
     cols = region[:, :, xs.round().clamp(0, w - 1).long()]
     first = torch.where(cols.any(1), cols.float().argmax(1), torch.full_like(cols[:, 0], h, dtype=torch.float32))
     return torch.stack([xs.expand_as(first), first - 0.5], -1)
-
-
-def non_flat(normals: torch.Tensor, angle_deg: float = OBSTACLE_ANGLE_DEG) -> torch.Tensor:
-    """(B, H, W) bool: measured normals more than ``angle_deg`` from vertical (0, -1, 0), the pixels
-    the geometry alone shows to be no ground (missing-depth pixels are not counted)."""
-    measured = observed_normals(normals)[:, 0].bool()
-    return measured & (-normals[:, 1] < math.cos(math.radians(angle_deg)))
 
 
 def barrier_region(normals: torch.Tensor, prior: torch.Tensor, floor: float = 0.2, dilate: int = 1,
@@ -307,11 +302,12 @@ class PSVMethod(Method):
         self.register_buffer("prior", table)
         self.net1 = NetI(self.prior, config.net1_base, config.net1_levels, config.decoder_kernel,
                          config.prior_offset, config.nonnav_components)
-        channels = 6 if config.net2_input == "both" else 3
+        channels = (6 if config.net2_input == "both" else 3) + int(config.net2_barrier)
         init = initial_polyline(config.vertices, self.input_size, prior, config.render_margin)  # 0.5 line: T-free
         self.net2 = NetII(channels, self.input_size, init, config.net2_base, config.gcn_hidden, config.gcn_blocks,
-                          config.render_margin)
+                          config.render_margin, column_start=config.net2_init == "columns")
         self.gumbel_temperature = config.gumbel_start
+        self.run_epochs = 1  # set by on_epoch_start (the run's epochs, read by the linear Net-II schedule)
 
     @property
     def net1_frozen(self) -> bool:
@@ -323,16 +319,20 @@ class PSVMethod(Method):
         if head in ("net1", "prior", "init", "geometric", "barrier"):
             return ("normals",)
         image = {"normals": ("normals",), "rgb": ("rgb",), "both": ("rgb", "normals")}[self.config.net2_input]
-        return image if self.config.net2_init == "prior" or "normals" in image else (*image, "normals")
+        reads = self.config.net2_init == "barrier" or self.config.net2_barrier
+        return image if not reads or "normals" in image else (*image, "normals")
 
-    def net2_image(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
-        """E2's input for a batch: normals, RGB or both (B, 3 or 6, H, W)."""
+    def net2_image(self, batch: dict[str, torch.Tensor], region: torch.Tensor | None = None) -> torch.Tensor:
+        """E2's input for a batch: normals, RGB or both (B, 3 or 6, H, W), with ``net2_barrier`` one more channel,
+        the :func:`column_runs` of the frame's barrier ``region`` (computed from the normals when None)."""
         mode = self.config.net2_input
-        if mode == "normals":
-            return batch["normals"].float()
-        if mode == "rgb":
-            return batch["rgb"].float()
-        return torch.cat([batch["rgb"].float(), batch["normals"].float()], 1)
+        image = {"normals": lambda: batch["normals"].float(), "rgb": lambda: batch["rgb"].float(),
+                 "both": lambda: torch.cat([batch["rgb"].float(), batch["normals"].float()], 1)}[mode]()
+        if not self.config.net2_barrier:
+            return image
+        if region is None:
+            region = self.barrier(batch["normals"].float())
+        return torch.cat([image, column_runs(region)[:, None].to(image.dtype)], 1)
 
     def render(self, polyline: torch.Tensor, hard: bool = False, size: tuple[int, int] | None = None) -> torch.Tensor:
         """Render (B, T, 2) polylines (pixels of ``size``, default the input size) -> (B, H, W)."""
@@ -345,7 +345,8 @@ class PSVMethod(Method):
     @property
     def reads_barrier(self) -> bool:
         """True when Net-I's prior or Net-II's start is read from the frame's :func:`barrier_region`."""
-        return self.config.prior_mode == "barrier" or self.config.net2_init == "barrier"
+        c = self.config
+        return c.prior_mode == "barrier" or c.net2_init == "barrier" or c.net2_barrier
 
     def barrier(self, normals: torch.Tensor) -> torch.Tensor | None:
         """The frame's (B, H, W) bool :func:`barrier_region` when :attr:`reads_barrier`, else None."""
@@ -369,15 +370,15 @@ class PSVMethod(Method):
     def start_vertices(self, region: torch.Tensor | None) -> torch.Tensor | None:
         """Net-II's (B, T, 2) per-frame start under ``net2_init: barrier`` (the top of the frame's barrier
         region, through :meth:`polyline_region`, at each vertex's x); None = the fixed initial polyline."""
-        if self.config.net2_init == "prior":
+        if self.config.net2_init != "barrier":  # prior: the fixed line; columns: E2's own learned start
             return None
         return column_tops(column_runs(self.polyline_region(region)), self.net2.init[:, 0])
 
     def polylines(self, batch: dict[str, torch.Tensor], region: torch.Tensor | None = None) -> torch.Tensor:
         """E2's final (B, T, 2) polylines of a batch (``region``: its :meth:`barrier`, computed when None)."""
-        if region is None and self.config.net2_init == "barrier":
+        if region is None and (self.config.net2_init == "barrier" or self.config.net2_barrier):
             region = self.barrier(batch["normals"].float())
-        return self.net2(self.net2_image(batch), self.start_vertices(region))[-1]
+        return self.net2(self.net2_image(batch, region), self.start_vertices(region))[-1]
 
     def pseudo_label(self, normals: torch.Tensor, region: torch.Tensor | None = None) -> torch.Tensor:
         """(B, H, W) long: Net-I's pseudo label I_q = argmax q (no noise); ``region``: the :meth:`barrier`."""
@@ -419,6 +420,7 @@ class PSVMethod(Method):
     def on_epoch_start(self, epoch: int, epochs: int) -> None:
         """Freeze Net-I once its :meth:`net1_epochs` are done; set the Gumbel temperature of the epoch."""
         c = self.config
+        self.run_epochs = max(1, epochs)
         trained = self.net1_epochs(epochs)
         frozen = epoch >= trained
         for p in self.net1.parameters():
@@ -473,6 +475,14 @@ class PSVMethod(Method):
                   {"params": list(self.net1.decoder.parameters()),
                    "lr": c.lr1 if c.decoder_lr is None else c.decoder_lr}]
         return [torch.optim.Adam(groups, lr=c.lr1), torch.optim.Adam(self.net2.parameters(), lr=c.lr2)]
+
+    def make_schedulers(self, optimizers: list[torch.optim.Optimizer], steps_per_epoch: int = 1,
+                        full_epoch_steps: int = 1) -> list[Any]:
+        """``net2_schedule: linear``: Net-II's rate x ``1 - epoch / epochs`` (stepped after each epoch; the run's
+        epochs are those :meth:`on_epoch_start` was last told); none for ``constant``."""
+        if self.config.net2_schedule == "constant":
+            return []
+        return [torch.optim.lr_scheduler.LambdaLR(optimizers[1], lambda epoch: max(0.0, 1.0 - epoch / self.run_epochs))]
 
     @torch.no_grad()
     def predict(self, batch: dict[str, torch.Tensor], head: str | None = None) -> dict[str, Any]:

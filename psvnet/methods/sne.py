@@ -8,8 +8,8 @@ from typing import Literal
 import numpy as np
 
 from psvnet.methods.pixelwise import PixelwiseConfig, PixelwiseMethod
-from psvnet.models.resnet import load_torchvision_weights
-from psvnet.models.sne_roadseg import SNERoadSeg
+from psvnet.models.sne.resnet import load_torchvision_weights
+from psvnet.models.sne.sne_roadseg import SNERoadSeg
 
 
 @dataclass(frozen=True)
@@ -23,7 +23,7 @@ class SNEConfig(PixelwiseConfig):
     Attributes:
         depth: ResNet depth of both encoders (18, 34, 50, 101, 152); demo 18 (28.4 M parameters).
         pretrained: path of a local torchvision-format ResNet weights file of that depth (see
-            :func:`~psvnet.models.resnet.load_torchvision_weights`), or None (from scratch);
+            :func:`~psvnet.models.sne.resnet.load_torchvision_weights`), or None (from scratch);
             loaded into both encoders at the start of training, see :class:`SNERoadSegMethod`.
         rgb_norm, lr, momentum, weight_decay, lr_step_epochs, lr_gamma: see :class:`PixelwiseConfig`.
     """

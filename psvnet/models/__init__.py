@@ -1,2 +1,2 @@
-"""Network building blocks: PSV-Net's U-Net (Net-I), VGG-16 image feature extractor and GCN (Net-II),
-and the baselines' backbones (ResNet, Mix Transformer)."""
+"""Networks, one folder per method family (``psv``, ``sne``, ``off``: a DVC stage of one method depends on its
+own folder only) and the pretrained-weight checks they share (:mod:`.weights`)."""

@@ -1,7 +1,7 @@
 """Local pretrained-weights files: read one, check it against a module, say clearly what is wrong.
 
 Nothing is ever downloaded. The model-specific key layouts live with the models
-(:func:`psvnet.models.resnet.load_torchvision_weights`, :func:`psvnet.models.mit.load_mit_weights`).
+(:func:`psvnet.models.sne.resnet.load_torchvision_weights`, :func:`psvnet.models.off.mit.load_mit_weights`).
 """
 
 from __future__ import annotations

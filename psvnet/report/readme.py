@@ -126,9 +126,9 @@ def _training_section(summary: dict[str, Any], training: pd.DataFrame, config: A
     lines += ["", "### Collapsed or unconverged evaluations", ""]
     if summary["flagged"]:
         lines += ["Collapsed: near-constant test predictions (predicted-positive share of the valid pixels outside "
-                  "2-98 %, or recall / specificity near 0); unconverged: validation IoU still rising at the end of "
-                  "training. They are marked in every table and figure and no claim resting on one counts as "
-                  "holding.", ""]
+                  "2-98 %, or recall / specificity near 0); unconverged: the validation IoU's fitted rise over the "
+                  "last half of training above 0.02 by more than its standard error (still climbing). They are "
+                  "marked in every table and figure and no claim resting on one counts as holding.", ""]
         lines += [f"- {f['run']}: " + "; ".join(f"{k} ({v})" for k, v in f["flags"].items())
                   + (" (untrained by design: not counted against the claims)" if f["untrained"] else "")
                   for f in summary["flagged"]]

@@ -8,7 +8,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from psvnet.models.unet import UNet
+from psvnet.models.psv.unet import UNet
 
 
 class NetI(nn.Module):

@@ -1,6 +1,6 @@
 """OFF-Net (Min et al., ICRA 2022): a Mix-Transformer RGB + surface-normal network for free space.
 
-- Stage 1 of a SegFormer Mix Transformer (:mod:`psvnet.models.mit`) is shared: RGB and normals go
+- Stage 1 of a SegFormer Mix Transformer (:mod:`psvnet.models.off.mit`) is shared: RGB and normals go
   through the same weights (in one batched call).
 - Gate (per token): ``a = sigmoid(Linear(rgb + normal))`` with one scalar per token (Linear C1 -> 1,
   **decision**: a per-token, not per-channel, weight, as the spec's "per-token gate" reads), and the
@@ -10,7 +10,7 @@
   1x1 classifier. The stage-1 input to the head is the fused (gated) map.
 - Output: 2-class logits at 1/4 resolution (ceil(H/4), ceil(W/4)).
 - Trained from scratch as released, or with a local ImageNet MiT file loaded into ``encoder``
-  (:func:`psvnet.models.mit.load_mit_weights`; its stage 1 is the shared one).
+  (:func:`psvnet.models.off.mit.load_mit_weights`; its stage 1 is the shared one).
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from psvnet.models.mit import MixTransformer, init_segformer, tokens_to_map
+from psvnet.models.off.mit import MixTransformer, init_segformer, tokens_to_map
 
 
 class AllMLPHead(nn.Module):

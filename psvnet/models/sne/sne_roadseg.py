@@ -26,7 +26,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from psvnet.models.resnet import ResNet, load_torchvision_weights
+from psvnet.models.sne.resnet import ResNet, load_torchvision_weights
 
 
 class ConvBlockNested(nn.Module):

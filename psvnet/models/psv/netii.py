@@ -7,8 +7,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from psvnet.models.gcn import GCNDeformer
-from psvnet.models.vgg import VGG16P2M
+from psvnet.models.psv.gcn import GCNDeformer
+from psvnet.models.psv.vgg import VGG16P2M
 
 
 def initial_polyline(n_vertices: int, size: tuple[int, int], prior: np.ndarray | None = None,
@@ -57,6 +57,57 @@ def sample_features(maps: list[torch.Tensor], vertices: torch.Tensor, size: tupl
     return torch.cat(feats + [grid], dim=-1)
 
 
+class ColumnStart(nn.Module):
+    """Net-II's learned, per-frame start (``net2_init: columns``, a departure): each vertex's y is a soft-argmax
+    over the rows of its own column of a boundary score map, so E2 can put a vertex on a kerb anywhere in its
+    column in one step instead of reaching it by two local GCN moves from the prior's fixed line.
+
+    The score map is computed at the input size from two 3x3 convolutions on the image plus a 1x1 projection
+    of each IFE level (upsampled bilinearly: the context that tells one ridge from another). Bins are the
+    rows' top edges ``r - 0.5`` (the region then starts at row r) and one extra bin, the column empty
+    (``H - 0.5 + margin``, the bottom row's score). A fixed Gaussian log-bias around the initial polyline's y
+    (std ``spread`` x H rows) and a zero-initialised score layer make the untrained start the prior's line,
+    softened; training moves it. The GCN then refines it as from the fixed start.
+
+    Args:
+        in_channels: image channels; context: the IFE levels' channels; size: (H, W); init: (T, 2) vertices.
+        width: channels of the score branch; margin: the empty bin's offset below the image; spread: see above.
+    """
+
+    def __init__(self, in_channels: int, context: tuple[int, ...], size: tuple[int, int], init: torch.Tensor,
+                 width: int = 16, margin: float = 0.0, spread: float = 0.25) -> None:
+        super().__init__()
+        h, w = size
+        self.size = (int(h), int(w))
+        self.local = nn.Sequential(nn.Conv2d(in_channels, width, 3, padding=1), nn.ReLU(inplace=True),
+                                   nn.Conv2d(width, width, 3, padding=1))
+        self.context = nn.ModuleList([nn.Conv2d(c, width, 1) for c in context])
+        self.score = nn.Conv2d(width, 1, 3, padding=1)
+        nn.init.zeros_(self.score.weight)
+        nn.init.zeros_(self.score.bias)
+        rows = torch.arange(h + 1, dtype=torch.float32) - 0.5
+        rows[h] = h - 0.5 + margin
+        bias = -0.5 * ((rows[None, :] - init[:, 1:2].float()) / (spread * h)) ** 2
+        self.register_buffer("rows", rows, persistent=False)
+        self.register_buffer("bias", bias, persistent=False)
+        self.register_buffer("grid_x", (init[:, 0].float() + 0.5) / w * 2 - 1, persistent=False)
+        self.register_buffer("grid_y", (torch.arange(h, dtype=torch.float32) + 0.5) / h * 2 - 1, persistent=False)
+
+    def forward(self, image: torch.Tensor, maps: list[torch.Tensor]) -> torch.Tensor:
+        """(B, C, H, W) image and the IFE maps -> (B, T) start y per vertex (pixels)."""
+        h, w = self.size
+        f = self.local(image)
+        for proj, m in zip(self.context, maps, strict=True):
+            f = f + F.interpolate(proj(m), size=(h, w), mode="bilinear", align_corners=False)
+        score = self.score(F.relu(f))
+        t = self.grid_x.shape[0]
+        grid = torch.stack([self.grid_x.view(1, t).expand(h, t), self.grid_y.view(h, 1).expand(h, t)], -1)
+        cols = F.grid_sample(score, grid[None].expand(image.shape[0], -1, -1, -1).to(score.dtype),
+                             mode="bilinear", padding_mode="border", align_corners=False)[:, 0]  # (B, H, T)
+        logits = torch.cat([cols, cols[:, -1:]], 1).transpose(1, 2) + self.bias  # (B, T, H + 1)
+        return (logits.softmax(-1) * self.rows).sum(-1)
+
+
 class NetII(nn.Module):
     """E2: image -> polyline. IFE runs once; the GCN moves the vertices twice, re-sampling the features.
 
@@ -69,6 +120,7 @@ class NetII(nn.Module):
         init: (T, 2) initial vertices in pixels (see :func:`initial_polyline`).
         base: IFE width; hidden, blocks: GCN width and residual blocks.
         margin: end vertices slide along x = -0.5 - margin and x = W - 0.5 + margin (their x is fixed).
+        column_start: start from a learned :class:`ColumnStart` (a departure) instead of ``init``'s y.
 
     Decision: a vertex's x stays within +-0.45 of the initial spacing around its initial x (so the
     chain never folds over itself: vertices that pass each other make the even-odd region flip and
@@ -78,7 +130,7 @@ class NetII(nn.Module):
     """
 
     def __init__(self, in_channels: int, size: tuple[int, int], init: torch.Tensor, base: int = 16,
-                 hidden: int = 64, blocks: int = 3, margin: float = 0.0) -> None:
+                 hidden: int = 64, blocks: int = 3, margin: float = 0.0, column_start: bool = False) -> None:
         super().__init__()
         self.size = (int(size[0]), int(size[1]))
         self.margin = float(margin)
@@ -94,6 +146,8 @@ class NetII(nn.Module):
         spacing = (init[1:, 0] - init[:-1, 0]).abs().min().item() if init.shape[0] > 1 else 1.0
         self.register_buffer("x_low", init[:, 0].float() - 0.45 * spacing, persistent=False)
         self.register_buffer("x_high", init[:, 0].float() + 0.45 * spacing, persistent=False)
+        self.column_start = (ColumnStart(in_channels, self.ife.channels, self.size, init, 2 * base, self.margin)
+                             if column_start else None)
 
     def _move(self, vertices: torch.Tensor, offsets: torch.Tensor) -> torch.Tensor:
         """Add offsets (units of half the image size); keep x in the vertex's slot, y in the image."""
@@ -108,11 +162,13 @@ class NetII(nn.Module):
         """(B, C, H, W) image -> [vertices after move 1, after move 2], each (B, T, 2) pixel coordinates.
 
         ``init``: optional (B, T, 2) per-frame start vertices with the x of :attr:`init` (default: the
-        fixed :attr:`init` for every frame)."""
+        fixed :attr:`init` for every frame, or with ``column_start`` the learned start's y at :attr:`init`'s x)."""
         if tuple(image.shape[-2:]) != self.size:
             raise ValueError(f"Net-II expects images of size {self.size}, got {tuple(image.shape[-2:])}")
         maps = self.ife(image)
         v0 = self.init.to(image.dtype).expand(image.shape[0], -1, -1) if init is None else init.to(image.dtype)
+        if init is None and self.column_start is not None:
+            v0 = torch.stack([v0[..., 0], self.column_start(image, maps)], -1)
         off1, hidden = self.gcn1(sample_features(maps, v0, self.size, self.norms))
         v1 = self._move(v0, off1)
         off2, _ = self.gcn2(torch.cat([sample_features(maps, v1, self.size, self.norms), hidden], -1))
