@@ -54,6 +54,10 @@ DEPARTURES: dict[str, dict[str, Any]] = {
                                                                                   "net2_schedule": "linear"},
     "scene: barrier prior + Net-II also sees the frame's barrier region": {"prior_mode": "barrier",
                                                                           "net2_barrier": True},
+    "scene: barrier prior + Net-II sees the barrier region and starts from its outline": {
+        "prior_mode": "barrier", "net2_barrier": True, "net2_init": "barrier"},
+    "scene: barrier prior + Net-II sees the barrier region, its rate decayed linearly": {
+        "prior_mode": "barrier", "net2_barrier": True, "net2_schedule": "linear"},
 }
 REFERENCES = ("prior", "geometric", "barrier", "init")  # training-free heads, scored once (seed 0's run)
 

@@ -14,7 +14,8 @@ The code a command runs is found statically, from its module in the CLI's comman
 Every matrix / foreach item is checked with its own command and deps, as DVC expands them. The method
 registry's strings count only for the methods the item runs (``--method M``, ``--methods A,B``, a
 checkpoint ``runs/.../M/labels_L``): a stage of one method depends on its own module and networks, not on
-the other methods' (so a change to PSV-Net does not rerun the baselines). An item that names no method
+the other methods' (so a change to PSV-Net does not rerun the baselines); likewise the converter and reader
+registries' strings count only for the dataset a ``psvdata convert D`` item converts. An item that names no method
 loads any method by name and must depend on them all. A dependency on a folder covers every file under it.
 """
 
@@ -28,9 +29,13 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("psvdata", "psvnet")
 MODULE_STRING = re.compile(r"^(psvdata|psvnet)(\.\w+)+(:\w+)?$")
-METHOD_REGISTRY = ROOT / "psvnet" / "methods" / "__init__.py"
 METHOD_NAMES = (re.compile(r"--method (\w+)"), re.compile(r"--methods ([\w,]+)"),
                 re.compile(r"--checkpoint runs/\S*?/(\w+)/labels_\d+"))
+DATASET_NAMES = (re.compile(r"^psvdata convert (\w+)"),)
+# registry file -> (its table's name, the patterns of an expanded command that name the entries it runs)
+REGISTRIES = {ROOT / "psvnet" / "methods" / "__init__.py": ("METHODS", METHOD_NAMES),
+              ROOT / "psvdata" / "convert" / "registry.py": ("CONVERTERS", DATASET_NAMES),
+              ROOT / "psvdata" / "readers" / "__init__.py": ("_READERS", DATASET_NAMES)}
 
 
 def module_file(name: str) -> Path | None:
@@ -53,27 +58,40 @@ def _skipped_nodes(tree: ast.Module, path: Path) -> set[int]:
             for node in ast.walk(fn)}
 
 
-def method_registry() -> dict[str, str]:
-    """The method registry: name -> module (``METHODS`` of ``psvnet/methods/__init__.py``, read statically)."""
-    tree = ast.parse(METHOD_REGISTRY.read_text())
+@cache
+def registry(path: Path) -> dict[str, str]:
+    """A registry file's table, read statically: entry name -> module."""
+    table_name = REGISTRIES[path][0]
+    tree = ast.parse(path.read_text())
     table = next(ast.literal_eval(node.value) for node in tree.body
-                 if isinstance(node, ast.Assign) and getattr(node.targets[0], "id", "") == "METHODS")
+                 if isinstance(node, ast.Assign) and getattr(node.targets[0], "id", "") == table_name)
     return {name: target.split(":")[0] for name, target in table.items()}
 
 
-def methods_run(cmd: str) -> frozenset[str] | None:
-    """The methods an expanded stage command runs, None when it names none (it may load any)."""
+def names_run(cmd: str, patterns: tuple[re.Pattern, ...]) -> frozenset[str] | None:
+    """The entries (methods, datasets) an expanded stage command names, None when it names none."""
     names: set[str] = set()
-    for pattern in METHOD_NAMES:
+    for pattern in patterns:
         for match in pattern.finditer(cmd):
             names.update(match.group(1).split(","))
     return frozenset(names) if names else None
 
 
+def methods_run(cmd: str) -> frozenset[str] | None:
+    """The methods an expanded stage command runs, None when it names none (it may load any)."""
+    return names_run(cmd, METHOD_NAMES)
+
+
+def selection(cmd: str) -> tuple[tuple[Path, frozenset[str]], ...]:
+    """Per registry, the entries the command runs (registries whose entries it does not name are left out)."""
+    return tuple((path, names) for path, (_, patterns) in REGISTRIES.items()
+                 if (names := names_run(cmd, patterns)) is not None)
+
+
 @cache
-def direct_imports(path: Path, methods: frozenset[str] | None = None) -> frozenset[Path]:
-    """Files of our modules that ``path`` imports (see the module docstring); ``methods``: the registry's
-    strings of the other methods are left out."""
+def direct_imports(path: Path, selected: tuple[tuple[Path, frozenset[str]], ...] = ()) -> frozenset[Path]:
+    """Files of our modules that ``path`` imports (see the module docstring); ``selected``: per registry file,
+    the entries the stage runs (the registry's strings of the other entries are left out)."""
     tree = ast.parse(path.read_text(), str(path))
     skip = _skipped_nodes(tree, path)
     names: list[str] = []
@@ -91,9 +109,10 @@ def direct_imports(path: Path, methods: frozenset[str] | None = None) -> frozens
         strings = [node.value.split(":")[0] for node in ast.walk(tree)
                    if isinstance(node, ast.Constant) and isinstance(node.value, str) and id(node) not in skip
                    and MODULE_STRING.match(node.value)]
-        if path == METHOD_REGISTRY and methods is not None:
-            registry = method_registry()
-            strings = [m for m in strings if m not in registry.values() or any(registry.get(n) == m for n in methods)]
+        for registry_path, names in selected:
+            if path == registry_path:
+                table = registry(path)
+                strings = [m for m in strings if m not in table.values() or any(table.get(n) == m for n in names)]
         names += strings
     files = set()
     for name in names:
@@ -104,14 +123,14 @@ def direct_imports(path: Path, methods: frozenset[str] | None = None) -> frozens
     return frozenset(files - {path})
 
 
-def import_closure(path: Path, methods: frozenset[str] | None = None) -> set[Path]:
-    """``path`` and every file of ours it imports, transitively (``methods``: see :func:`direct_imports`)."""
+def import_closure(path: Path, selected: tuple[tuple[Path, frozenset[str]], ...] = ()) -> set[Path]:
+    """``path`` and every file of ours it imports, transitively (``selected``: see :func:`direct_imports`)."""
     seen, todo = set(), [path]
     while todo:
         current = todo.pop()
         if current not in seen:
             seen.add(current)
-            todo += direct_imports(current, methods)
+            todo += direct_imports(current, selected)
     return seen
 
 
@@ -143,7 +162,7 @@ def test_every_stage_depends_on_the_code_it_imports() -> None:
     missing = {}
     for name, (cmd, deps) in stages().items():
         covered = [ROOT / d for d in deps]
-        needed = import_closure(command_module(cmd), methods_run(cmd))
+        needed = import_closure(command_module(cmd), selection(cmd))
         lacking = sorted(str(f.relative_to(ROOT)) for f in needed
                          if not any(f == c or c in f.parents for c in covered))
         if lacking:
@@ -189,3 +208,14 @@ def test_one_methods_stages_never_depend_on_another_methods_networks() -> None:
         if foreign:
             leaks[name] = foreign
     assert checked >= 80 and leaks == {}, leaks
+
+
+def test_one_datasets_conversion_never_depends_on_another_datasets_reader_or_converter() -> None:
+    datasets = ("kitti", "cityscapes", "orfd", "indoor")
+    convert = {name: deps for name, (_, deps) in stages().items() if name.startswith("convert@")}
+    assert len(convert) == len(datasets)
+    for name, deps in convert.items():
+        own = name.split("@")[1]
+        foreign = [d for d in deps if d in ("psvdata/readers", "psvdata/convert")
+                   or any(d in (f"psvdata/readers/{o}.py", f"psvdata/convert/{o}.py") for o in datasets if o != own)]
+        assert foreign == [], (name, foreign)

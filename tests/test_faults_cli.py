@@ -229,6 +229,7 @@ NOWHERE = {
     "psvdata check": ["kitti", "{tmp}", "--params", "{x}"],
     "psvdata prior": ["--dataset", "kitti", "--prepared", "{x}", "--out", "{o}/p.npy"],
     "psvdata bench": ["--params", "{x}"],
+    "psvdata fidelity": ["--prepared", "x={x}", "--out", "{o}/f.json"],
 }
 
 

@@ -176,3 +176,37 @@ def test_the_learned_column_start_begins_near_the_prior_line_and_learns_each_fra
     assert (ys[0] - 6.5).abs().max() < 1.0 and (ys[1] - 16.5).abs().max() < 1.0  # each frame's own edge
     fixed = build_method("psv", TINY, SIZE, _prior().numpy())
     assert fixed.net2.column_start is None
+
+
+def test_net2_barrier_feeds_e2_the_frames_barrier_region_as_a_fourth_channel() -> None:
+    prior = _prior().numpy()
+    seeing = build_method("psv", {**TINY, "prior_mode": "barrier", "net2_barrier": True}, SIZE, prior).eval()
+    normals = _flat(2)
+    normals[0, :, 14, :] = torch.tensor(WALL)[:, None]  # a kerb across row 14 in frame 0 only
+    batch = {"normals": normals, "rgb": torch.zeros((2, 3, *SIZE))}
+    image = seeing.net2_image(batch)
+    region = column_runs(seeing.barrier(normals))
+    assert image.shape == (2, 4, *SIZE) and image[:, :3].equal(normals) and image[:, 3].bool().equal(region)
+    assert not image[0, 3, :15].any() and image[1, 3].all()  # frame 0 stops below the kerb, frame 1 is all ground
+    assert seeing.net2.ife.stage0[0][0].in_channels == 4 and seeing.reads_barrier
+    rgb = build_method("psv", {**TINY, "net2_input": "rgb", "net2_barrier": True}, SIZE, prior)
+    assert rgb.required_inputs() == ("rgb", "normals") and rgb.net2_image(batch).shape[1] == 4
+    paper = build_method("psv", TINY, SIZE, prior)
+    assert paper.net2_image(batch).equal(normals) and not paper.reads_barrier
+
+
+def test_the_linear_net2_schedule_decays_only_net2s_rate_to_one_epoch_share() -> None:
+    prior = _prior().numpy()
+    method = build_method("psv", {**TINY, "net2_schedule": "linear"}, SIZE, prior)
+    net1, net2 = method.make_optimizers()
+    (schedule,) = method.make_schedulers([net1, net2])
+    rates = []
+    for epoch in range(4):
+        method.on_epoch_start(epoch, 4)
+        rates.append((net1.param_groups[0]["lr"], net2.param_groups[0]["lr"]))
+        net1.step(), net2.step()
+        schedule.step()
+    lr1, lr2 = method.config.lr1, method.config.lr2
+    assert [r[0] for r in rates] == [lr1] * 4
+    assert [round(r[1] / lr2, 6) for r in rates] == [1.0, 0.75, 0.5, 0.25]
+    assert build_method("psv", TINY, SIZE, prior).make_schedulers([net1, net2]) == []

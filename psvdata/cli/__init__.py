@@ -14,6 +14,7 @@ COMMANDS = {
     "check": "psvdata.cli.check:check",
     "prior": "psvdata.cli.prior:prior",
     "bench": "psvdata.cli.bench:bench",
+    "fidelity": "psvdata.cli.fidelity:fidelity",
 }
 
 

@@ -80,8 +80,8 @@ class CityscapesSynthConfig:
     ``frames`` / ``val_frames``: frames in train / val, spread over the split's cities.
     """
 
-    frames: int = 16
-    val_frames: int = 6
+    frames: int = 48
+    val_frames: int = 30
     width: int = 768
     height: int = 384
     seed: int = 1

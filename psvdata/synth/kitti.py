@@ -89,7 +89,7 @@ class KittiSynthConfig:
     ``frames`` / ``test_frames``: frames per category in training / testing.
     """
 
-    frames: int = 20
+    frames: int = 40
     test_frames: int = 1
     categories: tuple[str, ...] = KITTI_CATEGORIES
     width: int = BASE_WIDTH

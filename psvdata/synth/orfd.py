@@ -80,7 +80,7 @@ class OrfdSynthConfig:
 
     frames: int = 4
     val_frames: int = 2
-    test_frames: int = 8
+    test_frames: int = 40
     frames_per_sequence: int = 4
     width: int = 640
     height: int = 360

@@ -6,17 +6,21 @@ with its own Adam optimiser; Net-I is frozen once the share ``freeze_net1_at`` o
 (paper: after epoch 3 of 15, 0.2), so the same setting holds for any training budget.
 
 Two rows wherever PSV-Net is reported: ``psv`` (the paper's method, with the implementation decisions
-below) and "PSV-Net, ours" ``psvx`` (:class:`PSVOursMethod`: the same plus Net-I's per-frame barrier
-prior, ``prior_mode: barrier``). The barrier prior is what makes the masks follow the scene: with one
-fixed prior and normals that show only "flat or not", Net-I can only carve obstacles out of the prior's
-outline, so its pseudo label (and Net-II's masks) stay nearly the same for every frame (pairwise IoU
-0.92-0.96 against the GT's 0.54-0.69 on validation); the flat ground reachable from the bottom border
-without crossing a kerb, verge or wall (:func:`barrier_region`) is a per-frame cue of where the road
-ends. Measured on the validation frames (demo, 0 %, seeds 0-2, ``evals/departures/``): Net-II 0.825 vs
-0.768 (KITTI) and 0.786 vs 0.746 (Cityscapes), pairwise 0.714 / 0.706 (GT 0.687 / 0.539); weight 0.5
-and the 6-channel E2 input measured below it on average (0.793, 0.801 vs 0.806); a prior temperature
-of 2 measured no gain. The barrier's floor 0.2 and dilation 1 were chosen without training from 8 tried
-settings (floor 0.05 / 0.2 / 0.3 / 0.5 x dilation 0 / 1) on the same validation frames.
+below) and "PSV-Net, ours" ``psvx`` (:class:`PSVOursMethod`: the same plus two departures, Net-I's
+per-frame barrier prior, ``prior_mode: barrier``, and the same barrier region as a fourth input channel
+of E2, ``net2_barrier``). The barrier prior is what makes the masks follow the scene: with one fixed
+prior and normals that show only "flat or not", Net-I can only carve obstacles out of the prior's
+outline, so its pseudo label (and Net-II's masks) stay nearly the same for every frame; the flat ground
+reachable from the bottom border without crossing a kerb, verge or wall (:func:`barrier_region`) is a
+per-frame cue of where the road ends. E2 then has to find that edge again from the normals of a few dozen
+training frames; given the region itself as an input it fits its pseudo labels on new frames. Measured on
+the validation frames (0 %, seeds 0-2, ``evals/departures/``: 12 KITTI / 10 Cityscapes frames): Net-II
+0.657 (paper) -> 0.730 (barrier prior) -> 0.761 (+ E2 sees the region) on KITTI, 0.735 -> 0.809 -> 0.834
+on Cityscapes; pairwise IoU 0.990 -> 0.721 -> 0.660 / 0.893 -> 0.686 -> 0.647 (GT 0.558 / 0.591). The
+other Net-II departures tried beside it (a per-frame barrier start, a learned column start, a linear rate
+decay, column gaps bridged, two combinations) are in the same tables. The barrier's floor 0.2 and
+dilation 1 were chosen without training from 8 tried settings (floor 0.05 / 0.2 / 0.3 / 0.5 x dilation
+0 / 1) on the validation frames of an earlier, smaller data revision (``evals/departures/data_r1/``).
 
 Decisions (model-spec [decide] items; the numbers were chosen on the synthetic scenes):
 
@@ -29,7 +33,7 @@ Decisions (model-spec [decide] items; the numbers were chosen on the synthetic s
   0.03)). The likelihood gap between the classes is then ~0.4 / (2 sigma^2) nats for a wall pixel,
   against the prior's log-odds of up to +-2.4: with sigma 0.5 (0.8 nats) Net-I keeps 94 % of the
   obstacle pixels inside the prior's region navigable on synthetic KITTI, with 0.3 (2.2 nats) 74 %.
-  Demo, 0 % labels, seeds 0-2, the validation frames (`psvnet departures`, ``evals/departures/``): KITTI
+  Demo, 0 % labels, seeds 0-2, the validation frames (`psvnet departures`, ``evals/departures/data_r1/``): KITTI
   Net-I 0.775 vs 0.770 and Net-II 0.768 vs 0.762 at sigma 0.5; Cityscapes Net-I 0.710 vs 0.704, Net-II
   0.746 vs 0.737. (0.25 carved more but let flat sidewalks in, 0.2 fell below the prior: measured on
   the test split by an earlier revision, before choices moved to validation; not re-measured.)
@@ -52,7 +56,7 @@ Decisions (model-spec [decide] items; the numbers were chosen on the synthetic s
   navigable pixels met first from the bottom border up), not I_q itself (the paper). A polyline region
   holds exactly one such run per column, so the holes Net-I cuts for obstacles and the islands behind
   them are targets it cannot fit, and the L2 pulls the boundary to a compromise. Measured (demo, 0 %,
-  seeds 0-2, the validation frames, ``evals/departures/``): KITTI Net-II 0.768 vs 0.755, Cityscapes
+  seeds 0-2, the validation frames, ``evals/departures/data_r1/``): KITTI Net-II 0.768 vs 0.755, Cityscapes
   0.746 vs 0.738; the outdoor route world's E2 mask IoU 0.714-0.728 vs 0.587-0.596 (chosen on its test
   routes by an earlier revision, `reports/planner_route`).
   GT labels, where a frame has them, stay Net-II's target as they are.
@@ -60,7 +64,7 @@ Decisions (model-spec [decide] items; the numbers were chosen on the synthetic s
   image (see :class:`psvnet.models.psv.netii.NetII`); each IFE level's samples pass a LayerNorm.
 
 Demo profile (``params.yaml``): the common budget of 200 optimiser steps at batch 2 and 64x208 inputs
-(17 epochs of the 24 KITTI training frames), Net-I trained for the first 60 % (about 120 steps: with
+(9 epochs of the 48 KITTI training frames), Net-I trained for the first 60 % (about 120 steps: with
 fewer than ``MIN_NET1_STEPS`` q stays at the prior). On synthetic KITTI at 0% labels the result is
 bounded by what normals can tell apart: paved sidewalks are as flat as the road, so Net-I's pseudo label
 is the prior minus the non-flat pixels (README, "Results on the synthetic demo").
@@ -521,9 +525,10 @@ class PSVMethod(Method):
 class PSVOursConfig(PSVConfig):
     """"PSV-Net, ours" (``train.psvx``, which inherits every ``train.psv`` value): the paper's PSV-Net of
     :class:`PSVConfig` plus the scene departures adopted on validation (``psvnet departures``, README
-    "Departures"): Net-I's per-frame barrier prior."""
+    "Departures"): Net-I's per-frame barrier prior and the barrier region as an input channel of E2."""
 
     prior_mode: Literal["fixed", "barrier"] = "barrier"
+    net2_barrier: bool = True
 
 
 class PSVOursMethod(PSVMethod):
