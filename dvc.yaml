@@ -37,7 +37,13 @@ stages:
         - psvdata/cli/common.py
         - psvdata/cli/convert.py
         - psvdata/config.py
-        - psvdata/convert
+        - psvdata/convert/__init__.py
+        - psvdata/convert/frame.py
+        - psvdata/convert/registry.py
+        - psvdata/convert/runner.py
+        - psvdata/convert/shards.py
+        - psvdata/convert/workers.py
+        - psvdata/convert/${key}.py
         - psvdata/errors.py
         - psvdata/geometry
         - psvdata/io.py
@@ -45,7 +51,9 @@ stages:
         - psvdata/layout.py
         - psvdata/lazycli.py
         - psvdata/memory.py
-        - psvdata/readers
+        - psvdata/readers/__init__.py
+        - psvdata/readers/base.py
+        - psvdata/readers/${key}.py
       params:
         - convert.${key}
       outs:
@@ -971,7 +979,13 @@ stages:
         - psvdata/cli/common.py
         - psvdata/cli/convert.py
         - psvdata/config.py
-        - psvdata/convert
+        - psvdata/convert/__init__.py
+        - psvdata/convert/frame.py
+        - psvdata/convert/registry.py
+        - psvdata/convert/runner.py
+        - psvdata/convert/shards.py
+        - psvdata/convert/workers.py
+        - psvdata/convert/indoor.py
         - psvdata/errors.py
         - psvdata/geometry
         - psvdata/io.py
@@ -979,7 +993,9 @@ stages:
         - psvdata/layout.py
         - psvdata/lazycli.py
         - psvdata/memory.py
-        - psvdata/readers
+        - psvdata/readers/__init__.py
+        - psvdata/readers/base.py
+        - psvdata/readers/indoor.py
       params:
         - convert.indoor
       outs:

@@ -32,10 +32,15 @@ MODULE_STRING = re.compile(r"^(psvdata|psvnet)(\.\w+)+(:\w+)?$")
 METHOD_NAMES = (re.compile(r"--method (\w+)"), re.compile(r"--methods ([\w,]+)"),
                 re.compile(r"--checkpoint runs/\S*?/(\w+)/labels_\d+"))
 DATASET_NAMES = (re.compile(r"^psvdata convert (\w+)"),)
-# registry file -> (its table's name, the patterns of an expanded command that name the entries it runs)
-REGISTRIES = {ROOT / "psvnet" / "methods" / "__init__.py": ("METHODS", METHOD_NAMES),
-              ROOT / "psvdata" / "convert" / "registry.py": ("CONVERTERS", DATASET_NAMES),
-              ROOT / "psvdata" / "readers" / "__init__.py": ("_READERS", DATASET_NAMES)}
+# a module that loads by name -> (the file and name of the table of entries it loads, the patterns of an
+# expanded command that name the entries it runs); the convert package's lazy re-exports name the converters
+CONVERTERS = (ROOT / "psvdata" / "convert" / "registry.py", "CONVERTERS")
+REGISTRIES = {ROOT / "psvnet" / "methods" / "__init__.py": ((ROOT / "psvnet" / "methods" / "__init__.py", "METHODS"),
+                                                            METHOD_NAMES),
+              CONVERTERS[0]: (CONVERTERS, DATASET_NAMES),
+              ROOT / "psvdata" / "convert" / "__init__.py": (CONVERTERS, DATASET_NAMES),
+              ROOT / "psvdata" / "readers" / "__init__.py": ((ROOT / "psvdata" / "readers" / "__init__.py", "_READERS"),
+                                                             DATASET_NAMES)}
 
 
 def module_file(name: str) -> Path | None:
@@ -60,9 +65,9 @@ def _skipped_nodes(tree: ast.Module, path: Path) -> set[int]:
 
 @cache
 def registry(path: Path) -> dict[str, str]:
-    """A registry file's table, read statically: entry name -> module."""
-    table_name = REGISTRIES[path][0]
-    tree = ast.parse(path.read_text())
+    """The table of entries a registry module loads, read statically: entry name -> module."""
+    table_path, table_name = REGISTRIES[path][0]
+    tree = ast.parse(table_path.read_text())
     table = next(ast.literal_eval(node.value) for node in tree.body
                  if isinstance(node, ast.Assign) and getattr(node.targets[0], "id", "") == table_name)
     return {name: target.split(":")[0] for name, target in table.items()}
@@ -109,10 +114,10 @@ def direct_imports(path: Path, selected: tuple[tuple[Path, frozenset[str]], ...]
         strings = [node.value.split(":")[0] for node in ast.walk(tree)
                    if isinstance(node, ast.Constant) and isinstance(node.value, str) and id(node) not in skip
                    and MODULE_STRING.match(node.value)]
-        for registry_path, names in selected:
+        for registry_path, entries in selected:
             if path == registry_path:
                 table = registry(path)
-                strings = [m for m in strings if m not in table.values() or any(table.get(n) == m for n in names)]
+                strings = [m for m in strings if m not in table.values() or any(table.get(e) == m for e in entries)]
         names += strings
     files = set()
     for name in names:
