@@ -290,7 +290,8 @@ class _Run:
                        else math.ceil(config.steps / self.steps_per_epoch) if self.steps_per_epoch else 0)
         self.optimizers = self.method.make_optimizers()
         full_epoch_steps = math.ceil(math.ceil(len(pool) / world) / config.batch_size) if pool else 1
-        self.schedulers = self.method.make_schedulers(self.optimizers, max(1, self.steps_per_epoch), full_epoch_steps)
+        self.schedulers = self.method.make_schedulers(self.optimizers, max(1, self.epochs),
+                                                      max(1, self.steps_per_epoch), full_epoch_steps)
         self.warnings = self.method.schedule_warnings(self.epochs, self.steps_per_epoch) if self.epochs else []
         if config.select == "best_val" and not self.val:
             self.warnings.append("select best_val without validation frames: the last weights are kept")

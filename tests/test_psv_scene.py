@@ -199,7 +199,7 @@ def test_the_linear_net2_schedule_decays_only_net2s_rate_to_one_epoch_share() ->
     prior = _prior().numpy()
     method = build_method("psv", {**TINY, "net2_schedule": "linear"}, SIZE, prior)
     net1, net2 = method.make_optimizers()
-    (schedule,) = method.make_schedulers([net1, net2])
+    (schedule,) = method.make_schedulers([net1, net2], epochs=4)
     rates = []
     for epoch in range(4):
         method.on_epoch_start(epoch, 4)

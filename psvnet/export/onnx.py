@@ -165,8 +165,7 @@ def e2_graph(method: Any, size: tuple[int, int] | None = None) -> tuple[E2Graph,
     if not method.renders_polyline:
         raise ConfigError(f"export onnx: only PSV-Net (method 'psv') has the polyline encoder E2; got method "
                           f"{getattr(method, 'name', type(method).__name__)!r}")
-    config = method.config
-    if getattr(config, "net2_init", "prior") == "barrier" or getattr(config, "net2_barrier", False):
+    if method.net2_reads_barrier:
         raise ConfigError("export onnx: this PSV-Net starts Net-II from each frame's barrier region (net2_init: "
                           "barrier) or reads it as an input channel (net2_barrier), a connected-component labelling "
                           "outside the graph; only a fixed or a learned (net2_init: columns) start exports to ONNX: "

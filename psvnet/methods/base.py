@@ -46,11 +46,12 @@ class Method(nn.Module):
         """Optimisers over this method's parameters (the paper's settings from ``config``)."""
         raise NotImplementedError
 
-    def make_schedulers(self, optimizers: list[torch.optim.Optimizer], steps_per_epoch: int = 1,
+    def make_schedulers(self, optimizers: list[torch.optim.Optimizer], epochs: int = 1, steps_per_epoch: int = 1,
                         full_epoch_steps: int = 1) -> list[Any]:
-        """Learning-rate schedulers, stepped once per epoch (default none). ``steps_per_epoch``: optimiser steps
-        of one epoch of this run; ``full_epoch_steps``: those of one epoch of the whole training pool (every
-        frame labelled), so a schedule can be defined in optimiser steps whatever the label fraction."""
+        """Learning-rate schedulers, stepped once per epoch (default none). ``epochs``: the run's epochs;
+        ``steps_per_epoch``: optimiser steps of one epoch of this run; ``full_epoch_steps``: those of one epoch of
+        the whole training pool (every frame labelled), so a schedule can be defined in optimiser steps whatever
+        the label fraction."""
         return []
 
     def on_epoch_start(self, epoch: int, epochs: int) -> None:

@@ -139,7 +139,7 @@ class PixelwiseMethod(Method):
         c = self.config
         return [torch.optim.SGD(self.parameters(), lr=c.lr, momentum=c.momentum, weight_decay=c.weight_decay)]
 
-    def make_schedulers(self, optimizers: list[torch.optim.Optimizer], steps_per_epoch: int = 1,
+    def make_schedulers(self, optimizers: list[torch.optim.Optimizer], epochs: int = 1, steps_per_epoch: int = 1,
                         full_epoch_steps: int = 1) -> list[Any]:
         """The published step decay, defined in optimiser steps: lr x ``lr_gamma`` every ``lr_step_epochs``
         epochs *of the whole training pool* (``lr_step_epochs x full_epoch_steps`` steps), applied at the

@@ -311,7 +311,6 @@ class PSVMethod(Method):
         self.net2 = NetII(channels, self.input_size, init, config.net2_base, config.gcn_hidden, config.gcn_blocks,
                           config.render_margin, column_start=config.net2_init == "columns")
         self.gumbel_temperature = config.gumbel_start
-        self.run_epochs = 1  # set by on_epoch_start (the run's epochs, read by the linear Net-II schedule)
 
     @property
     def net1_frozen(self) -> bool:
@@ -323,15 +322,18 @@ class PSVMethod(Method):
         if head in ("net1", "prior", "init", "geometric", "barrier"):
             return ("normals",)
         image = {"normals": ("normals",), "rgb": ("rgb",), "both": ("rgb", "normals")}[self.config.net2_input]
-        reads = self.config.net2_init == "barrier" or self.config.net2_barrier
-        return image if not reads or "normals" in image else (*image, "normals")
+        return image if not self.net2_reads_barrier or "normals" in image else (*image, "normals")
 
     def net2_image(self, batch: dict[str, torch.Tensor], region: torch.Tensor | None = None) -> torch.Tensor:
         """E2's input for a batch: normals, RGB or both (B, 3 or 6, H, W), with ``net2_barrier`` one more channel,
         the :func:`column_runs` of the frame's barrier ``region`` (computed from the normals when None)."""
         mode = self.config.net2_input
-        image = {"normals": lambda: batch["normals"].float(), "rgb": lambda: batch["rgb"].float(),
-                 "both": lambda: torch.cat([batch["rgb"].float(), batch["normals"].float()], 1)}[mode]()
+        if mode == "normals":
+            image = batch["normals"].float()
+        elif mode == "rgb":
+            image = batch["rgb"].float()
+        else:
+            image = torch.cat([batch["rgb"].float(), batch["normals"].float()], 1)
         if not self.config.net2_barrier:
             return image
         if region is None:
@@ -347,10 +349,15 @@ class PSVMethod(Method):
                              n_aux=c.n_aux, margin=c.render_margin * scale, hard=hard)
 
     @property
+    def net2_reads_barrier(self) -> bool:
+        """True when E2 reads the frame's :func:`barrier_region` (its start or an input channel): a labelling
+        outside E2's graph."""
+        return self.config.net2_init == "barrier" or self.config.net2_barrier
+
+    @property
     def reads_barrier(self) -> bool:
-        """True when Net-I's prior or Net-II's start is read from the frame's :func:`barrier_region`."""
-        c = self.config
-        return c.prior_mode == "barrier" or c.net2_init == "barrier" or c.net2_barrier
+        """True when Net-I's prior or Net-II reads the frame's :func:`barrier_region`."""
+        return self.config.prior_mode == "barrier" or self.net2_reads_barrier
 
     def barrier(self, normals: torch.Tensor) -> torch.Tensor | None:
         """The frame's (B, H, W) bool :func:`barrier_region` when :attr:`reads_barrier`, else None."""
@@ -380,7 +387,7 @@ class PSVMethod(Method):
 
     def polylines(self, batch: dict[str, torch.Tensor], region: torch.Tensor | None = None) -> torch.Tensor:
         """E2's final (B, T, 2) polylines of a batch (``region``: its :meth:`barrier`, computed when None)."""
-        if region is None and (self.config.net2_init == "barrier" or self.config.net2_barrier):
+        if region is None and self.net2_reads_barrier:
             region = self.barrier(batch["normals"].float())
         return self.net2(self.net2_image(batch, region), self.start_vertices(region))[-1]
 
@@ -424,7 +431,6 @@ class PSVMethod(Method):
     def on_epoch_start(self, epoch: int, epochs: int) -> None:
         """Freeze Net-I once its :meth:`net1_epochs` are done; set the Gumbel temperature of the epoch."""
         c = self.config
-        self.run_epochs = max(1, epochs)
         trained = self.net1_epochs(epochs)
         frozen = epoch >= trained
         for p in self.net1.parameters():
@@ -480,13 +486,13 @@ class PSVMethod(Method):
                    "lr": c.lr1 if c.decoder_lr is None else c.decoder_lr}]
         return [torch.optim.Adam(groups, lr=c.lr1), torch.optim.Adam(self.net2.parameters(), lr=c.lr2)]
 
-    def make_schedulers(self, optimizers: list[torch.optim.Optimizer], steps_per_epoch: int = 1,
+    def make_schedulers(self, optimizers: list[torch.optim.Optimizer], epochs: int = 1, steps_per_epoch: int = 1,
                         full_epoch_steps: int = 1) -> list[Any]:
-        """``net2_schedule: linear``: Net-II's rate x ``1 - epoch / epochs`` (stepped after each epoch; the run's
-        epochs are those :meth:`on_epoch_start` was last told); none for ``constant``."""
+        """``net2_schedule: linear``: Net-II's rate x ``1 - epoch / epochs`` (stepped after each epoch); none for
+        ``constant``."""
         if self.config.net2_schedule == "constant":
             return []
-        return [torch.optim.lr_scheduler.LambdaLR(optimizers[1], lambda epoch: max(0.0, 1.0 - epoch / self.run_epochs))]
+        return [torch.optim.lr_scheduler.LambdaLR(optimizers[1], lambda epoch: max(0.0, 1.0 - epoch / epochs))]
 
     @torch.no_grad()
     def predict(self, batch: dict[str, torch.Tensor], head: str | None = None) -> dict[str, Any]:
