@@ -57,7 +57,8 @@ train:                        # psvnet/train.py: budget rule, validation split, 
         render_margin: 3.0}
   # "PSV-Net, ours" (method psvx): every train.psv value, then these departures, adopted on validation
   # (`psvnet departures`, evals/departures/; README "Departures"). The paper-faithful row stays `psv`.
-  psvx: {prior_mode: barrier, barrier_weight: 0.8, barrier_floor: 0.2, barrier_dilate: 1, net2_barrier: true}
+  psvx: {prior_mode: barrier, barrier_weight: 0.8, barrier_floor: 0.0, barrier_dilate: 1, net2_barrier: true,
+         barrier_colour: 0.03}
   # SNE-RoadSeg's recipe: ImageNet ResNet encoders (a local torchvision file: pretrained), batch 2, SGD 1e-3,
   # lr x 0.9 every 25 epochs, "converges within ~200 epochs", checkpoint chosen on validation.
   sne: {epochs: 200, batch_size: 2, select: best_val, depth: 152, pretrained: null, rgb_norm: imagenet, lr: 0.001, momentum: 0.9, weight_decay: 0.0005,

@@ -62,7 +62,8 @@ train:                        # psvnet train (psvnet/train.py: the budget rule, 
         render_margin: 3.0}
   # "PSV-Net, ours" (method psvx): every train.psv value, then these departures, adopted on validation
   # (`psvnet departures`, evals/departures/; README "Departures"). The paper-faithful row stays `psv`.
-  psvx: {prior_mode: barrier, barrier_weight: 0.8, barrier_floor: 0.2, barrier_dilate: 1, net2_barrier: true}
+  psvx: {prior_mode: barrier, barrier_weight: 0.8, barrier_floor: 0.0, barrier_dilate: 1, net2_barrier: true,
+         barrier_colour: 0.03}
   # Baselines: their published recipes keep the checkpoint of the best validation score (select: best_val).
   sne: {epochs: null, batch_size: null, select: best_val, depth: 18, pretrained: null, rgb_norm: imagenet, lr: 0.001, momentum: 0.9, weight_decay: 0.0005,
         lr_step_epochs: 25, lr_gamma: 0.9}

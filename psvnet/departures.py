@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from psvdata.errors import ConfigError
 from psvdata.io import read_json, write_json, write_text
 from psvnet.evaluate import EvaluateConfig, evaluate
 from psvnet.train import train
@@ -58,8 +59,20 @@ DEPARTURES: dict[str, dict[str, Any]] = {
         "prior_mode": "barrier", "net2_barrier": True, "net2_init": "barrier"},
     "scene: barrier prior + Net-II sees the barrier region, its rate decayed linearly": {
         "prior_mode": "barrier", "net2_barrier": True, "net2_schedule": "linear"},
+    "scene: barrier prior + E2 sees the region + a colour change bounds it (chromaticity 0.03)": {
+        "prior_mode": "barrier", "net2_barrier": True, "barrier_colour": 0.03},
+    "scene: barrier prior + E2 sees the region + colour 0.03, no prior floor": {
+        "prior_mode": "barrier", "net2_barrier": True, "barrier_colour": 0.03, "barrier_floor": 0.0},
+    "scene: barrier prior + E2 sees the region + colour 0.02, no prior floor": {
+        "prior_mode": "barrier", "net2_barrier": True, "barrier_colour": 0.02, "barrier_floor": 0.0},
+    "scene: barrier prior + E2 sees the region + colour 0.05, no prior floor": {
+        "prior_mode": "barrier", "net2_barrier": True, "barrier_colour": 0.05, "barrier_floor": 0.0},
 }
 REFERENCES = ("prior", "geometric", "barrier", "init")  # training-free heads, scored once (seed 0's run)
+# The domain-adaptation check on validation (``transfer``: the target's prepared folder): a KITTI run's Net-II
+# scored on ORFD's labelled training and validation frames (never its test split), brought to the input size
+# as the cross-evaluation does.
+TRANSFER = {"kitti": {"dataset": "orfd", "split": "train,val", "fit": "bottom_crop"}}
 
 
 def _miou(metrics: dict[str, Any]) -> float:
@@ -75,7 +88,8 @@ def _mean(values: list[float | None]) -> float | None:
 
 
 def run_departures(params_path: str | Path | None, dataset: str, out: str | Path, runs: str | Path,
-                   seeds: tuple[int, ...] = (0,), only: tuple[str, ...] = ()) -> dict[str, Any]:
+                   seeds: tuple[int, ...] = (0,), only: tuple[str, ...] = (),
+                   transfer: str | Path | None = None) -> dict[str, Any]:
     """Train and score every departure (or those whose name contains one of ``only``); write ``out``.
 
     With ``only``, the rows of the other departures (and the references) are kept from an existing ``out``
@@ -88,6 +102,9 @@ def run_departures(params_path: str | Path | None, dataset: str, out: str | Path
         the validation frames; gains over the prior's; ``stages``: seed-mean per-stage IoU and pairwise IoU).
     """
     out, runs = Path(out), Path(runs)
+    if transfer is not None and dataset not in TRANSFER:
+        raise ConfigError(f"departures: a transfer check exists for {', '.join(TRANSFER)} only, not {dataset!r}")
+    target = None if transfer is None else {**TRANSFER[dataset], "prepared": Path(transfer)}
     kept: dict[str, dict[str, Any]] = {}
     references: dict[str, dict[str, float | None]] = {}
     val_frames: list[str] = []
@@ -129,6 +146,8 @@ def run_departures(params_path: str | Path | None, dataset: str, out: str | Path
                     scores["net2_pairwise_iou"] = _diagnostic(metrics, "pairwise_iou_pred")
                     scores["stages"] = _diagnostic(metrics, "stages")
                     gt_pairwise = _diagnostic(metrics, "pairwise_iou_gt")
+            if target is not None:
+                scores.update(_transfer_scores(run, target))
             per_seed.append(scores)
         prior = references["prior"]["miou"]
         net1 = float(np.mean([s["net1"] for s in per_seed]))
@@ -139,6 +158,8 @@ def run_departures(params_path: str | Path | None, dataset: str, out: str | Path
                      "net1_gain": net1 - prior, "net2_gain": net2 - prior,
                      "net1_obstacles_navigable": _mean([s["net1_obstacles_navigable"] for s in per_seed]),
                      "net2_pairwise_iou": _mean([s["net2_pairwise_iou"] for s in per_seed]),
+                     "transfer": _mean([s.get("transfer") for s in per_seed]),
+                     "transfer_pairwise_iou": _mean([s.get("transfer_pairwise_iou") for s in per_seed]),
                      "stages": stages, "per_seed": per_seed})
     result = {"dataset": dataset, "seeds": list(seeds), "split": "validation", "val_frames": val_frames,
               "labels_consumed": len(val_frames), "references": references, "prior_miou": references["prior"]["miou"],
@@ -146,6 +167,16 @@ def run_departures(params_path: str | Path | None, dataset: str, out: str | Path
     write_json(out, result)
     write_text(out.with_suffix(".md"), departures_markdown(result))
     return result
+
+
+def _transfer_scores(run: Path, target: dict[str, Any]) -> dict[str, Any]:
+    """Net-II of ``run`` on the ``target`` of :data:`TRANSFER`: mIoU, pairwise IoU and the GT's pairwise IoU."""
+    metrics = evaluate(run / "model.pt", target["prepared"], target["dataset"], run / "eval_transfer.json",
+                       EvaluateConfig(split=target["split"], fit=target["fit"], head="net2", kitti_bev=False,
+                                      examples=0))
+    return {"transfer": _miou(metrics), "transfer_pairwise_iou": _diagnostic(metrics, "pairwise_iou_pred"),
+            "transfer_gt_pairwise_iou": _diagnostic(metrics, "pairwise_iou_gt"),
+            "transfer_frames": int(metrics["n_images"])}
 
 
 def _cell(value: float | None) -> str:
@@ -163,11 +194,22 @@ def departures_markdown(result: dict[str, Any]) -> str:
              f"{_cell(result.get('gt_pairwise_iou'))}).", "",
              "| training-free reference | mIoU | pairwise |", "|---|---|---|"]
     lines += [f"| {head} | {_cell(v['miou'])} | {_cell(v['pairwise_iou'])} |" for head, v in refs.items()]
+    gt = next((s.get("transfer_gt_pairwise_iou") for r in result["rows"] for s in r["per_seed"]
+               if s.get("transfer_gt_pairwise_iou") is not None), None)
+    target = TRANSFER.get(result["dataset"]) if gt is not None else None
+    transfer = ""
+    if target:
+        lines += ["", f"{result['dataset']} -> {target['dataset']}: Net-II on {target['dataset']}'s {target['split']} "
+                  f"frames (labels consumed: those frames; never its test split; fit {target['fit']}; the GT masks' "
+                  f"pairwise IoU {_cell(gt)}); n/a: a row trained before this column existed."]
+        transfer = f" {result['dataset']} -> {target['dataset']} mIoU | pairwise |"
     lines += ["", "| setting | Net-I mIoU | Net-I - prior | Net-II mIoU | Net-II - prior | Net-I obstacles | "
-              "Net-II pairwise |", "|---|---|---|---|---|---|---|"]
+              "Net-II pairwise |" + transfer, "|---|---|---|---|---|---|---|" + ("---|---|" if target else "")]
     lines += [f"| {r['departure']} | {r['net1']:.3f} | {r['net1_gain']:+.3f} | {r['net2']:.3f} | "
               f"{r['net2_gain']:+.3f} | {_cell(r.get('net1_obstacles_navigable'))} | "
-              f"{_cell(r.get('net2_pairwise_iou'))} |" for r in result["rows"]]
+              f"{_cell(r.get('net2_pairwise_iou'))} |"
+              + (f" {_cell(r.get('transfer'))} | {_cell(r.get('transfer_pairwise_iou'))} |" if target else "")
+              for r in result["rows"]]
     shown = [r for r in result["rows"] if r["departure"] == PAPER]
     best = max(result["rows"], key=lambda r: r["net2"])
     shown += [best] if best not in shown else []

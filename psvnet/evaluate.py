@@ -44,7 +44,7 @@ from psvdata.io import write_json, write_png, write_text
 from psvdata.labels import IGNORE
 from psvdata.layout import INDEX_FILE, PreparedFrame
 from psvnet.checkpoint import load_method
-from psvnet.data import PreparedDataset
+from psvnet.data import PreparedDataset, parse_splits
 from psvnet.diagnose import Diagnostics
 from psvnet.export.bev import devkit_pixel_map
 from psvnet.metrics import (
@@ -192,7 +192,7 @@ def check_inputs(ckpt: dict[str, Any], checkpoint: str | Path, prepared: str | P
         if manifest.get("status", "complete") != "complete":
             raise DataError(prepared / MANIFEST_FILE, "a complete conversion", f"status {manifest['status']!r}",
                             "rerun psvdata convert")
-    index = load_index(prepared, config.split)
+    index = pd.concat([load_index(prepared, split) for split in parse_splits(config.split)])
     labels = [prepared / p for p, has in zip(index["label"], index["has_label"], strict=True) if has and p]
     missing = [p for p in labels if not p.is_file()]
     if missing:

@@ -26,7 +26,7 @@ from psvnet.train import train
 from psvnet.train_config import load_train_config
 
 HEADS = ("net2", "net1")
-REFERENCES = ("prior", "barrier")
+REFERENCES = ("prior",)  # seed- and method-free; each method's own training-free cue: "barrier:<method>"
 PRIOR_MARGIN = 0.05  # the PSV-Net issue's bar: Net-II >= the prior + 0.05
 PAIRWISE_MARGIN = 0.10  # and pairwise IoU within 0.10 of the GT's (0.15 across datasets)
 CROSS_PAIRWISE_MARGIN = 0.15
@@ -70,10 +70,11 @@ def run_seeds(params_path: str | Path | None, dataset: str, methods: tuple[str, 
             checkpoint = run / "model.pt"
             heads = {h: _score(checkpoint, config.prepared, dataset, run / f"test_{h}.json", h, "resize")
                      for h in HEADS}
-            for head in REFERENCES:
-                if head not in references:
-                    references[head] = _score(checkpoint, config.prepared, dataset, run / f"test_{head}.json",
-                                              head, "resize")
+            for head in (*REFERENCES, "barrier"):
+                key = head if head in REFERENCES else f"{head}:{method}"  # the cue its config reads
+                if key not in references:
+                    references[key] = _score(checkpoint, config.prepared, dataset, run / f"test_{head}.json",
+                                             head, "resize")
             crossed = {}
             for name, prepared in cross.items():
                 crossed[name] = {"net2": _score(checkpoint, prepared, name, run / f"{name}_net2.json", "net2",
@@ -81,6 +82,10 @@ def run_seeds(params_path: str | Path | None, dataset: str, methods: tuple[str, 
                 if f"{name}:prior" not in references:
                     references[f"{name}:prior"] = _score(checkpoint, prepared, name, run / f"{name}_prior.json",
                                                          "prior", "bottom_crop")
+                if f"{name}:barrier:{method}" not in references:
+                    references[f"{name}:barrier:{method}"] = _score(checkpoint, prepared, name,
+                                                                    run / f"{name}_barrier.json", "barrier",
+                                                                    "bottom_crop")
             records.append({"seed": seed, "converged": heads["net2"]["converged"], "heads": heads, "cross": crossed})
         result["methods"][method] = {"runs": records}
     frames = references["prior"]["frames"]
@@ -119,10 +124,12 @@ def comparisons(result: dict[str, Any]) -> list[dict[str, Any]]:
         net2 = _per_seed(result, method, "net2")
         add(f"{method} Net-II - prior (margin +{PRIOR_MARGIN})", net2, refs["prior"]["iou"], PRIOR_MARGIN)
         add(f"{method} Net-II - {method} Net-I", net2, _per_seed(result, method, "net1"))
-        add(f"{method} Net-II - barrier cue (no training)", net2, refs["barrier"]["iou"])
+        add(f"{method} Net-II - its barrier cue (no training)", net2, refs[f"barrier:{method}"]["iou"])
         for name in result.get("cross", []):
             add(f"{method} Net-II - prior", _per_seed(result, method, "net2", name),
                 refs[f"{name}:prior"]["iou"], 0.0, f"{dataset} -> {name}")
+            add(f"{method} Net-II - its barrier cue (no training)", _per_seed(result, method, "net2", name),
+                refs[f"{name}:barrier:{method}"]["iou"], 0.0, f"{dataset} -> {name}")
     if "psv" in methods and "psvx" in methods:
         add("psvx Net-II - psv Net-II", _per_seed(result, "psvx", "net2"), _per_seed(result, "psv", "net2"))
         for name in result.get("cross", []):
@@ -153,9 +160,10 @@ def seeds_markdown(result: dict[str, Any]) -> str:
              "pairwise = mean IoU between the masks of different frames (frame dependence; the bar of the PSV-Net "
              f"issue: within {PAIRWISE_MARGIN} of the GT's).", "",
              "| row | mIoU | per seed | pairwise | runs converged |", "|---|---|---|---|---|"]
-    for head in REFERENCES:
-        lines.append(f"| {head} (no training) | {np.mean(refs[head]['iou']):.3f} | n/a | "
-                     f"{_cell(refs[head]['pairwise_iou'])} | n/a |")
+    for key in (*REFERENCES, *(f"barrier:{m}" for m in result["methods"])):
+        name = key if key in REFERENCES else f"{key.split(':')[1]}'s barrier cue"
+        lines.append(f"| {name} (no training) | {np.mean(refs[key]['iou']):.3f} | n/a | "
+                     f"{_cell(refs[key]['pairwise_iou'])} | n/a |")
     for method, entry in result["methods"].items():
         runs = entry["runs"]
         done = sum(1 for r in runs if r["converged"])
@@ -171,9 +179,11 @@ def seeds_markdown(result: dict[str, Any]) -> str:
                          f"{_cell(_mean([r['cross'][name]['net2']['pairwise_iou'] for r in runs]))} | "
                          f"{done} of {len(runs)} |")
     for name in result.get("cross", []):
-        prior = refs[f"{name}:prior"]
-        lines.append(f"| prior (no training), {result['dataset']} -> {name} | {np.mean(prior['iou']):.3f} | n/a | "
-                     f"{_cell(prior['pairwise_iou'])} | n/a |")
+        for key in (f"{name}:prior", *(f"{name}:barrier:{m}" for m in result["methods"])):
+            ref = refs[key]
+            what = "prior" if key.endswith(":prior") else f"{key.split(':')[2]}'s barrier cue"
+            lines.append(f"| {what} (no training), {result['dataset']} -> {name} | {np.mean(ref['iou']):.3f} | n/a | "
+                         f"{_cell(ref['pairwise_iou'])} | n/a |")
     lines += ["", "Paired bootstrap over test images x seeds (10 000 replicates, 95 % percentile interval); "
               "\"holds\" only when the whole interval is above the margin.", "",
               "| comparison | test set | mean | 95 % interval | verdict |", "|---|---|---|---|---|"]

@@ -67,3 +67,31 @@ def test_departures_only_adds_rows_to_an_earlier_table(tmp_path: Path) -> None:
     assert [r["departure"] for r in table["rows"]] == [PAPER, start]
     assert table["rows"][0] == first["rows"][0] and table["references"] == first["references"]
     assert table["rows"][1]["override"] == {"prior_mode": "barrier", "net2_init": "barrier", "target_gap": 4}
+
+
+def test_departures_score_kitti_runs_on_orfds_labelled_train_and_val_frames(tmp_path: Path) -> None:
+    """``--transfer``: each KITTI run's Net-II is also scored on ORFD's train + val frames, never its test split."""
+    import pandas as pd
+    from prepared_fixture import write_tiny_prepared
+
+    from psvdata.io import write_json
+
+    params = write_tiny_psv_params(tmp_path)
+    orfd = write_tiny_prepared(tmp_path / "orfd", n_train=2, n_test=3, size=(36, 64), seed=5)
+    index = pd.read_csv(orfd / "index.csv")
+    index.loc[index["split"] == "test", "split"] = "val"  # ORFD's layout: train / val / test
+    index.to_csv(orfd / "index.csv", index=False)
+    write_json(orfd / "manifest.json", {**json.loads((orfd / "manifest.json").read_text()), "dataset": "orfd"})
+    out = tmp_path / "kitti.json"
+    args = ["departures", "--dataset", "kitti", "--out", str(out), "--runs", str(tmp_path / "runs"), "--params",
+            str(params), "--only", PAPER, "--transfer", str(orfd)]
+    result = CliRunner().invoke(main, args)
+    assert result.exit_code == 0, result.output
+    row = json.loads(out.read_text())["rows"][0]
+    scored = json.loads((tmp_path / "runs" / "kitti" / "0" / "seed0" / "eval_transfer.json").read_text())
+    assert scored["n_images"] == 5 and scored["config"]["split"] == "train,val"
+    assert scored["config"]["fit"] == "bottom_crop"
+    assert row["transfer"] == scored["per_image"]["iou"]["mean"] and row["per_seed"][0]["transfer_frames"] == 5
+    assert "kitti -> orfd mIoU" in out.with_suffix(".md").read_text()
+    refused = CliRunner().invoke(main, [*args[:2], "cityscapes", *args[3:]])
+    assert refused.exit_code == 2 and "transfer check exists for kitti only" in refused.output

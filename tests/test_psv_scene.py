@@ -8,7 +8,7 @@ import torch
 from psvnet.diagnose import Diagnostics
 from psvnet.losses import categorical_kl, l2_loss
 from psvnet.methods import build_method
-from psvnet.methods.psv import barrier_region, bridge_gaps, column_runs, column_tops
+from psvnet.methods.psv import barrier_region, bridge_gaps, colour_barrier, column_runs, column_tops, seed_zone
 
 SIZE = (24, 80)
 TINY = {"vertices": 8, "net1_base": 4, "net1_levels": 2, "net2_base": 2, "gcn_hidden": 8, "gcn_blocks": 1}
@@ -55,6 +55,46 @@ def test_a_gap_in_the_kerb_lets_the_region_through_unless_the_barrier_is_dilated
     assert open_[:, :18].any() and not closed[:, :18].any()
 
 
+def _trail(n: int = 1) -> torch.Tensor:
+    """(n, 3, H, W) RGB: brown ground in columns 25-54, green verge elsewhere, flush (no normal changes)."""
+    rgb = torch.empty((n, 3, *SIZE))
+    rgb[:] = torch.tensor([0.30, 0.45, 0.20])[:, None, None]  # verge
+    rgb[:, :, :, 25:55] = torch.tensor([0.50, 0.38, 0.25])[:, None, None]  # trail
+    return rgb
+
+
+def test_a_colour_change_bounds_the_region_where_the_normals_are_flush() -> None:
+    normals, rgb = _flat(), _trail()
+    rgb[0, :, 16:, 30:40] *= 0.4  # a shadow on the trail: darker, the same chromaticity
+    rgb[0, :, 5, 60] = torch.tensor([0.50, 0.38, 0.25])  # one trail-coloured pixel in the verge: no region
+    prior = torch.where(_prior() > 0.5, 0.8, 0.3)
+    flush = barrier_region(normals, prior, floor=0.0, dilate=0)[0].numpy()
+    bounded = barrier_region(normals, prior, floor=0.0, dilate=0, rgb=rgb, colour=0.03)[0].numpy()
+    assert flush.all()  # the normals alone see no edge: the whole frame is reached
+    assert bounded[:, 25:55].all() and not bounded[:, :25].any() and not bounded[:, 55:].any()
+    zone = seed_zone(prior.numpy())
+    assert zone.sum() == 2 * 40 and zone[-2:, 20:60].all()  # the bottom 10 % of the rows in the prior's region
+    speckle = torch.zeros((1, 3, *SIZE)) + torch.tensor([0.50, 0.38, 0.25])[:, None, None]
+    speckle[0, :, 8, 8] = torch.tensor([0.30, 0.45, 0.20])  # one odd pixel is no barrier (opening)
+    assert not colour_barrier(speckle, zone, 0.03).any()
+    assert colour_barrier(rgb, zone, 0.2).sum() == 0  # a threshold above the colours' distance (0.13): no edge
+
+
+def test_barrier_colour_makes_psv_read_the_rgb_for_its_region() -> None:
+    prior = _prior().numpy()
+    coloured = build_method("psv", {**TINY, "prior_mode": "barrier", "net2_barrier": True, "barrier_colour": 0.03},
+                            SIZE, prior).eval()
+    plain = build_method("psv", {**TINY, "prior_mode": "barrier", "net2_barrier": True}, SIZE, prior).eval()
+    batch = {"normals": _flat(), "rgb": _trail()}
+    assert coloured.required_inputs() == coloured.required_inputs("barrier") == ("rgb", "normals")
+    assert coloured.required_inputs("net1") == ("rgb", "normals") and coloured.required_inputs("prior") == ("normals",)
+    assert plain.required_inputs() == ("normals",) and plain.required_inputs("barrier") == ("normals",)
+    region = coloured.barrier(batch)[0]
+    assert region[:, 25:55].all() and not region[:, :25].any()  # the floor (0.2 of a 0.3 prior) keeps the verge
+    assert plain.barrier(batch)[0][:, :25].any()
+    assert coloured.predict(batch, head="barrier")["prob"][0].bool().equal(column_runs(region[None])[0])
+
+
 def test_the_fixed_prior_is_the_paper_and_the_barrier_prior_follows_the_frame() -> None:
     prior = _prior().numpy()
     paper = build_method("psv", TINY, SIZE, prior).eval()
@@ -62,8 +102,8 @@ def test_the_fixed_prior_is_the_paper_and_the_barrier_prior_follows_the_frame() 
     normals = _flat(2)
     normals[0, :, :, 15] = torch.tensor(WALL)[:, None]
     normals[1, :, :, 65] = torch.tensor(WALL)[:, None]
-    assert paper.barrier(normals) is None and paper.frame_prior(None) is None
-    frame_prior = ours.frame_prior(ours.barrier(normals))
+    assert paper.barrier({"normals": normals}) is None and paper.frame_prior(None) is None
+    frame_prior = ours.frame_prior(ours.barrier({"normals": normals}))
     assert frame_prior.shape == (2, *SIZE) and not torch.equal(frame_prior[0], frame_prior[1])
     assert frame_prior[0, 20, 40] > 0.9 and frame_prior[0, 20, 10] < 0.1 and frame_prior[1, 20, 70] < 0.1
     # Net-I's logit offsets are its frame's prior's log-odds (the paper's fixed prior without the departure)
@@ -139,7 +179,7 @@ def test_net2_starts_from_the_frames_barrier_outline_under_net2_init_barrier() -
     framed = build_method("psv", {**TINY, "prior_mode": "barrier", "net2_init": "barrier"}, SIZE, prior).eval()
     normals = _flat(2)
     normals[0, :, 14, :] = torch.tensor(WALL)[:, None]  # a kerb across row 14 in frame 0 only
-    region = framed.barrier(normals)
+    region = framed.barrier({"normals": normals})
     start = framed.start_vertices(region)
     expected = column_tops(column_runs(region), framed.net2.init[:, 0])
     assert start.equal(expected) and fixed.start_vertices(region) is None
@@ -185,7 +225,7 @@ def test_net2_barrier_feeds_e2_the_frames_barrier_region_as_a_fourth_channel() -
     normals[0, :, 14, :] = torch.tensor(WALL)[:, None]  # a kerb across row 14 in frame 0 only
     batch = {"normals": normals, "rgb": torch.zeros((2, 3, *SIZE))}
     image = seeing.net2_image(batch)
-    region = column_runs(seeing.barrier(normals))
+    region = column_runs(seeing.barrier({"normals": normals}))
     assert image.shape == (2, 4, *SIZE) and image[:, :3].equal(normals) and image[:, 3].bool().equal(region)
     assert not image[0, 3, :15].any() and image[1, 3].all()  # frame 0 stops below the kerb, frame 1 is all ground
     assert seeing.net2.ife.stage0[0][0].in_channels == 4 and seeing.reads_barrier

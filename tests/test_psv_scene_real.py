@@ -47,3 +47,10 @@ def test_the_barrier_cue_on_the_real_lidar_frame(real_data: Path, tmp_path: Path
     assert (low & gt).sum() / gt.sum() > 0.95  # no barrier fires inside the real road: it is not cut
     assert (high & gt).sum() / gt.sum() > 0.88
     assert _iou(high, gt, valid) > prior_iou + 0.03  # bounded by the floor, the cue follows the real road
+    # "PSV-Net, ours" adds a colour barrier and drops the floor: on the real frame it cuts no road either, and
+    # its region is no larger than the normals' alone (the flush left edge is a grey-on-grey one, so the
+    # chromaticity cannot close it: measured IoU 0.529 against 0.520)
+    coloured = column_runs(barrier_region(sample["normals"][None], prior, floor=0.0, dilate=1,
+                                          rgb=sample["rgb"][None], colour=0.03))[0].numpy()
+    assert (coloured & gt).sum() / gt.sum() > 0.95 and coloured.sum() <= low.sum()
+    assert _iou(coloured, gt, valid) >= _iou(low, gt, valid)

@@ -24,7 +24,8 @@ def test_seeds_trains_each_method_and_seed_and_writes_the_intervals(tmp_path: Pa
     assert result.exit_code == 0, result.output
     table = json.loads(out.read_text())
     assert table["split"] == "test" and table["seeds"] == [0, 1] and len(table["frames"]) == 3
-    assert set(table["methods"]) == {"psv", "psvx"} and set(table["references"]) == {"prior", "barrier", "orfd:prior"}
+    assert set(table["methods"]) == {"psv", "psvx"} and set(table["references"]) == {
+        "prior", "barrier:psv", "barrier:psvx", "orfd:prior", "orfd:barrier:psv", "orfd:barrier:psvx"}
     for method in ("psv", "psvx"):
         runs = table["methods"][method]["runs"]
         assert [r["seed"] for r in runs] == [0, 1]
@@ -33,6 +34,10 @@ def test_seeds_trains_each_method_and_seed_and_writes_the_intervals(tmp_path: Pa
         assert all(len(r["heads"]["net2"]["iou"]) == 3 and len(r["cross"]["orfd"]["net2"]["iou"]) == 2 for r in runs)
     names = [c["comparison"] for c in table["comparisons"]]
     assert "psvx Net-II - psv Net-II" in names and "psv Net-II - psv Net-I" in names
+    own = next(c for c in table["comparisons"] if c["comparison"] == "psvx Net-II - its barrier cue (no training)")
+    cue = np.array(table["references"]["barrier:psvx"]["iou"])  # psvx's own cue (its barrier prior), not psv's
+    psvx_net2 = np.array([r["heads"]["net2"]["iou"] for r in table["methods"]["psvx"]["runs"]])
+    assert own["mean"] == np.float64((psvx_net2 - cue).mean())
     first = table["comparisons"][0]
     psv_net2 = np.array([r["heads"]["net2"]["iou"] for r in table["methods"]["psv"]["runs"]])
     cells = psv_net2 - np.array(table["references"]["prior"]["iou"])

@@ -5,22 +5,27 @@ the differentiable renderer of :mod:`psvnet.render`) fits a polyline to it. Both
 with its own Adam optimiser; Net-I is frozen once the share ``freeze_net1_at`` of the run's epochs is done
 (paper: after epoch 3 of 15, 0.2), so the same setting holds for any training budget.
 
-Two rows wherever PSV-Net is reported: ``psv`` (the paper's method, with the implementation decisions
-below) and "PSV-Net, ours" ``psvx`` (:class:`PSVOursMethod`: the same plus two departures, Net-I's
-per-frame barrier prior, ``prior_mode: barrier``, and the same barrier region as a fourth input channel
-of E2, ``net2_barrier``). The barrier prior is what makes the masks follow the scene: with one fixed
-prior and normals that show only "flat or not", Net-I can only carve obstacles out of the prior's
-outline, so its pseudo label (and Net-II's masks) stay nearly the same for every frame; the flat ground
-reachable from the bottom border without crossing a kerb, verge or wall (:func:`barrier_region`) is a
-per-frame cue of where the road ends. E2 then has to find that edge again from the normals of a few dozen
-training frames; given the region itself as an input it fits its pseudo labels on new frames. Measured on
-the validation frames (0 %, seeds 0-2, ``evals/departures/``: 12 KITTI / 10 Cityscapes frames): Net-II
-0.657 (paper) -> 0.730 (barrier prior) -> 0.761 (+ E2 sees the region) on KITTI, 0.735 -> 0.809 -> 0.834
-on Cityscapes; pairwise IoU 0.990 -> 0.721 -> 0.660 / 0.893 -> 0.686 -> 0.647 (GT 0.558 / 0.591). The
-other Net-II departures tried beside it (a per-frame barrier start, a learned column start, a linear rate
-decay, column gaps bridged, two combinations) are in the same tables. The barrier's floor 0.2 and
-dilation 1 were chosen without training from 8 tried settings (floor 0.05 / 0.2 / 0.3 / 0.5 x dilation
-0 / 1) on the validation frames of an earlier, smaller data revision (``evals/departures/data_r1/``).
+Two rows wherever PSV-Net is reported: ``psv`` (the paper's method, with the implementation decisions below)
+and "PSV-Net, ours" ``psvx`` (:class:`PSVOursMethod`: the same plus three departures, Net-I's per-frame
+barrier prior, ``prior_mode: barrier``, the same barrier region as a fourth input channel of E2,
+``net2_barrier``, and the region bounded by a change of colour from the ground in front of the vehicle instead
+of the prior's floor, ``barrier_colour: 0.03`` with ``barrier_floor: 0``). The barrier prior is what makes the
+masks follow the scene: with one fixed prior and normals that show only "flat or not", Net-I can only carve
+obstacles out of the prior's outline, so its pseudo label (and Net-II's masks) stay nearly the same for every
+frame; the flat ground reachable from the bottom border without crossing a kerb, verge or wall
+(:func:`barrier_region`) is a per-frame cue of where the road ends. E2 then has to find that edge again from
+the normals of a few dozen training frames; given the region itself as an input it fits its pseudo labels on
+new frames. Measured on the validation frames (0 %, seeds 0-2, ``evals/departures/``: 12 KITTI / 10 Cityscapes
+frames): Net-II 0.657 (paper) -> 0.730 (barrier prior) -> 0.761 (+ E2 sees the region) on KITTI, 0.735 ->
+0.809 -> 0.834 on Cityscapes; pairwise IoU 0.990 -> 0.721 -> 0.660 / 0.893 -> 0.686 -> 0.647 (GT 0.558 /
+0.591). The other Net-II departures tried beside it (a per-frame barrier start, a learned column start, a
+linear rate decay, column gaps bridged, two combinations) are in the same tables. The colour barrier closes
+the flush edges the normals cannot see (a dirt trail in grass, a road beside a flat verge): with it and no
+floor, validation Net-II 0.766 (KITTI), 0.869 (Cityscapes) and 0.703 on ORFD's labelled train + val frames for
+the KITTI-trained run (0.761 / 0.834 / 0.453 without it); chromaticity 0.02 / 0.05 and 0.03 with the 0.2 floor
+were measured beside it. The barrier's floor 0.2 and dilation 1 were chosen without training from 8 tried
+settings (floor 0.05 / 0.2 / 0.3 / 0.5 x dilation 0 / 1) on the validation frames of an earlier, smaller data
+revision (``evals/departures/data_r1/``).
 
 Decisions (model-spec [decide] items; the numbers were chosen on the synthetic scenes):
 
@@ -154,6 +159,9 @@ class PSVConfig:
         net2_barrier: E2 also sees the frame's :func:`barrier_region` (its :func:`column_runs`, 0 / 1) as one more
             input channel: the per-frame cue Net-I's barrier prior reads, which E2 otherwise has to infer from the
             normals of a few dozen training frames (no ONNX export: the labelling runs outside the graph).
+        barrier_colour: > 0: the :func:`barrier_region` is also bounded by a change of colour, the
+            :func:`colour_barrier` of the frame's RGB at this chromaticity distance (0 = normals only, the
+            barrier of the normals' geometry); Net-I's prior and E2's channel then read the RGB too.
     """
 
     vertices: int = 30
@@ -196,6 +204,7 @@ class PSVConfig:
     target_gap: int = 0
     net2_schedule: Literal["constant", "linear"] = "constant"
     net2_barrier: bool = False
+    barrier_colour: float = 0.0
 
 
 def column_runs(mask: torch.Tensor) -> torch.Tensor:
@@ -229,8 +238,44 @@ def column_tops(region: torch.Tensor, xs: torch.Tensor) -> torch.Tensor:
     return torch.stack([xs.expand_as(first), first - 0.5], -1)
 
 
+def seed_zone(prior: np.ndarray, seed_rows: float = 0.1) -> np.ndarray:
+    """(H, W) bool: where the region of :func:`barrier_region` starts, the bottom ``seed_rows`` share of the
+    rows inside the (H, W) prior's 0.5 region (the ground the vehicle stands on)."""
+    rows = max(1, int(round(seed_rows * prior.shape[0])))
+    zone = np.zeros(prior.shape, bool)
+    zone[-rows:] = prior[-rows:] >= 0.5
+    return zone
+
+
+def colour_barrier(rgb: torch.Tensor, zone: np.ndarray, threshold: float) -> np.ndarray:
+    """(B, H, W) bool: pixels whose chromaticity differs from the ground the vehicle stands on.
+
+    Chromaticity (r, g) = (R, G) / (R + G + B) ignores brightness, so a shadow on the road is no edge; the
+    reference is the median chromaticity of the frame's ``zone`` (:func:`seed_zone`), and a pixel farther
+    than ``threshold`` from it (Euclidean, chromaticity units) is a barrier. Isolated pixels are dropped (an
+    opening with the 3x3 cross, the image's border counted as barrier so the edge rows and columns keep
+    theirs). The appearance model of self-supervised road detection (the image patch in front of the vehicle
+    defines what road looks like, Dahlkamp et al., RSS 2006), reduced to one colour: it closes the flush
+    edges the normals cannot see (a dirt trail in grass, a road beside a verge).
+
+    Args:
+        rgb: (B, 3, H, W) colour in [0, 1]; zone: (H, W) bool; threshold: > 0.
+    """
+    from scipy import ndimage
+
+    x = rgb.detach().cpu().numpy().astype(np.float64)
+    chroma = x[:, :2] / (x.sum(1, keepdims=True) + 1e-3)  # (B, 2, H, W)
+    cross = ndimage.generate_binary_structure(2, 1)
+    out = np.zeros((x.shape[0], *x.shape[2:]), bool)
+    for i in range(x.shape[0]):
+        reference = np.median(chroma[i][:, zone], axis=1)
+        far = np.linalg.norm(chroma[i] - reference[:, None, None], axis=0) > threshold
+        out[i] = ndimage.binary_dilation(ndimage.binary_erosion(far, cross, border_value=1), cross)
+    return out
+
+
 def barrier_region(normals: torch.Tensor, prior: torch.Tensor, floor: float = 0.2, dilate: int = 1,
-                   seed_rows: float = 0.1) -> torch.Tensor:
+                   seed_rows: float = 0.1, rgb: torch.Tensor | None = None, colour: float = 0.0) -> torch.Tensor:
     """(B, H, W) bool: the flat ground reachable from the bottom of the image without crossing a barrier.
 
     Barriers are the :func:`non_flat` pixels (kerb faces, verges, walls, cars), dilated ``dilate`` times
@@ -238,26 +283,29 @@ def barrier_region(normals: torch.Tensor, prior: torch.Tensor, floor: float = 0.
     barrier, and where the prior is >= ``floor`` (the prior as a weak term: where a flush edge leaves no
     barrier, the region stops at the prior's faint outline instead of running over the whole plain).
     The region is the union of the 4-connected passable components that touch the bottom ``seed_rows``
-    share of the rows inside the prior's 0.5 region, with its enclosed holes filled (an isolated noisy
-    normal inside the road is no obstacle).
+    share of the rows inside the prior's 0.5 region (:func:`seed_zone`), with its enclosed holes filled (an
+    isolated noisy normal inside the road is no obstacle). With ``colour`` > 0 the :func:`colour_barrier` of
+    ``rgb`` at that threshold is a barrier too.
 
     Args:
-        normals: (B, 3, H, W) unit normals; prior: (H, W) navigable prior at the same size.
+        normals: (B, 3, H, W) unit normals; prior: (H, W) navigable prior at the same size;
+        rgb: (B, 3, H, W) colour in [0, 1], needed when ``colour`` > 0.
     """
     from scipy import ndimage
 
     barrier = non_flat(normals).cpu().numpy()
     measured = observed_normals(normals)[:, 0].bool().cpu().numpy()
     pi = prior.detach().cpu().numpy()
-    rows = max(1, int(round(seed_rows * pi.shape[0])))
-    seed_zone = np.zeros(pi.shape, bool)
-    seed_zone[-rows:] = pi[-rows:] >= 0.5
+    zone = seed_zone(pi, seed_rows)
+    if colour > 0 and rgb is None:
+        raise ValueError("barrier_region: colour > 0 needs the frames' rgb")
+    coloured = colour_barrier(rgb, zone, colour) if colour > 0 else np.zeros(barrier.shape, bool)
     cross = ndimage.generate_binary_structure(2, 1)
     out = np.zeros(barrier.shape, bool)
     for i in range(barrier.shape[0]):
         wall = ndimage.binary_dilation(barrier[i], cross, iterations=dilate) if dilate > 0 else barrier[i]
-        labels, _ = ndimage.label(measured[i] & ~wall & (pi >= floor), cross)
-        seeds = np.unique(labels[seed_zone & (labels > 0)])
+        labels, _ = ndimage.label(measured[i] & ~(wall | coloured[i]) & (pi >= floor), cross)
+        seeds = np.unique(labels[zone & (labels > 0)])
         if seeds.size:
             out[i] = ndimage.binary_fill_holes(np.isin(labels, seeds))
     return torch.from_numpy(out).to(normals.device)
@@ -295,9 +343,11 @@ class PSVMethod(Method):
         if config.prior_temperature <= 0:
             raise ConfigError(f"psv: prior_temperature must be > 0, got {config.prior_temperature}")
         c = config
-        if not (0.0 <= c.barrier_weight < 1.0 and 0.0 <= c.barrier_floor <= 1.0 and c.barrier_dilate >= 0):
-            raise ConfigError("psv: need 0 <= barrier_weight < 1, 0 <= barrier_floor <= 1 and barrier_dilate >= 0, got "
-                              f"{config.barrier_weight}, {config.barrier_floor}, {config.barrier_dilate}")
+        if not (0.0 <= c.barrier_weight < 1.0 and 0.0 <= c.barrier_floor <= 1.0 and c.barrier_dilate >= 0
+                and c.barrier_colour >= 0):
+            raise ConfigError("psv: need 0 <= barrier_weight < 1, 0 <= barrier_floor <= 1, barrier_dilate >= 0 and "
+                              f"barrier_colour >= 0, got {c.barrier_weight}, {c.barrier_floor}, {c.barrier_dilate}, "
+                              f"{c.barrier_colour}")
         if c.target_gap < 0:
             raise ConfigError(f"psv: target_gap is a number of rows >= 0, got {c.target_gap}")
         table = torch.from_numpy(prior.copy())
@@ -319,10 +369,16 @@ class PSVMethod(Method):
 
     def required_inputs(self, head: str | None = None) -> tuple[str, ...]:
         """Batch keys :meth:`predict` reads for ``head`` (image folders must provide them)."""
-        if head in ("net1", "prior", "init", "geometric", "barrier"):
+        c = self.config
+        if head in ("prior", "init", "geometric") or (head == "net1" and c.prior_mode == "fixed"):
             return ("normals",)
-        image = {"normals": ("normals",), "rgb": ("rgb",), "both": ("rgb", "normals")}[self.config.net2_input]
-        return image if not self.net2_reads_barrier or "normals" in image else (*image, "normals")
+        needs = {"normals"}
+        if head not in ("net1", "barrier"):
+            needs = set({"normals": ("normals",), "rgb": ("rgb",), "both": ("rgb", "normals")}[c.net2_input])
+            needs |= {"normals"} if self.net2_reads_barrier else set()
+        if c.barrier_colour > 0 and (head in ("net1", "barrier") or self.net2_reads_barrier):
+            needs.add("rgb")
+        return tuple(k for k in ("rgb", "normals") if k in needs)
 
     def net2_image(self, batch: dict[str, torch.Tensor], region: torch.Tensor | None = None) -> torch.Tensor:
         """E2's input for a batch: normals, RGB or both (B, 3 or 6, H, W), with ``net2_barrier`` one more channel,
@@ -337,7 +393,7 @@ class PSVMethod(Method):
         if not self.config.net2_barrier:
             return image
         if region is None:
-            region = self.barrier(batch["normals"].float())
+            region = self.barrier(batch)
         return torch.cat([image, column_runs(region)[:, None].to(image.dtype)], 1)
 
     def render(self, polyline: torch.Tensor, hard: bool = False, size: tuple[int, int] | None = None) -> torch.Tensor:
@@ -359,10 +415,16 @@ class PSVMethod(Method):
         """True when Net-I's prior or Net-II reads the frame's :func:`barrier_region`."""
         return self.config.prior_mode == "barrier" or self.net2_reads_barrier
 
-    def barrier(self, normals: torch.Tensor) -> torch.Tensor | None:
-        """The frame's (B, H, W) bool :func:`barrier_region` when :attr:`reads_barrier`, else None."""
+    def frame_region(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+        """The (B, H, W) bool :func:`barrier_region` of a batch's frames (normals, and RGB with ``barrier_colour``)."""
         c = self.config
-        return barrier_region(normals, self.prior, c.barrier_floor, c.barrier_dilate) if self.reads_barrier else None
+        rgb = batch["rgb"].float() if c.barrier_colour > 0 else None
+        return barrier_region(batch["normals"].float(), self.prior, c.barrier_floor, c.barrier_dilate, rgb=rgb,
+                              colour=c.barrier_colour)
+
+    def barrier(self, batch: dict[str, torch.Tensor]) -> torch.Tensor | None:
+        """The frames' :meth:`frame_region` when :attr:`reads_barrier`, else None."""
+        return self.frame_region(batch) if self.reads_barrier else None
 
     def frame_prior(self, region: torch.Tensor | None) -> torch.Tensor | None:
         """Net-I's per-frame (B, H, W) prior under ``prior_mode: barrier`` from the frame's :meth:`barrier`
@@ -388,13 +450,11 @@ class PSVMethod(Method):
     def polylines(self, batch: dict[str, torch.Tensor], region: torch.Tensor | None = None) -> torch.Tensor:
         """E2's final (B, T, 2) polylines of a batch (``region``: its :meth:`barrier`, computed when None)."""
         if region is None and self.net2_reads_barrier:
-            region = self.barrier(batch["normals"].float())
+            region = self.barrier(batch)
         return self.net2(self.net2_image(batch, region), self.start_vertices(region))[-1]
 
-    def pseudo_label(self, normals: torch.Tensor, region: torch.Tensor | None = None) -> torch.Tensor:
+    def pseudo_label(self, normals: torch.Tensor, region: torch.Tensor | None) -> torch.Tensor:
         """(B, H, W) long: Net-I's pseudo label I_q = argmax q (no noise); ``region``: the :meth:`barrier`."""
-        if region is None:
-            region = self.barrier(normals)
         return self.net1.encode(normals, self.frame_prior(region)).argmax(1)
 
     def stage_masks(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
@@ -402,10 +462,9 @@ class PSVMethod(Method):
         ``prior`` (fixed 0.5 region), ``geometric``, ``barrier`` (training-free cues of the normals),
         ``frame_prior`` (Net-I's prior of the frame, 0.5 region), ``net1`` (pseudo label), ``net2_target``
         (what Net-II is fitted to at 0 % labels), ``net2`` (E2's rendered output)."""
-        c = self.config
         x = batch["normals"].float()
         prior = navigable(self.prior)[None].expand(x.shape[0], -1, -1)
-        region = barrier_region(x, self.prior, c.barrier_floor, c.barrier_dilate)
+        region = self.frame_region(batch)
         used = region if self.reads_barrier else None
         frame_prior = self.frame_prior(used)
         pseudo = self.pseudo_label(x, used).bool()
@@ -447,7 +506,7 @@ class PSVMethod(Method):
         label = torch.where(batch["has_label"].view(-1, 1, 1).bool(), label, torch.full_like(label, IGNORE))
         valid = label != IGNORE
         out: dict[str, torch.Tensor] = {}
-        region = self.barrier(x)
+        region = self.barrier(batch)
         if self.net1_frozen:
             with torch.no_grad():
                 pseudo = self.pseudo_label(x, region)
@@ -511,7 +570,7 @@ class PSVMethod(Method):
             return {"prob": self.render(polyline, hard=True).float(), "polyline": polyline}
         if head == "net1":
             x = batch["normals"].float()
-            return {"prob": self.net1.encode(x, self.frame_prior(self.barrier(x))).softmax(1)[:, 1]}
+            return {"prob": self.net1.encode(x, self.frame_prior(self.barrier(batch))).softmax(1)[:, 1]}
         if head == "prior":
             return {"prob": self.prior.expand(batch["normals"].shape[0], *self.prior.shape).clone()}
         if head == "init":
@@ -521,9 +580,7 @@ class PSVMethod(Method):
             region = navigable(self.prior)[None] & ~non_flat(batch["normals"].float())
             return {"prob": region.float()}
         if head == "barrier":
-            region = barrier_region(batch["normals"].float(), self.prior, self.config.barrier_floor,
-                                    self.config.barrier_dilate)
-            return {"prob": column_runs(region).float()}
+            return {"prob": column_runs(self.frame_region(batch)).float()}
         raise ValueError(f"psv: unknown head {head!r}; choose one of {', '.join(self.heads)}")
 
 
@@ -531,10 +588,13 @@ class PSVMethod(Method):
 class PSVOursConfig(PSVConfig):
     """"PSV-Net, ours" (``train.psvx``, which inherits every ``train.psv`` value): the paper's PSV-Net of
     :class:`PSVConfig` plus the scene departures adopted on validation (``psvnet departures``, README
-    "Departures"): Net-I's per-frame barrier prior and the barrier region as an input channel of E2."""
+    "Departures"): Net-I's per-frame barrier prior, the barrier region as an input channel of E2, and the region
+    bounded by a change of colour instead of the prior's floor."""
 
     prior_mode: Literal["fixed", "barrier"] = "barrier"
     net2_barrier: bool = True
+    barrier_floor: float = 0.0
+    barrier_colour: float = 0.03
 
 
 class PSVOursMethod(PSVMethod):
