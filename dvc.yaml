@@ -515,21 +515,24 @@ stages:
     # initial polyline, the prior's 0.5 level line, rendered); geometric = the prior's 0.5 region minus the
     # non-flat measured normals (what the normals and the prior tell Net-I at best: flat sidewalks look like road);
     # barrier = the flat ground reachable from the bottom border without crossing a non-flat pixel (the cue of
-    # "PSV-Net, ours", train.psvx: what its Net-II must beat to have learnt anything)
+    # "PSV-Net, ours", train.psvx: what its Net-II must beat to have learnt anything; the psv run's cue reads the
+    # normals only, ours' (barrier-ours, its config) the normals and the change of colour)
     foreach:
-      kitti-init: {dataset: kitti, head: init}
-      cityscapes-init: {dataset: cityscapes, head: init}
-      kitti-geometric: {dataset: kitti, head: geometric}
-      cityscapes-geometric: {dataset: cityscapes, head: geometric}
-      kitti-barrier: {dataset: kitti, head: barrier}
-      cityscapes-barrier: {dataset: cityscapes, head: barrier}
+      kitti-init: {dataset: kitti, head: init, method: psv}
+      cityscapes-init: {dataset: cityscapes, head: init, method: psv}
+      kitti-geometric: {dataset: kitti, head: geometric, method: psv}
+      cityscapes-geometric: {dataset: cityscapes, head: geometric, method: psv}
+      kitti-barrier: {dataset: kitti, head: barrier, method: psv}
+      cityscapes-barrier: {dataset: cityscapes, head: barrier, method: psv}
+      kitti-barrier-ours: {dataset: kitti, head: barrier, method: psvx}
+      cityscapes-barrier-ours: {dataset: cityscapes, head: barrier, method: psvx}
     do:
       cmd: >-
-        psvnet evaluate --checkpoint runs/${item.dataset}/psv/labels_0/model.pt --head ${item.head}
+        psvnet evaluate --checkpoint runs/${item.dataset}/${item.method}/labels_0/model.pt --head ${item.head}
         --prepared data/prepared/${item.dataset} --dataset ${item.dataset}
-        --out evals/${item.dataset}/psv_${item.head}/labels_0/metrics.json
+        --out evals/${item.dataset}/${item.method}_${item.head}/labels_0/metrics.json
       deps:
-        - runs/${item.dataset}/psv/labels_0
+        - runs/${item.dataset}/${item.method}/labels_0
         - data/prepared/${item.dataset}
         - psvdata/__init__.py
         - psvdata/cli/__init__.py
@@ -563,13 +566,13 @@ stages:
       params:
         - evaluate
       metrics:
-        - evals/${item.dataset}/psv_${item.head}/labels_0/metrics.json:
+        - evals/${item.dataset}/${item.method}_${item.head}/labels_0/metrics.json:
             cache: false
       outs:
-        - evals/${item.dataset}/psv_${item.head}/labels_0/metrics_per_image.csv
-        - evals/${item.dataset}/psv_${item.head}/labels_0/metrics_pr.csv
-        - evals/${item.dataset}/psv_${item.head}/labels_0/metrics_history.csv
-        - evals/${item.dataset}/psv_${item.head}/labels_0/metrics_examples
+        - evals/${item.dataset}/${item.method}_${item.head}/labels_0/metrics_per_image.csv
+        - evals/${item.dataset}/${item.method}_${item.head}/labels_0/metrics_pr.csv
+        - evals/${item.dataset}/${item.method}_${item.head}/labels_0/metrics_history.csv
+        - evals/${item.dataset}/${item.method}_${item.head}/labels_0/metrics_examples
 
   evaluate-prior:             # the trivial reference: the Net-I prior thresholded at 0.5 (no network)
     foreach:

@@ -253,37 +253,42 @@ def evaluate(checkpoint: str | Path, prepared: str | Path, dataset: str, out: st
     loader = DataLoader(data, batch_size=config.batch_size, shuffle=False)
     n_unlabelled = 0
     diagnostics = Diagnostics(method) if config.diagnose else None
-    with tqdm(total=len(data), desc=f"evaluate {ckpt['method']} on {dataset}/{config.split}", unit="frame") as bar:
-        for batch in loader:
-            batch = {k: v.to(config.device) for k, v in batch.items()}
-            pred = method.predict(batch, head=config.head)
-            probs = pred["prob"].detach().float().cpu().numpy()
-            polylines = pred.get("polyline")
-            if diagnostics is not None:
-                diagnostics.add(batch, pred["prob"])
-            for j, i in enumerate(batch["index"].tolist()):
-                frame: PreparedFrame = data.frames[i]
-                shape = (int(frame.row["height"]), int(frame.row["width"]))
-                polyline = None if polylines is None else polylines[j].detach().cpu().numpy()
-                prob, _ = at_original_size(method, probs[j], polyline, shape, input_size, config.fit)
-                label = frame.label() if frame.has_label else None
-                if label is not None:
-                    if label.shape != shape:
-                        raise DataError(Path(prepared) / frame.row["label"], f"a label of shape {shape} (index.csv)",
-                                        f"shape {label.shape}")
-                    c = confusion_counts(navigable(prob, config.threshold), label)
-                    counts.append(c)
-                    rows.append([frame.frame, *c.tolist()])
-                    q = quantise(prob)
-                    persp_curve += threshold_counts(q, label)
-                    if bev is not None:
-                        bev_curve += bev(calibs[i], q, label)
-                else:
-                    n_unlabelled += 1
-                if i < n_examples:
-                    poly = None if polylines is None else polylines[j].detach().cpu().numpy()
-                    _save_example(examples, frame, prob, label, poly, shape, input_size, config, ckpt, dataset, head)
-            bar.update(len(probs))
+    try:  # a frame that fails part-way (damaged normals, a bad label) leaves none of the earlier frames' examples
+        with tqdm(total=len(data), desc=f"evaluate {ckpt['method']} on {dataset}/{config.split}", unit="frame") as bar:
+            for batch in loader:
+                batch = {k: v.to(config.device) for k, v in batch.items()}
+                pred = method.predict(batch, head=config.head)
+                probs = pred["prob"].detach().float().cpu().numpy()
+                polylines = pred.get("polyline")
+                if diagnostics is not None:
+                    diagnostics.add(batch, pred["prob"])
+                for j, i in enumerate(batch["index"].tolist()):
+                    frame: PreparedFrame = data.frames[i]
+                    shape = (int(frame.row["height"]), int(frame.row["width"]))
+                    polyline = None if polylines is None else polylines[j].detach().cpu().numpy()
+                    prob, _ = at_original_size(method, probs[j], polyline, shape, input_size, config.fit)
+                    label = frame.label() if frame.has_label else None
+                    if label is not None:
+                        if label.shape != shape:
+                            raise DataError(Path(prepared) / frame.row["label"],
+                                            f"a label of shape {shape} (index.csv)", f"shape {label.shape}")
+                        c = confusion_counts(navigable(prob, config.threshold), label)
+                        counts.append(c)
+                        rows.append([frame.frame, *c.tolist()])
+                        q = quantise(prob)
+                        persp_curve += threshold_counts(q, label)
+                        if bev is not None:
+                            bev_curve += bev(calibs[i], q, label)
+                    else:
+                        n_unlabelled += 1
+                    if i < n_examples:
+                        poly = None if polylines is None else polylines[j].detach().cpu().numpy()
+                        _save_example(examples, frame, prob, label, poly, shape, input_size, config, ckpt, dataset,
+                                      head)
+                bar.update(len(probs))
+    except BaseException:
+        remove_outputs(out, examples_dir)
+        raise
 
     counts_arr = np.asarray(counts, np.int64).reshape(-1, 4)
     collapse = collapse_reason(counts_arr) if counts else None

@@ -16,7 +16,8 @@ folder: :func:`psvdata.layout.read_normals`).
 
 Reruns (decision): before anything else, the ``*_mask.png`` / ``*_overlay.png`` / ``*_polyline.json`` files of
 an earlier run in ``out`` are removed (:func:`remove_outputs`), so a failed run leaves no earlier masks that
-look like its result; other files in ``out`` stay.
+look like its result; other files in ``out`` stay. A run that fails part-way (a damaged frame, Ctrl-C) removes
+the files it wrote, so no partial result is left either. A prepared index without frames is an error.
 """
 
 from __future__ import annotations
@@ -38,6 +39,7 @@ from psvdata.layout import INDEX_FILE, read_normals
 from psvnet.checkpoint import load_method
 from psvnet.data import PreparedDataset
 from psvnet.methods import METHODS, method_class
+from psvnet.methods.base import Method
 from psvnet.metrics import navigable
 from psvnet.resample import at_original_size, crop_box, resize_normals
 
@@ -158,6 +160,8 @@ class _Prepared(Dataset):
         splits = [split] if split is not None else list(pd.unique(load_index(root)["split"]))
         self.parts = [PreparedDataset(root, s, size, fit=fit, labelled=np.zeros(0, np.int64)) for s in splits]
         self.items = [(p, i) for p in self.parts for i in range(len(p))]
+        if not self.items:  # an index without rows: nothing to predict is an error, as in train and evaluate
+            raise DataError(root / INDEX_FILE, "frames to predict" + (f" in split {split!r}" if split else ""), "none")
 
     def __len__(self) -> int:
         return len(self.items)
@@ -211,6 +215,18 @@ def predict(config: PredictConfig) -> list[Path]:
     out = Path(config.out)
     out.mkdir(parents=True, exist_ok=True)
     loader = DataLoader(data, batch_size=config.batch, shuffle=False)
+    try:
+        written = _predict_batches(method, ckpt, data, loader, config, out, size, device)
+    except BaseException:  # a damaged frame, Ctrl-C ...: no partial result (this run's files) is left
+        remove_outputs(out)
+        raise
+    print(f"predict: {len(written)} frames of {source} with {ckpt['method']} -> {out}")
+    return written
+
+
+def _predict_batches(method: Method, ckpt: dict, data: _Prepared | ImageFolder, loader: DataLoader,
+                     config: PredictConfig, out: Path, size: tuple[int, ...], device: torch.device) -> list[Path]:
+    """Predict every batch of ``loader`` and write its files into ``out``; returns the mask paths."""
     written: list[Path] = []
     for batch in tqdm(loader, desc=f"predict {ckpt['method']}", unit="batch"):
         heights, widths, indices = batch.pop("height"), batch.pop("width"), batch["index"]
@@ -234,5 +250,4 @@ def predict(config: PredictConfig) -> list[Path]:
             if config.overlay:
                 write_png(out / f"{name}_overlay.png", overlay_image(data.original_rgb(k), mask, poly))
             written.append(path)
-    print(f"predict: {len(written)} frames of {source} with {ckpt['method']} -> {out}")
     return written

@@ -43,11 +43,12 @@ Run directory contract::
 
 One run folder, one run (see docs/bad-input.md): the writer (rank 0) holds ``RUNDIR/.lock`` for the whole
 run, so a second training into the folder fails at once naming the holder's pid; a lock whose process no
-longer runs is taken over. Before writing anything a fresh run removes the earlier run's files (the
-files above, and leftover ``*.tmp`` of an interrupted write); a resumed run keeps them but ``model.pt``,
-which it rewrites at its end. A resume whose prior, method, params, input size, labels or frames differ
-from ``last.pt``'s is refused before anything is written; ``--resume`` without ``last.pt`` says so and
-starts from scratch.
+longer runs is taken over. Every training frame is read (and cached) before the folder is touched, so a
+damaged input (normals, labels) fails the run before it writes anything. Before writing anything a fresh run
+removes the earlier run's files (the files above, and leftover ``*.tmp`` of an interrupted write); a resumed
+run keeps them but ``model.pt``, which it rewrites at its end. A resume whose prior, method, params, input
+size, labels or frames differ from ``last.pt``'s is refused before anything is written; ``--resume`` without
+``last.pt`` says so and starts from scratch.
 
 Reproducibility: the method is built right after seeding; the shuffle of epoch ``e`` is seeded with
 ``seed + e``; monitoring runs under a forked RNG, so it never changes the training trajectory;
@@ -284,6 +285,8 @@ class _Run:
         self.frames = pool if self.mode == "all" else self.labelled if self.mode == "labelled" else []
         if not self.frames:
             self.mode = "none"
+        for i in self.frames:  # read (and cache) every training frame now: a damaged file (truncated or non-finite
+            self.dataset[i]  # normals, a label value outside 0 / 1 / 255) fails here, before the folder is touched
         per_rank = math.ceil(len(self.frames) / world) if self.frames else 0
         self.steps_per_epoch = math.ceil(per_rank / config.batch_size) if per_rank else 0
         self.epochs = (config.epochs if config.epochs is not None

@@ -192,6 +192,39 @@ def test_evaluate_and_predict_refuse_damaged_frames(tmp_path, fake) -> None:
                 str(normals_path), "finite normals")
 
 
+def test_predict_that_fails_part_way_leaves_no_partial_masks(tmp_path, fake) -> None:
+    root = write_prepared(tmp_path / "prep", n_test=3)
+    ckpt = write_checkpoint(tmp_path / "model.pt", input_size=(4, 6))
+    bad = root / prepared_frames(root, "test")[2].row["normals"]
+    bad.write_bytes(bad.read_bytes()[:100])  # the third frame: the first two are written before it is read
+    out = tmp_path / "pred"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    _user_error(_cli("predict", "--checkpoint", str(ckpt), "--input", str(root), "--out", str(out), "--batch", "1"),
+                str(bad), "truncated")
+    assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]  # no mask, overlay or polyline of frames 0, 1
+
+
+def test_evaluate_that_fails_part_way_leaves_no_examples(tmp_path, fake) -> None:
+    root = write_prepared(tmp_path / "prep", n_test=3)
+    ckpt = write_checkpoint(tmp_path / "model.pt", input_size=(4, 6))
+    bad = root / prepared_frames(root, "test")[2].row["normals"]
+    bad.write_bytes(bad.read_bytes()[:100])  # the third frame: the first two's examples are saved before it is read
+    out = tmp_path / "eval" / "metrics.json"
+    _user_error(_cli("evaluate", "--checkpoint", str(ckpt), "--prepared", str(root), "--dataset", "kitti",
+                     "--out", str(out), "--examples", "3", "--batch-size", "1"), str(bad), "truncated")
+    assert not out.parent.exists() or not any(out.parent.rglob("*.*"))  # no example, no metrics
+
+
+def test_predict_refuses_an_index_without_frames(tmp_path, fake) -> None:
+    root = write_prepared(tmp_path / "prep", n_test=1)
+    index = root / "index.csv"
+    index.write_text(index.read_text().splitlines()[0] + "\n")
+    ckpt = write_checkpoint(tmp_path / "model.pt", input_size=(4, 6))
+    _user_error(_cli("predict", "--checkpoint", str(ckpt), "--input", str(root), "--out", str(tmp_path / "pred")),
+                str(index), "expected frames to predict, found none")
+
+
 # 4. psvnet plan: the calibration must be for the mask's size
 
 def test_plan_refuses_a_calibration_of_another_size(tmp_path) -> None:

@@ -8,7 +8,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 ROWS = {  # README row -> evals/<dataset>/<folder>/labels_<pct>/metrics.json
-    "the prior alone": "prior", "barrier cue (no training)": "psv_barrier", "SNE-RoadSeg-18": "sne",
+    "the prior alone": "prior", "paper row's cue: normals (no training)": "psv_barrier",
+    "ours' cue: normals + colour (no training)": "psvx_barrier", "SNE-RoadSeg-18": "sne",
     "OFF-Net-b0": "off", "PSV-Net (paper)": "psv", "PSV-Net, ours": "psvx",
 }
 COLUMNS = [("kitti", pct) for pct in (0, 1, 30, 100)] + [("cityscapes", pct) for pct in (0, 1, 30, 100)]

@@ -368,3 +368,13 @@ def test_the_seed_study_reaches_the_report_and_its_claims(runs, tmp_path):
     assert "- **holds**: psvx Net-II - psv Net-II on kitti: +0.103 [+0.014, +0.210], seeds 0, 1, 2" in readme
     assert "## PSV-Net at 0 % labels over training seeds" in readme and "| the seeds table |" in readme
     assert "Not measured: `psvnet seeds" in "\n".join(seeds_section({}))  # a report without the seeds stage
+
+
+def test_a_flag_missing_from_a_table_row_is_no_flag() -> None:
+    """A DataFrame row reads a column its record lacked as NaN: the ablation's gain row once showed
+    "frame-independent" beside two heads that were not (``bool(nan)`` is True)."""
+    from psvnet.report.tables import flag_names
+
+    rows = pd.DataFrame([{"collapsed": False, "frame_independent": True}, {"collapsed": False}]).to_dict("records")
+    assert flag_names(rows[0]) == ["frame-independent"] and flag_names(rows[1]) == []
+    assert flag_names({"unconverged": True, "frame_independent": np.float64("nan")}) == ["unconverged"]

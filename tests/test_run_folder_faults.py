@@ -158,6 +158,32 @@ def test_failed_training_leaves_no_config_beside_an_older_model(data: tuple[Path
     assert not (out / "model.pt").exists() and not (out / "last.pt").exists()
 
 
+def test_damaged_training_frame_fails_before_the_folder_is_touched(tmp_path: Path) -> None:
+    from psvdata.io import read_png, write_png
+    from psvdata.layout import prepared_frames
+
+    prepared = write_tiny_prepared(tmp_path / "prepared", n_train=6, n_test=1, size=(48, 160))
+    prior = write_tiny_prior(prepared, tmp_path / "prior.npy")
+    data = (prepared, prior)
+    finished = tmp_path / "finished"
+    train(_config(data, finished))
+    before = {p.name: p.read_bytes() for p in finished.iterdir() if p.is_file()}
+    bad = prepared / prepared_frames(prepared, "train")[5].row["label"]
+    label = read_png(bad, mode="gray")
+    label[10, :5] = 128
+    write_png(bad, label)
+    # no batch-norm or monitor frames: the frame is first needed inside the epoch loop
+    late = {"labels": 1.0, "bn_frames": 0, "monitor_frames": 0}
+    fresh = tmp_path / "fresh"
+    with pytest.raises(DataError, match="found values 128 x 5") as err:
+        train(_config(data, fresh, **late))
+    assert str(bad) in str(err.value)
+    assert not fresh.exists()  # no config.json or live/ of a run that never started
+    with pytest.raises(DataError, match="found values 128 x 5"):
+        train(_config(data, finished, **late))
+    assert {p.name: p.read_bytes() for p in finished.iterdir() if p.is_file()} == before  # the earlier run whole
+
+
 # --- C: evaluate / predict leave no earlier result looking current ----------------------------------------------
 
 def test_failed_evaluate_removes_the_earlier_result(data: tuple[Path, Path], model: Path, tmp_path: Path) -> None:

@@ -26,9 +26,12 @@ REFERENCE_HEADS = ("prior", "geometric", "barrier")
 
 
 def _rows(checkpoints: list[tuple[str, Path]]) -> list[tuple[str, Path, str]]:
-    """(row name, checkpoint, head): the references of the first checkpoint, then Net-I / Net-II of each."""
+    """(row name, checkpoint, head): the references of the first checkpoint, then Net-I / Net-II of each, the
+    later ones with their own barrier cue (their config may bound it differently, e.g. by colour)."""
     rows = [(head, checkpoints[0][1], head) for head in REFERENCE_HEADS]
-    return rows + [(f"{name} {head}", path, head) for name, path in checkpoints for head in ("net1", "net2")]
+    for k, (name, path) in enumerate(checkpoints):
+        rows += [(f"{name} {head}", path, head) for head in ("barrier",) * (k > 0) + ("net1", "net2")]
+    return rows
 
 
 def score_real_frames(prepared: list[tuple[Path, str]], checkpoints: list[tuple[str, Path]], out: Path

@@ -64,8 +64,12 @@ def flag_columns(metrics: dict[str, Any] | None) -> dict[str, Any]:
 
 def flag_names(record: Any) -> list[str]:
     """The flags (``collapsed``, ``unconverged``, ``frame-independent``) set on a table row (dict or Series)."""
-    names = [name for name in FLAGS if bool(record.get(name, False))]
-    return names + (["frame-independent"] if bool(record.get("frame_independent", False)) else [])
+    def set_(name: str) -> bool:  # a column missing from a DataFrame row reads NaN, which is no flag
+        value = record.get(name, False)
+        return bool(value) and not (isinstance(value, float) and math.isnan(value))
+
+    names = [name for name in FLAGS if set_(name)]
+    return names + (["frame-independent"] if set_("frame_independent") else [])
 
 
 def marked(text: str, flags: list[str]) -> str:
@@ -188,7 +192,7 @@ def ablation(evals: dict[RunKey, dict], datasets: tuple[str, ...], fraction: flo
         values["gain"] = None if values["net1"] is None or values["net2"] is None else {
             m: None if values["net1"][m] is None or values["net2"][m] is None else values["net2"][m] - values["net1"][m]
             for m, _ in ABLATION_COLUMNS}
-        flags["gain"] = {name: flags["net1"][name] or flags["net2"][name] for name in FLAGS}
+        flags["gain"] = {name: flags["net1"][name] or flags["net2"][name] for name in (*FLAGS, "frame_independent")}
         flags["gain"]["flag_reason"] = "; ".join(f"{r}: {flags[h]['flag_reason']}" for h, r in
                                                  (("net1", "Net-I"), ("net2", "Net-II"))
                                                  if flags[h]["flag_reason"]) or None
