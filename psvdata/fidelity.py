@@ -12,6 +12,12 @@ fractions in [0, 1], angles in degrees, distances in pixels of the resolution th
   outward along the row for a non-flat pixel; "chance" runs the same test inside the region.
 - bottom half: a label-free ground normal, the median of the measured normals of the lower half rows.
 - region shape: share, top row, centroid of the GT-navigable region; mean pairwise IoU across frames.
+- colour edges (frames with RGB): a pixel is off-colour when its chromaticity (R, G) / (R + G + B) lies more
+  than ``COLOUR_CHROMA`` (the threshold of "PSV-Net, ours"' colour barrier) from the median chromaticity of the
+  GT-navigable pixels; ``colour_edge_within_5``: boundary points with an off-colour pixel within 5 px outward
+  (the kerb test on colour), its chance level from ``CHANCE_INSET`` px inside, and the off-colour share of the
+  road interior (false edges). RGB + GT pairs without depth (e.g. the ORFD GT samples) give these and the
+  region shape only (:func:`pairs_stats`).
 
 Decision: the pixel distances are the same at the network input size as at full resolution (they are what
 the network sees at that size), so band statistics at a small size span a larger part of the scene.
@@ -39,12 +45,14 @@ BANDS = ((1, 1), (1, 3), (4, 8), (9, 20), (21, 40))
 KERB_PX = (5, 10, 20)
 LOWER_ROWS = 0.6  # share of the navigable rows, from the bottom, that the kerb test uses
 CHANCE_INSET, CHANCE_PX = 13, 5
+COLOUR_CHROMA, COLOUR_PX = 0.03, 5
+COLOUR_KEYS = ("colour_edge_within_5", "colour_edge_chance", "colour_interior_off")
 LABELLED_KEYS = ("road_interior_nonflat", *(f"{kind}_out_{lo}_{hi}" for lo, hi in BANDS
                                             for kind in ("nonflat", "measured")),
                  *(f"kerb_within_{k}" for k in KERB_PX), "kerb_chance",
                  "nav_share", "nav_top_row", "nav_centroid_x", "nav_centroid_y", "nav_mean_iou")
 LABEL_FREE_KEYS = ("measured", "bottom_nonflat", "bottom_angle_p50_deg", "bottom_angle_p90_deg")
-STAT_KEYS = (*LABEL_FREE_KEYS, *LABELLED_KEYS)
+STAT_KEYS = (*LABEL_FREE_KEYS, *LABELLED_KEYS, *COLOUR_KEYS)
 
 
 def measured_mask(normals: np.ndarray) -> np.ndarray:
@@ -150,6 +158,26 @@ def kerb_stats(nonflat: np.ndarray, nav: np.ndarray) -> dict[str, float]:
     return stats
 
 
+def off_colour(rgb: np.ndarray, nav: np.ndarray) -> np.ndarray:
+    """(H, W) bool: pixels of ``rgb`` (H, W, 3) uint8 whose chromaticity lies more than ``COLOUR_CHROMA`` from
+    the median chromaticity of the ``nav`` pixels."""
+    x = rgb.astype(np.float64)
+    chroma = x[..., :2] / (x.sum(axis=-1, keepdims=True) + 1e-3 * 255)
+    reference = np.median(chroma[nav], axis=0)
+    return np.linalg.norm(chroma - reference, axis=-1) > COLOUR_CHROMA
+
+
+def colour_stats(rgb: np.ndarray, nav: np.ndarray) -> dict[str, float]:
+    """``COLOUR_KEYS`` of ``rgb`` (H, W, 3) uint8 and the GT region ``nav`` (H, W) bool (module docstring)."""
+    if not nav.any():
+        return {key: float("nan") for key in COLOUR_KEYS}
+    off = off_colour(rgb, nav)
+    edges = kerb_stats(off, nav)
+    interior = distance_transform_edt(nav) >= INTERIOR_PX
+    return {"colour_edge_within_5": edges[f"kerb_within_{COLOUR_PX}"], "colour_edge_chance": edges["kerb_chance"],
+            "colour_interior_off": share(off, interior)}
+
+
 def shape_stats(nav: np.ndarray) -> dict[str, float]:
     """Share of the image, top row (fraction of H) and centroid (x / W, y / H) of ``nav`` (H, W) bool."""
     h, w = nav.shape
@@ -161,16 +189,17 @@ def shape_stats(nav: np.ndarray) -> dict[str, float]:
             "nav_centroid_x": float(cols.mean() / w), "nav_centroid_y": float(rows.mean() / h)}
 
 
-def frame_stats(normals: np.ndarray, label: np.ndarray | None) -> dict[str, float]:
+def frame_stats(normals: np.ndarray, label: np.ndarray | None, rgb: np.ndarray | None = None) -> dict[str, float]:
     """All per-frame statistics of ``normals`` (3, H, W) float32 and ``label`` (H, W) uint8 (None: the
-    label-free ones only)."""
+    label-free ones only); with ``rgb`` (H, W, 3) uint8 the colour edges too."""
     stats = label_free_stats(normals)
     if label is None:
         return stats
     nav = label == NAVIGABLE
     nonflat = nonflat_mask(normals, nav)
+    colour = {} if rgb is None else colour_stats(rgb, nav)
     return {**stats, **band_stats(nonflat, measured_mask(normals), nav), **kerb_stats(nonflat, nav),
-            **shape_stats(nav)}
+            **shape_stats(nav), **colour}
 
 
 def pairwise_ious(masks: list[np.ndarray]) -> np.ndarray:
@@ -240,17 +269,56 @@ def folder_stats(root: str | Path, split: str | None = None,
     per_frame: dict[str, list] = {name: [] for name in sizes}
     masks: dict[str, list] = {name: [] for name in sizes}
     for frame in frames:
-        normals = frame.normals()
+        normals, rgb = frame.normals(), frame.rgb()
         label = frame.label() if frame.has_label else None
         for name, size in sizes.items():
             n, lab = (normals, label) if size is None else resample(normals, label, size)
-            per_frame[name].append(frame_stats(n, lab))
+            image = rgb if size is None else cv2.resize(rgb, size[::-1], interpolation=cv2.INTER_AREA)
+            per_frame[name].append(frame_stats(n, lab, image))
             if lab is not None:
                 masks[name].append(lab == NAVIGABLE)
     result: dict[str, object] = {"path": str(root), "split": split, "frames": len(frames),
                                  "labelled_frames": sum(f.has_label for f in frames)}
     for name, size in sizes.items():
         result[name] = {"size": list(size) if size else None, "stats": summarise_frames(per_frame[name], masks[name])}
+    return result
+
+
+def pairs_stats(root: str | Path, input_size: tuple[int, int] | None = None) -> dict[str, object]:
+    """Colour-edge and region-shape statistics of RGB + GT pairs without depth in ORFD's layout (``root``
+    holding ``image_data/<name>.png`` and ``gt_image/<name>_fillcolor.png``, values 255 / 0 / 128), at full
+    resolution and, with ``input_size``, resized to it as :func:`folder_stats` does (RGB area, labels nearest).
+
+    Raises:
+        DataError: no such folder, no pairs, an unreadable or unknown-valued GT.
+    """
+    from psvdata.io import read_png
+    from psvdata.labels import decode_orfd_gt
+
+    root = Path(root)
+    images = sorted((root / "image_data").glob("*.png")) if root.is_dir() else []
+    if not images:
+        raise DataError(root, "RGB + GT pairs (image_data/<name>.png, gt_image/<name>_fillcolor.png)", "none")
+    sizes = {"full": None, **({"input": tuple(input_size)} if input_size else {})}
+    per_frame: dict[str, list] = {name: [] for name in sizes}
+    masks: dict[str, list] = {name: [] for name in sizes}
+    for image in images:
+        rgb = read_png(image, mode="rgb")
+        label = decode_orfd_gt(read_png(root / "gt_image" / f"{image.stem}_fillcolor.png", mode="gray"))
+        for name, size in sizes.items():
+            im, lab = rgb, label
+            if size is not None:
+                im = cv2.resize(rgb, size[::-1], interpolation=cv2.INTER_AREA)
+                lab = cv2.resize(label, size[::-1], interpolation=cv2.INTER_NEAREST)
+            nav = lab == NAVIGABLE
+            per_frame[name].append({**shape_stats(nav), **colour_stats(im, nav)})
+            masks[name].append(nav)
+    result: dict[str, object] = {"path": str(root), "split": None, "frames": len(images),
+                                 "labelled_frames": len(images)}
+    for name, size in sizes.items():
+        stats = summarise_frames(per_frame[name], masks[name])
+        result[name] = {"size": list(size) if size else None,
+                        "stats": {k: v for k, v in stats.items() if v["frames"]}}
     return result
 
 
@@ -265,6 +333,9 @@ ROW_NAMES = {
     "kerb_chance": f"kerb chance ({CHANCE_INSET} px in, {CHANCE_PX} px)", "nav_share": "navigable share of image",
     "nav_top_row": "navigable top row / H", "nav_centroid_x": "navigable centroid x / W",
     "nav_centroid_y": "navigable centroid y / H", "nav_mean_iou": "mean pairwise IoU of GT masks",
+    "colour_edge_within_5": f"colour edge within {COLOUR_PX} px (chromaticity > {COLOUR_CHROMA})",
+    "colour_edge_chance": f"colour edge chance ({CHANCE_INSET} px in, {CHANCE_PX} px)",
+    "colour_interior_off": f"road interior (>= {INTERIOR_PX} px in) off-colour",
 }
 PERCENT_KEYS = {k for k in STAT_KEYS if not k.endswith("_deg") and not k.startswith("nav_")} | {"nav_share",
                                                                                                   "nav_mean_iou"}

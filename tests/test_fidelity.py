@@ -14,7 +14,7 @@ from prepared_fixture import write_tiny_prepared
 
 from psvdata.cli.fidelity import fidelity
 from psvdata.errors import DataError
-from psvdata.fidelity import SENTINEL, folder_stats, frame_stats, resample
+from psvdata.fidelity import SENTINEL, colour_stats, folder_stats, frame_stats, pairs_stats, resample
 from psvdata.io import write_npy, write_png, write_text
 from psvdata.layout import INDEX_COLUMNS, INDEX_FILE, frame_path
 
@@ -37,12 +37,13 @@ def kerb_scene(kerb_px: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def write_prepared(root: Path, scenes: list[tuple[np.ndarray, np.ndarray | None]], split: str = "train") -> Path:
-    """A prepared folder holding only the normals and labels (the files fidelity reads) of ``scenes``."""
+    """A prepared folder holding only the files fidelity reads of ``scenes``: normals, labels, a grey RGB."""
     rows = []
     for k, (normals, label) in enumerate(scenes):
         frame = f"f_{k:03d}"
         paths = {m: frame_path(split, m, frame) for m in ("rgb", "depth", "normals", "label", "calib")}
         write_npy(root / paths["normals"], normals)
+        write_png(root / paths["rgb"], np.full((*normals.shape[1:], 3), 128, np.uint8))
         if label is not None:
             write_png(root / paths["label"], label)
         rows.append({**{c: "" for c in INDEX_COLUMNS}, **paths, "frame": frame, "split": split,
@@ -162,3 +163,44 @@ def test_no_frames_is_a_data_error(tmp_path):
     root = write_prepared(tmp_path / "p", [])
     with pytest.raises(DataError, match="frames"):
         folder_stats(root)
+
+
+def trail_image(verge: tuple[int, int, int]) -> np.ndarray:
+    """(H, W, 3) uint8: a brown trail on the road's columns (a shadow on part of it), ``verge`` elsewhere."""
+    rgb = np.empty((H, W, 3), np.uint8)
+    rgb[:] = verge
+    rgb[:, LEFT:RIGHT + 1] = (128, 98, 64)
+    rgb[TOP + 20:, LEFT:LEFT + 15] = (64, 49, 32)  # the same chromaticity at half the brightness
+    return rgb
+
+
+def test_colour_edges_are_seen_where_the_verge_differs_and_not_in_shadows():
+    _, label = kerb_scene(3)
+    nav = label == 1
+    green = colour_stats(trail_image((77, 115, 51)), nav)
+    assert green["colour_edge_within_5"] == 1.0 and green["colour_edge_chance"] == 0.0
+    assert green["colour_interior_off"] == 0.0  # the shadow is no edge
+    flush = colour_stats(trail_image((128, 98, 64)), nav)  # the verge coloured like the trail
+    assert flush["colour_edge_within_5"] == 0.0 and flush["colour_interior_off"] == 0.0
+
+
+def test_pairs_without_depth_give_colour_and_shape_statistics(tmp_path):
+    _, label = kerb_scene(3)
+    gt = np.where(label == 1, 255, 0).astype(np.uint8)
+    gt[:5] = 128  # sky
+    for name, verge in (("sample1", (77, 115, 51)), ("sample2", (128, 98, 64))):
+        write_png(tmp_path / "pairs" / "image_data" / f"{name}.png", trail_image(verge))
+        write_png(tmp_path / "pairs" / "gt_image" / f"{name}_fillcolor.png", gt)
+    result = pairs_stats(tmp_path / "pairs", input_size=(20, 60))
+    full = result["full"]["stats"]
+    assert result["frames"] == 2 and full["colour_edge_within_5"]["mean"] == 0.5  # one green verge, one flush
+    assert full["nav_share"]["mean"] == pytest.approx(label.mean()) and "kerb_within_5" not in full
+    assert result["input"]["size"] == [20, 60] and result["input"]["stats"]["nav_mean_iou"]["frames"] == 2
+    with pytest.raises(DataError, match="RGB \\+ GT pairs"):
+        pairs_stats(tmp_path / "nothing")
+    out = tmp_path / "fid.json"
+    prepared = write_prepared(tmp_path / "prep", [kerb_scene(3)])
+    run = CliRunner().invoke(fidelity, ["--prepared", f"synth={prepared}", "--pairs", f"real={tmp_path / 'pairs'}",
+                                        "--out", str(out)])
+    assert run.exit_code == 0, run.output
+    assert set(json.loads(out.read_text())["folders"]) == {"synth", "real"} and "colour edge" in run.output
