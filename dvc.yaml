@@ -630,10 +630,11 @@ stages:
   evaluate-indoor:
     cmd: >-
       psvnet evaluate --checkpoint runs/indoor/psv/labels_0/model.pt --prepared data/prepared/indoor
-      --dataset indoor --split train --examples 3 --out evals/indoor/psv/labels_0/metrics.json
+      --dataset indoor --split train --examples 3 --truth data/truth/indoor --out evals/indoor/psv/labels_0/metrics.json
     deps:
       - runs/indoor/psv/labels_0
       - data/prepared/indoor
+      - data/truth/indoor
       - psvdata/__init__.py
       - psvdata/cli/__init__.py
       - psvdata/cli/common.py
@@ -665,8 +666,14 @@ stages:
       - psvnet/resample.py
     params:
       - evaluate
+    metrics:
+      - evals/indoor/psv/labels_0/metrics.json:
+          cache: false
     outs:
-      - evals/indoor/psv/labels_0
+      - evals/indoor/psv/labels_0/metrics_per_image.csv
+      - evals/indoor/psv/labels_0/metrics_pr.csv
+      - evals/indoor/psv/labels_0/metrics_history.csv
+      - evals/indoor/psv/labels_0/metrics_examples
 
   speed:
     cmd: >-

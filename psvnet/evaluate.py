@@ -201,8 +201,43 @@ def check_inputs(ckpt: dict[str, Any], checkpoint: str | Path, prepared: str | P
                         "rerun psvdata convert on the raw tree")
 
 
+def truth_labels(truth: str | Path, frames: list[PreparedFrame]) -> dict[str, Path]:
+    """The synthetic generator's exact label of each prepared frame: ``truth/<rel>_label.png`` for the
+    ``truth.json`` frame ``rel`` (``<group>/<stem>``) whose name the frame carries (``<group>_<stem>``, as the
+    INDOOR converter names frames, or ``<stem>``) -> {frame: path}.
+
+    Raises:
+        DataError: no ``truth.json``, or a frame with no truth label.
+    """
+    from psvdata.io import read_json
+
+    index = Path(truth) / "truth.json"
+    if not index.is_file():
+        raise DataError(index, "the truth index psvdata synth writes beside its exact labels", "no such file")
+    names: dict[str, Path] = {}
+    for rel in read_json(index).get("frames", []):
+        for name in (rel.replace("/", "_"), Path(rel).name):
+            names.setdefault(name, Path(truth) / f"{rel}_label.png")
+    missing = [f.frame for f in frames if f.frame not in names or not names[f.frame].is_file()]
+    if missing:
+        raise DataError(index, "a truth label for every frame scored", f"none for {', '.join(missing[:3])}"
+                        + (f" and {len(missing) - 3} more" if len(missing) > 3 else ""))
+    return {f.frame: names[f.frame] for f in frames}
+
+
+def _truth_label(path: Path) -> np.ndarray:
+    """An exact label PNG of ``psvdata synth`` (values 1 / 0 / 255)."""
+    from psvdata.io import read_png
+
+    label = read_png(path, mode="gray")
+    if not np.isin(label, (0, 1, IGNORE)).all():
+        raise DataError(path, "label values 0, 1 or 255", f"values {sorted(np.unique(label).tolist())[:6]}")
+    return label
+
+
 def evaluate(checkpoint: str | Path, prepared: str | Path, dataset: str, out: str | Path,
-             config: EvaluateConfig = EvaluateConfig(), examples_dir: str | Path | None = None) -> dict[str, Any]:
+             config: EvaluateConfig = EvaluateConfig(), examples_dir: str | Path | None = None,
+             truth: str | Path | None = None) -> dict[str, Any]:
     """Score a checkpoint on one split and write metrics.json, the per-image CSV and the P/R CSV.
 
     Args:
@@ -212,11 +247,14 @@ def evaluate(checkpoint: str | Path, prepared: str | Path, dataset: str, out: st
         out: metrics.json path.
         config: evaluation parameters.
         examples_dir: where prediction examples go (default ``<stem>_examples`` beside ``out``).
+        truth: score against the synthetic generator's exact labels in this folder (:func:`truth_labels`)
+            instead of the prepared labels: the synthetic INDOOR set, whose prepared frames carry none.
 
     Returns:
         The metrics dict written to ``out``: ``schema``, ``method``, ``train_dataset``,
         ``test_dataset``, ``split``, ``label_fraction``, ``head``, ``fit``, ``checkpoint``,
-        ``prepared``, ``data_source``, ``n_images`` (labelled frames scored), ``n_unlabelled``,
+        ``prepared``, ``labels_from`` (``prepared`` or the truth folder), ``data_source``,
+        ``n_images`` (labelled frames scored), ``n_unlabelled``,
         ``per_image`` {metric: {mean, std, n}}, ``pooled`` {metric: value}, ``kitti``
         {``perspective``: {maxF, AP, precision, recall, threshold}, ``bev``: same or None},
         ``examples_dir`` (relative to ``out``'s folder), ``predicted_positive_share``, ``collapsed`` and
@@ -242,6 +280,7 @@ def evaluate(checkpoint: str | Path, prepared: str | Path, dataset: str, out: st
         data.frames = [f for f in data.frames if f.frame in set(config.frames)]
     if len(data) == 0:
         raise DataError(Path(prepared) / INDEX_FILE, f"frames in split {config.split!r}", "none")
+    exact = truth_labels(truth, data.frames) if truth is not None else {}
     head = config.head if config.head is not None else method.default_head
     n_examples = min(config.examples, len(data))
     examples = Path(examples_dir) if examples_dir is not None else paths["examples"]
@@ -267,7 +306,8 @@ def evaluate(checkpoint: str | Path, prepared: str | Path, dataset: str, out: st
                     shape = (int(frame.row["height"]), int(frame.row["width"]))
                     polyline = None if polylines is None else polylines[j].detach().cpu().numpy()
                     prob, _ = at_original_size(method, probs[j], polyline, shape, input_size, config.fit)
-                    label = frame.label() if frame.has_label else None
+                    label = (_truth_label(exact[frame.frame]) if exact else
+                             frame.label() if frame.has_label else None)
                     if label is not None:
                         if label.shape != shape:
                             raise DataError(Path(prepared) / frame.row["label"],
@@ -305,6 +345,7 @@ def evaluate(checkpoint: str | Path, prepared: str | Path, dataset: str, out: st
         "fit": config.fit,
         "checkpoint": str(checkpoint),
         "prepared": str(prepared),
+        "labels_from": str(truth) if truth is not None else "prepared",
         "data_source": config.data_source,
         "n_images": len(counts),
         "n_unlabelled": n_unlabelled,

@@ -178,3 +178,35 @@ def test_evaluate_scores_bev_when_calib_allows(tmp_path, fake):
     assert {"precision_bev", "recall_bev", "precision_perspective"} <= set(pr.columns)
     no_bev = evaluate(ckpt, prepared, "kitti", tmp_path / "n.json", EvaluateConfig(kitti_bev=False))
     assert no_bev["kitti"]["bev"] is None
+
+
+def test_truth_labels_score_an_unlabelled_split(tmp_path, fake):
+    """``--truth``: the synthetic INDOOR frames carry no prepared labels; the generator's exact labels
+    (``<group>/<stem>_label.png`` of ``truth.json``) score them, matched by the prepared frame's name."""
+    from test_evaluate_fixture import scene
+
+    from psvdata.io import write_json
+
+    prepared = write_prepared(tmp_path / "prep", n_test=2, labelled=False, split="train")
+    truth = tmp_path / "truth"
+    for i in range(2):
+        _, label = scene(8, 12, 4, shift=i % 2)
+        wrong = label.copy()
+        wrong[label != 255] = 1 - label[label != 255] if i == 1 else label[label != 255]  # frame 1: inverted
+        write_png(truth / "f" / f"{i:06d}_label.png", wrong)
+    write_json(truth / "truth.json", {"frames": ["f/000000", "f/000001"]})
+    ckpt = write_checkpoint(tmp_path / "model.pt")
+    out = tmp_path / "m.json"
+    result = CliRunner().invoke(main, ["evaluate", "--checkpoint", str(ckpt), "--prepared", str(prepared),
+                                       "--dataset", "indoor", "--split", "train", "--truth", str(truth),
+                                       "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    metrics = json.loads(out.read_text())
+    assert metrics["n_images"] == 2 and metrics["labels_from"] == str(truth)
+    per_image = pd.read_csv(side_paths(out)["per_image"])
+    assert per_image["iou"].tolist() == [1.0, 0.0]  # the fake is exact: right on frame 0, all wrong on frame 1
+    (truth / "f" / "000001_label.png").unlink()
+    missing = CliRunner().invoke(main, ["evaluate", "--checkpoint", str(ckpt), "--prepared", str(prepared),
+                                        "--dataset", "indoor", "--split", "train", "--truth", str(truth),
+                                        "--out", str(out)])
+    assert missing.exit_code == 2 and "none for f_000001" in missing.output and not out.exists()

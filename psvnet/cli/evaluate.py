@@ -32,13 +32,15 @@ from psvdata.readers import DATASETS
 @click.option("--diagnose/--no-diagnose", default=None,
               help="Add whether the prediction follows the scene (psvnet.diagnose) [evaluate.diagnose: true].")
 @click.option("--device", default=None, help="torch device [cpu].")
+@click.option("--truth", type=click.Path(path_type=Path), default=None,
+              help="Score against psvdata synth's exact labels in this folder (data/truth/<dataset>), e.g. for "
+                   "the synthetic INDOOR set whose prepared frames carry no labels.")
 @params_option("evaluate")
 @user_errors
 def evaluate(checkpoint: Path, prepared: Path, dataset: str, out: Path, split: str | None, head: str | None,
              fit: str | None, threshold: float | None, batch_size: int | None, examples: int | None,
              examples_dir: Path | None, kitti_bev: bool | None, data_source: str | None, diagnose: bool | None,
-             device: str | None,
-             params_path: Path | None) -> None:
+             device: str | None, truth: Path | None, params_path: Path | None) -> None:
     """Score a checkpoint: metrics.json (+ per-image CSV, P/R CSV, prediction examples)."""
     from psvnet.evaluate import EvaluateConfig
     from psvnet.evaluate import evaluate as run_evaluate
@@ -49,4 +51,4 @@ def evaluate(checkpoint: Path, prepared: Path, dataset: str, out: Path, split: s
         "device": device,
     })
     check_device(config.device)
-    run_evaluate(checkpoint, prepared, dataset, out, config, examples_dir=examples_dir)
+    run_evaluate(checkpoint, prepared, dataset, out, config, examples_dir=examples_dir, truth=truth)

@@ -165,6 +165,19 @@ def _data_source(config: ReportConfig, evals: dict[RunKey, dict]) -> str:
     return sources.pop() if len(sources) == 1 else "unknown"
 
 
+def _indoor_text(key: RunKey, metrics: dict[str, Any]) -> str:
+    """The report's line on INDOOR: its score against the synthetic generator's exact labels where the
+    evaluation had them (``psvnet evaluate --truth``), else that the prepared frames carry none."""
+    where = (f"trained on {DATASET_NAMES.get(key.train, key.train)} with the prior stored in its checkpoint "
+             f"{metrics['checkpoint']}")
+    if metrics.get("per_image"):
+        iou = metrics["per_image"]["iou"]
+        return (f"{key.describe()}; {where}; scored against the synthetic generator's exact labels "
+                f"({metrics.get('labels_from')}): mIoU {iou['mean']:.3f} +- {iou['std']:.3f} over {iou['n']} frames "
+                "(the frames it trained on, without their labels: 0 % labels, transductive)")
+    return f"{key.describe()}; INDOOR's prepared frames have no labels; {where}, applied as is"
+
+
 def report(sources: list[str | Path], out: str | Path, config: ReportConfig = ReportConfig(),
            speed: str | Path | None = None, dataflow_checkpoint: str | Path | None = None,
            dataflow_prepared: str | Path | None = None) -> dict[str, Any]:
@@ -265,10 +278,7 @@ def report(sources: list[str | Path], out: str | Path, config: ReportConfig = Re
     claims = check_claims(curves, in_domain, domain["frame"], ablation["frame"], config)
     domain_fits = sorted({m["fit"] for k, m in evals.items()
                           if k.train == config.domain_train and k.test == config.domain_test})
-    indoor_text = None if not indoor else (
-        f"{indoor[0].describe()}; INDOOR has no labels, so the model was trained on "
-        f"{DATASET_NAMES.get(indoor[0].train, indoor[0].train)} and applied as is, with the prior stored in "
-        f"its checkpoint {evals[indoor[0]]['checkpoint']}")
+    indoor_text = None if not indoor else _indoor_text(indoor[0], evals[indoor[0]])
     summary = {"data_source": data_source, "n_evaluations": len(evals), "missing": missing,
                "domain_fits": domain_fits, "indoor": indoor_text,
                "warnings": warnings, "notes": notes, "claims": claims, "flagged": flagged_runs(evals),
