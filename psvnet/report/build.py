@@ -168,14 +168,14 @@ def _data_source(config: ReportConfig, evals: dict[RunKey, dict]) -> str:
 def _indoor_text(key: RunKey, metrics: dict[str, Any]) -> str:
     """The report's line on INDOOR: its score against the synthetic generator's exact labels where the
     evaluation had them (``psvnet evaluate --truth``), else that the prepared frames carry none."""
-    where = (f"trained on {DATASET_NAMES.get(key.train, key.train)} with the prior stored in its checkpoint "
-             f"{metrics['checkpoint']}")
+    where = (f"the model was trained on {DATASET_NAMES.get(key.train, key.train)} and applied as is, with the "
+             f"prior stored in its checkpoint {metrics['checkpoint']}")
     if metrics.get("per_image"):
         iou = metrics["per_image"]["iou"]
         return (f"{key.describe()}; {where}; scored against the synthetic generator's exact labels "
                 f"({metrics.get('labels_from')}): mIoU {iou['mean']:.3f} +- {iou['std']:.3f} over {iou['n']} frames "
-                "(the frames it trained on, without their labels: 0 % labels, transductive)")
-    return f"{key.describe()}; INDOOR's prepared frames have no labels; {where}, applied as is"
+                "(0 % labels: where the frames it scores are its training frames, transductive)")
+    return f"{key.describe()}; INDOOR has no labels, so {where}"
 
 
 def report(sources: list[str | Path], out: str | Path, config: ReportConfig = ReportConfig(),
