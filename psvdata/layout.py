@@ -144,21 +144,25 @@ class PreparedFrame:
         if not self.has_label:
             raise DataError(self.root / INDEX_FILE, f"a label for frame {self.frame}",
                             "has_label = False", "this split carries no ground truth")
-        path = self.root / self.row["label"]
-        label = read_png(path, mode="gray")
-        counts = np.bincount(label.ravel(), minlength=256)
-        counts[list(LABEL_VALUES)] = 0
-        if counts.any():
-            found = ", ".join(f"{v} x {counts[v]}" for v in np.flatnonzero(counts)[:8])
-            raise DataError(path, "label values 0 (not navigable), 1 (navigable), 255 (ignore)",
-                            f"values {found} ({int(counts.sum())} of {label.size} pixels)",
-                            "a prepared label is written by `psvdata convert`; rerun it")
-        return label
+        return read_label(self.root / self.row["label"])
 
     def calib(self) -> dict[str, np.ndarray]:
         """Camera matrices of the frame: ``K`` (3, 3) always; KITTI adds P2, R0_rect, Tr_* ."""
         raw = read_json(self.root / self.row["calib"])
         return {k: np.asarray(v, dtype=np.float64) if isinstance(v, list) else v for k, v in raw.items()}
+
+
+def read_label(path: Path, hint: str = "a prepared label is written by `psvdata convert`; rerun it") -> np.ndarray:
+    """(H, W) uint8 label PNG of the prepared layout (1 / 0 / 255); any other value is an error naming ``path``
+    and the values found (``hint``: where such a file comes from)."""
+    label = read_png(path, mode="gray")
+    counts = np.bincount(label.ravel(), minlength=256)
+    counts[list(LABEL_VALUES)] = 0
+    if counts.any():
+        found = ", ".join(f"{v} x {counts[v]}" for v in np.flatnonzero(counts)[:8])
+        raise DataError(path, "label values 0 (not navigable), 1 (navigable), 255 (ignore)",
+                        f"values {found} ({int(counts.sum())} of {label.size} pixels)", hint)
+    return label
 
 
 def prepared_frames(root: str | Path, split: str | None = None) -> list[PreparedFrame]:

@@ -42,7 +42,7 @@ from psvdata.errors import DataError
 from psvdata.geometry.bev import BevPixelMap, to_bev
 from psvdata.io import write_json, write_png, write_text
 from psvdata.labels import IGNORE
-from psvdata.layout import INDEX_FILE, PreparedFrame
+from psvdata.layout import INDEX_FILE, PreparedFrame, read_label
 from psvnet.checkpoint import load_method
 from psvnet.data import PreparedDataset, parse_splits
 from psvnet.diagnose import Diagnostics
@@ -201,6 +201,9 @@ def check_inputs(ckpt: dict[str, Any], checkpoint: str | Path, prepared: str | P
                         "rerun psvdata convert on the raw tree")
 
 
+TRUTH_HINT = "an exact label is written by `psvdata synth --truth`; rerun it"
+
+
 def truth_labels(truth: str | Path, frames: list[PreparedFrame]) -> dict[str, Path]:
     """The synthetic generator's exact label of each prepared frame: ``truth/<rel>_label.png`` for the
     ``truth.json`` frame ``rel`` (``<group>/<stem>``) whose name the frame carries (``<group>_<stem>``, as the
@@ -223,16 +226,6 @@ def truth_labels(truth: str | Path, frames: list[PreparedFrame]) -> dict[str, Pa
         raise DataError(index, "a truth label for every frame scored", f"none for {', '.join(missing[:3])}"
                         + (f" and {len(missing) - 3} more" if len(missing) > 3 else ""))
     return {f.frame: names[f.frame] for f in frames}
-
-
-def _truth_label(path: Path) -> np.ndarray:
-    """An exact label PNG of ``psvdata synth`` (values 1 / 0 / 255)."""
-    from psvdata.io import read_png
-
-    label = read_png(path, mode="gray")
-    if not np.isin(label, (0, 1, IGNORE)).all():
-        raise DataError(path, "label values 0, 1 or 255", f"values {sorted(np.unique(label).tolist())[:6]}")
-    return label
 
 
 def evaluate(checkpoint: str | Path, prepared: str | Path, dataset: str, out: str | Path,
@@ -306,7 +299,7 @@ def evaluate(checkpoint: str | Path, prepared: str | Path, dataset: str, out: st
                     shape = (int(frame.row["height"]), int(frame.row["width"]))
                     polyline = None if polylines is None else polylines[j].detach().cpu().numpy()
                     prob, _ = at_original_size(method, probs[j], polyline, shape, input_size, config.fit)
-                    label = (_truth_label(exact[frame.frame]) if exact else
+                    label = (read_label(exact[frame.frame], TRUTH_HINT) if exact else
                              frame.label() if frame.has_label else None)
                     if label is not None:
                         if label.shape != shape:

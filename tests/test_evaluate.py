@@ -205,7 +205,13 @@ def test_truth_labels_score_an_unlabelled_split(tmp_path, fake):
     assert metrics["n_images"] == 2 and metrics["labels_from"] == str(truth)
     per_image = pd.read_csv(side_paths(out)["per_image"])
     assert per_image["iou"].tolist() == [1.0, 0.0]  # the fake is exact: right on frame 0, all wrong on frame 1
-    (truth / "f" / "000001_label.png").unlink()
+    bad = truth / "f" / "000001_label.png"
+    write_png(bad, np.full((8, 12), 7, np.uint8))  # a value outside 0 / 1 / 255: the prepared labels' check
+    refused = CliRunner().invoke(main, ["evaluate", "--checkpoint", str(ckpt), "--prepared", str(prepared),
+                                        "--dataset", "indoor", "--split", "train", "--truth", str(truth),
+                                        "--out", str(out)])
+    assert refused.exit_code == 2 and str(bad) in refused.output and "values 7 x 96" in refused.output
+    bad.unlink()
     missing = CliRunner().invoke(main, ["evaluate", "--checkpoint", str(ckpt), "--prepared", str(prepared),
                                         "--dataset", "indoor", "--split", "train", "--truth", str(truth),
                                         "--out", str(out)])
