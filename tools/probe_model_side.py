@@ -253,6 +253,16 @@ def cli_error(ctx: Ctx, pid: str, finding: int | str, args: list[str], expected:
                   seconds=time.monotonic() - t0)
 
 
+def cli_ok(ctx: Ctx, pid: str, finding: int | str, args: list[str], expected: str,
+           check: Callable[[Run], list[str]], shown: str | None = None) -> Record:
+    """A run on valid input: exit 0, no traceback, and no problem that ``check`` finds in the run and its
+    outputs (``shown``: the call as the table shows it, default ``args``)."""
+    t0 = time.monotonic()
+    r = cli(ctx, args)
+    return record(ctx, pid, finding, args if shown is None else shown, expected, judge_ok(ctx, r, check(r)),
+                  seconds=time.monotonic() - t0)
+
+
 def api_error(ctx: Ctx, pid: str, finding: int | str, call: str, fn: Callable[[], Any], names: Iterable[str],
               expected: str = "") -> Record:
     """An API call that must raise ValueError (DataError is one) whose message holds every name."""
@@ -363,14 +373,13 @@ def probe(name: str) -> Callable[[Callable[[Ctx], list[Record]]], Callable[[Ctx]
 
 def setup_model(ctx: Ctx) -> list[Record]:
     """psvnet train of the tiny PSV-Net every checkpoint probe uses; an untrained OFF-Net checkpoint."""
-    args = ["psvnet", *ctx.train_args(ctx.run_dir)]
-    t0 = time.monotonic()
-    r = cli(ctx, args)
-    expected_files = ["model.pt", "last.pt", "history.csv", "config.json", "live"]
-    problems = [f"no {n}" for n in expected_files if not (ctx.run_dir / n).exists()]
-    problems += ["a .lock left"] if (ctx.run_dir / ".lock").exists() else []
-    rec = record(ctx, "valid-train", "clean-already", args, "exit 0; model.pt, last.pt, history.csv, config.json, "
-                 "live/; no .lock", judge_ok(ctx, r, problems), seconds=time.monotonic() - t0)
+    def check(r: Run) -> list[str]:
+        expected_files = ["model.pt", "last.pt", "history.csv", "config.json", "live"]
+        problems = [f"no {n}" for n in expected_files if not (ctx.run_dir / n).exists()]
+        return problems + (["a .lock left"] if (ctx.run_dir / ".lock").exists() else [])
+
+    rec = cli_ok(ctx, "valid-train", "clean-already", ["psvnet", *ctx.train_args(ctx.run_dir)],
+                 "exit 0; model.pt, last.pt, history.csv, config.json, live/; no .lock", check)
     if rec.outcome != "clean":
         raise RuntimeError(f"the tiny training failed: {rec.observed}")
     from psvnet.checkpoint import save_checkpoint
@@ -592,14 +601,14 @@ def f3_locks(ctx: Ctx) -> list[Record]:
     out_dir = ctx.folder("stale-lock")
     (out_dir / ".lock").write_text(f"{dead.pid} {os.uname().nodename} 2000-01-01T00:00:00\n")
     args = ["psvnet", *ctx.train_args(out_dir)]
-    t0 = time.monotonic()
-    r = cli(ctx, args)
-    problems = [] if "taking over the stale lock" in r.out and str(dead.pid) in r.out else ["no stale-lock line"]
-    problems += ["a .lock left"] if (out_dir / ".lock").exists() else []
-    problems += [] if (out_dir / "model.pt").is_file() else ["no model.pt"]
-    records.append(record(ctx, "F3-stale-lock-taken-over", 3, f"echo '{dead.pid} ...' > OUT/.lock; " + shlex.join(args),
-                          "exit 0, 'taking over the stale lock', lock released", judge_ok(ctx, r, problems),
-                          seconds=time.monotonic() - t0))
+
+    def taken_over(r: Run) -> list[str]:
+        problems = [] if "taking over the stale lock" in r.out and str(dead.pid) in r.out else ["no stale-lock line"]
+        problems += ["a .lock left"] if (out_dir / ".lock").exists() else []
+        return problems + ([] if (out_dir / "model.pt").is_file() else ["no model.pt"])
+
+    records.append(cli_ok(ctx, "F3-stale-lock-taken-over", 3, args, "exit 0, 'taking over the stale lock', lock "
+                          "released", taken_over, shown=f"echo '{dead.pid} ...' > OUT/.lock; " + shlex.join(args)))
     out_dir = ctx.folder("other-host-lock")
     (out_dir / ".lock").write_text("12345 another-host.example 2000-01-01T00:00:00\n")
     records.append(cli_error(ctx, "F3-lock-of-another-host", 3, ["psvnet", *ctx.train_args(out_dir)],
@@ -685,11 +694,8 @@ def f5_plan(ctx: Ctx) -> list[Record]:
     ]
     args = plan("--mask", str(folder / "mask.png"), "--calib", str(folder / "big.json"), "--calib-size", "250,828",
                 "--out", str(folder / "out-sized"))
-    t0 = time.monotonic()
-    r = cli(ctx, args)
-    written = files_under(folder / "out-sized")
-    records.append(record(ctx, "F5-plan-calib-size-given", 5, args, "exit 0 (--calib-size says the K fits); a plan",
-                          judge_ok(ctx, r, [] if written else ["no plan written"]), seconds=time.monotonic() - t0))
+    records.append(cli_ok(ctx, "F5-plan-calib-size-given", 5, args, "exit 0 (--calib-size says the K fits); a plan",
+                          lambda r: [] if files_under(folder / "out-sized") else ["no plan written"]))
     return records
 
 
@@ -702,16 +708,14 @@ def f7_evaluate(ctx: Ctx) -> list[Record]:
     metrics = folder / "metrics.json"
     side = [metrics.with_name(f"metrics_{s}.csv") for s in ("per_image", "pr", "history")]
     ok_args = evaluate_args(ctx.model, ctx.prepared, metrics, "--examples", "1")
-    t0 = time.monotonic()
-    r = cli(ctx, ok_args)
-    problems = [f"no {p.name}" for p in [metrics, *side] if not p.is_file()]
-    if metrics.is_file() and json.loads(metrics.read_text()).get("n_images") != 2:
-        problems.append("n_images != 2")
-    if not files_under(folder / "metrics_examples"):
-        problems.append("no examples")
-    records.append(record(ctx, "valid-evaluate", "clean-already", ok_args,
-                          "exit 0; metrics.json (2 images), CSVs, examples", judge_ok(ctx, r, problems),
-                          seconds=time.monotonic() - t0))
+    def scored(r: Run) -> list[str]:
+        problems = [f"no {p.name}" for p in [metrics, *side] if not p.is_file()]
+        if metrics.is_file() and json.loads(metrics.read_text()).get("n_images") != 2:
+            problems.append("n_images != 2")
+        return problems + ([] if files_under(folder / "metrics_examples") else ["no examples"])
+
+    records.append(cli_ok(ctx, "valid-evaluate", "clean-already", ok_args,
+                          "exit 0; metrics.json (2 images), CSVs, examples", scored))
     broken = broken_checkpoint(ctx, "rerun-eval-broken.pt")
     records.append(cli_error(ctx, "F7-evaluate-rerun-unreadable-checkpoint", 7,
                              evaluate_args(broken, ctx.prepared, metrics, "--examples", "1"),
@@ -745,18 +749,21 @@ def f7_predict(ctx: Ctx) -> list[Record]:
     records = []
     out_dir = ctx.root / "rerun-pred"
     ok_args = predict_args(ctx.model, ctx.prepared, out_dir, "--split", "test")
-    t0 = time.monotonic()
-    r = cli(ctx, ok_args)
-    kinds = ("_mask.png", "_overlay.png", "_polyline.json")
-    written = [p for p in files_under(out_dir) if p.name.endswith(kinds)]
-    problems = [] if len(written) == 6 else [f"{len(written)} files instead of 2 x 3"]
-    for mask in out_dir.glob("*_mask.png"):
-        values = set(np.unique(read_png(mask, mode="gray")).tolist())
-        if not values <= {0, 255} or read_png(mask, mode="gray").shape != PREPARED_SIZE:
-            problems.append(f"{mask.name}: values {values}")
-    records.append(record(ctx, "valid-predict", "clean-already", ok_args,
-                          "exit 0; mask (0/255, 48x160), overlay and polyline per test frame",
-                          judge_ok(ctx, r, problems), seconds=time.monotonic() - t0))
+    def outputs() -> list[Path]:
+        return [p for p in files_under(out_dir) if p.name.endswith(("_mask.png", "_overlay.png", "_polyline.json"))]
+
+    def predicted(r: Run) -> list[str]:
+        written = outputs()
+        problems = [] if len(written) == 6 else [f"{len(written)} files instead of 2 x 3"]
+        for mask in out_dir.glob("*_mask.png"):
+            values = set(np.unique(read_png(mask, mode="gray")).tolist())
+            if not values <= {0, 255} or read_png(mask, mode="gray").shape != PREPARED_SIZE:
+                problems.append(f"{mask.name}: values {values}")
+        return problems
+
+    records.append(cli_ok(ctx, "valid-predict", "clean-already", ok_args,
+                          "exit 0; mask (0/255, 48x160), overlay and polyline per test frame", predicted))
+    written = outputs()
     (out_dir / "notes.txt").write_text("mine")
     broken = broken_checkpoint(ctx, "rerun-pred-broken.pt")
     rec = cli_error(ctx, "F7-predict-rerun-unreadable-checkpoint", 7,
@@ -767,7 +774,7 @@ def f7_predict(ctx: Ctx) -> list[Record]:
         rec.outcome, rec.observed = "silent_wrong", "removed notes.txt, a file predict does not write"
     records.append(rec)
     cli(ctx, ok_args)
-    written = [p for p in files_under(out_dir) if p.name.endswith(kinds)]
+    written = outputs()
     records.append(cli_error(ctx, "F7-predict-rerun-missing-input", 7,
                              predict_args(ctx.model, ctx.root / "no-such-folder", out_dir),
                              "exit 2 naming the input; the earlier masks removed",
@@ -832,14 +839,11 @@ def f8_refused(ctx: Ctx) -> list[Record]:
             rec.outcome, rec.observed = "stale_output", "the refused resume changed the run folder"
         records.append(rec)
     run = ctx.root / "resume-nothing"
-    args = ["psvnet", *ctx.train_args(run), "--resume"]
-    t0 = time.monotonic()
-    r = cli(ctx, args)
     line = f"nothing to resume in {run} (no last.pt): starting from scratch"
-    problems = ([] if line in r.out else ["no 'nothing to resume' line"]) + \
-        ([] if (run / "model.pt").is_file() else ["no model.pt"])
-    records.append(record(ctx, "F8-resume-without-last-pt", 8, args, f"exit 0 and '{ctx.short(line)}'",
-                          judge_ok(ctx, r, problems), seconds=time.monotonic() - t0))
+    records.append(cli_ok(ctx, "F8-resume-without-last-pt", 8, ["psvnet", *ctx.train_args(run), "--resume"],
+                          f"exit 0 and '{ctx.short(line)}'",
+                          lambda r: ([] if line in r.out else ["no 'nothing to resume' line"])
+                          + ([] if (run / "model.pt").is_file() else ["no model.pt"])))
     return records
 
 
@@ -1023,12 +1027,10 @@ def ca_checkpoints(ctx: Ctx) -> list[Record]:
                               "--dataset", "orfd", "--out", str(ctx.root / "ds-eval" / "m.json")],
                              "exit 2 naming manifest.json", [str(ctx.prepared / "manifest.json"), "'orfd'"],
                              leak_dirs=[ctx.root / "ds-eval"]))
-    t0 = time.monotonic()
-    args = ["psvnet", "info", str(ctx.model)]
-    r = cli(ctx, args)
-    problems = [] if "method        psv" in r.out and "input [36, 120]" in r.out else ["info lacks method / input size"]
-    records.append(record(ctx, "valid-info", "clean-already", args, "exit 0; method psv, input [36, 120]",
-                          judge_ok(ctx, r, problems), seconds=time.monotonic() - t0))
+    records.append(cli_ok(ctx, "valid-info", "clean-already", ["psvnet", "info", str(ctx.model)],
+                          "exit 0; method psv, input [36, 120]",
+                          lambda r: [] if "method        psv" in r.out and "input [36, 120]" in r.out
+                          else ["info lacks method / input size"]))
     return records
 
 
