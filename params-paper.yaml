@@ -49,7 +49,7 @@ train:                        # psvnet/train.py: budget rule, validation split, 
   # `-S train.sne.batch_size=1` gives the paper's batch-1 SNE-RoadSeg. Validation: 20 % of the labelled
   # training frames, held out for every method (curves; model selection where the recipe selects).
   common: {steps: null, epochs: 15, batch_size: 1, seed: 0, label_seed: 0, device: cuda, num_workers: 4, monitor_frames: 8,
-           val_fraction: 0.2, val_every: 500, bn_frames: 16, select: last}
+           val_fraction: 0.2, val_every: 500, bn_frames: 16, select: best_val}
   psv: {n_aux: 3, net1_base: 16, net1_levels: 4, decoder_kernel: 1, net2_base: 16, gcn_hidden: 192, gcn_blocks: 6,
         net2_input: normals, lr1: 0.001, decoder_lr: null, lr2: 0.0001, edge_weight: 0.02, freeze_net1_at: 0.2,
         gumbel_start: 1.0, gumbel_end: 0.5, sigma: 0.3, mc_samples: 2, kl_weight: 1.0, ce_weight: 1.0,
@@ -61,11 +61,11 @@ train:                        # psvnet/train.py: budget rule, validation split, 
          barrier_colour: 0.03}
   # SNE-RoadSeg's recipe: ImageNet ResNet encoders (a local torchvision file: pretrained), batch 2, SGD 1e-3,
   # lr x 0.9 every 25 epochs, "converges within ~200 epochs", checkpoint chosen on validation.
-  sne: {epochs: 200, batch_size: 2, select: best_val, depth: 152, pretrained: null, rgb_norm: imagenet, lr: 0.001, momentum: 0.9, weight_decay: 0.0005,
+  sne: {epochs: 200, batch_size: 2, depth: 152, pretrained: null, rgb_norm: imagenet, lr: 0.001, momentum: 0.9, weight_decay: 0.0005,
         lr_step_epochs: 25, lr_gamma: 0.9}    # pretrained: a local torchvision resnet152 file if you have one
   # OFF-Net's recipe: MiT-b2 from scratch (the released code loads no weights), batch 8, SGD 1e-3, 30 epochs,
   # checkpoint with the best validation F-score (ours: IoU; F = 2 IoU / (1 + IoU) per image).
-  "off": {epochs: 30, batch_size: 8, select: best_val, variant: b2, embed_dim: 256, drop_path_rate: 0.1, rgb_norm: imagenet, lr: 0.001, momentum: 0.9,
+  "off": {epochs: 30, batch_size: 8, variant: b2, embed_dim: 256, drop_path_rate: 0.1, rgb_norm: imagenet, lr: 0.001, momentum: 0.9,
           weight_decay: 0.0005, lr_step_epochs: 25, lr_gamma: 0.9}
 
 evaluate: {split: test, head: null, fit: resize, threshold: 0.5, batch_size: 4, examples: 3, kitti_bev: true,

@@ -51,9 +51,9 @@ train:                        # psvnet train (psvnet/train.py: the budget rule, 
   # updates as a 100 % run). No method section departs from it in the demo (null: the common value). A seeded 20 % of the
   # labelled training frames is held out for validation (curves, model selection) for every run.
   common: {steps: 200, epochs: null, batch_size: 2, seed: 0, label_seed: 0, device: cpu, num_workers: 0, monitor_frames: 8,
-           val_fraction: 0.2, val_every: 25, bn_frames: 16, select: last}
+           val_fraction: 0.2, val_every: 25, bn_frames: 16, select: best_val}
   # PSV-Net: Net-I trains the first 60 % of the run, then freezes (paper: 3 of 15 epochs; the demo's
-  # short runs need ~100 Net-I steps to leave the prior). The paper states no model selection: last.
+  # short runs need ~100 Net-I steps to leave the prior). Checkpoint: the common rule (a 0 % run keeps its last).
   psv: {n_aux: 3, net1_base: 8, net1_levels: 3, decoder_kernel: 1, net2_base: 8, gcn_hidden: 64,
         gcn_blocks: 2, net2_input: normals, lr1: 0.003, decoder_lr: 0.03, lr2: 0.0005, edge_weight: 0.02,
         freeze_net1_at: 0.6,
@@ -64,10 +64,10 @@ train:                        # psvnet train (psvnet/train.py: the budget rule, 
   # (`psvnet departures`, evals/departures/; README "Departures"). The paper-faithful row stays `psv`.
   psvx: {prior_mode: barrier, barrier_weight: 0.8, barrier_floor: 0.0, barrier_dilate: 1, net2_barrier: true,
          barrier_colour: 0.03}
-  # Baselines: their published recipes keep the checkpoint of the best validation score (select: best_val).
-  sne: {epochs: null, batch_size: null, select: best_val, depth: 18, pretrained: null, rgb_norm: imagenet, lr: 0.001, momentum: 0.9, weight_decay: 0.0005,
+  # Baselines: their published recipes keep the checkpoint of the best validation score, the common rule above.
+  sne: {epochs: null, batch_size: null, depth: 18, pretrained: null, rgb_norm: imagenet, lr: 0.001, momentum: 0.9, weight_decay: 0.0005,
         lr_step_epochs: 25, lr_gamma: 0.9}
-  "off": {epochs: null, batch_size: null, select: best_val, variant: b0, embed_dim: 256, drop_path_rate: 0.1, rgb_norm: imagenet, lr: 0.001, momentum: 0.9,
+  "off": {epochs: null, batch_size: null, variant: b0, embed_dim: 256, drop_path_rate: 0.1, rgb_norm: imagenet, lr: 0.001, momentum: 0.9,
         weight_decay: 0.0005, lr_step_epochs: 25, lr_gamma: 0.9}
 
 evaluate: {split: test, head: null, fit: resize, threshold: 0.5, batch_size: 4, examples: 3, kitti_bev: true,

@@ -21,7 +21,8 @@ epoch): batch-norm running statistics are re-estimated on up to ``bn_frames`` tr
 values, so eval mode would not show what the network learnt), then ``train_iou`` (up to
 ``monitor_frames`` training frames with GT, a monitor only: PSV-Net never sees those labels at 0 %)
 and ``val_iou`` (the validation frames) are the per-image mean IoU in eval mode at the input size.
-``select: best_val`` keeps the weights of the best validation IoU (the baselines' published recipes);
+``select: best_val`` keeps the weights of the best validation IoU (the baselines' published recipes), for
+every method's labelled runs; a 0 % run keeps its last weights (:func:`~psvnet.train_config.checkpoint_rule`);
 ``last`` keeps the final ones.
 
 Run directory contract::
@@ -95,7 +96,7 @@ from psvnet.checkpoint import git_revision, load_checkpoint, save_checkpoint
 from psvnet.data import PreparedDataset, labelled_subset, validation_subset
 from psvnet.methods import build_method
 from psvnet.methods.base import Method
-from psvnet.train_config import TrainConfig, TrainResult
+from psvnet.train_config import TrainConfig, TrainResult, checkpoint_rule
 from psvnet.train_monitor import (
     LiveCurves,
     history_csv,
@@ -296,6 +297,7 @@ class _Run:
         self.schedulers = self.method.make_schedulers(self.optimizers, max(1, self.epochs),
                                                       max(1, self.steps_per_epoch), full_epoch_steps)
         self.warnings = self.method.schedule_warnings(self.epochs, self.steps_per_epoch) if self.epochs else []
+        self.select = checkpoint_rule(config.select, config.labels, bool(self.val))
         if config.select == "best_val" and not self.val:
             self.warnings.append("select best_val without validation frames: the last weights are kept")
         full = PreparedDataset(prepared, config.split, self.size)  # labels visible: monitors only
@@ -382,7 +384,7 @@ class _Run:
                       f"{row.get('val_iou', '')}, {row['seconds']:.1f} s")
         live.end()
         if self.writer:
-            if self.selected is not None and config.select == "best_val":  # selected only with validation frames
+            if self.selected is not None and self.select == "best_val":  # selected only with validation frames
                 self.method.load_state_dict(self.selected["state_dict"])
             final = self.payload(self.epochs)
             save_checkpoint(out / "model.pt", final)

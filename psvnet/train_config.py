@@ -35,7 +35,7 @@ class TrainConfig:
         resume: continue from ``out/last.pt``.
         val_fraction: share of the labelled training frames held out for validation (0 = none).
         val_every: monitor every this many optimiser steps (and after the last epoch).
-        select: ``best_val`` (weights of the best validation IoU) or ``last``.
+        select: ``best_val`` (weights of the best validation IoU) or ``last``; see :func:`checkpoint_rule`.
         monitor_frames: training frames with GT used for ``train_iou`` (0 = off).
         bn_frames: training frames used to re-estimate batch-norm statistics before monitoring (0 = off).
         split: split of ``prepared`` to train on, or several comma-separated (``train,benchmark``: the frames
@@ -90,6 +90,13 @@ class TrainResult:
     model: Path
     history: list[dict[str, float]]
     trained: bool
+
+
+def checkpoint_rule(select: str, labels: float, has_validation: bool) -> str:
+    """The checkpoint a run keeps (**decision**, one rule for every method): ``select`` for a labelled run with
+    validation frames; ``last`` at 0 % labels (choosing among a 0 % run's checkpoints would consume validation
+    labels its claim does not have: its validation curve is a monitor only) and without validation frames."""
+    return select if labels > 0 and has_validation else "last"
 
 
 def run_dir(runs: str | Path, dataset: str, method: str, labels: float) -> Path:

@@ -17,7 +17,7 @@ import torch
 from psvnet.data import PreparedDataset
 from psvnet.methods.base import Method
 from psvnet.metrics import confusion_counts, metrics_from_counts, navigable
-from psvnet.train_config import TrainConfig
+from psvnet.train_config import TrainConfig, checkpoint_rule
 
 RISING_TOLERANCE = 0.02  # a run whose fitted validation IoU rises more than this over its last half is unconverged
 
@@ -118,12 +118,12 @@ def training_summary(config: TrainConfig, history: list[dict[str, Any]], frames:
     on), ``labelled_frames``, ``val_frames``, ``wall_s``, ``final_train_loss``, ``best_val_iou``,
     ``selected_epoch``, ``selected_step``, ``select``, ``initialisation``, ``converged`` (None without a
     validation curve) and ``convergence`` (why). ``selected_*`` name the weights kept: the best
-    validation point with ``select: best_val``, else the last epoch.
+    validation point where :func:`~psvnet.train_config.checkpoint_rule` says ``best_val``, else the last epoch.
     """
     val = [(row["step"], row["val_iou"]) for row in history if isinstance(row.get("val_iou"), float)]
     converged, why = convergence(val)
     last = history[-1] if history else {}
-    select = config.select if val else "last"
+    select = checkpoint_rule(config.select, config.labels, bool(val))
     if select == "last" and history:
         selected = {"epoch": int(last["epoch"]), "step": int(last["step"])}
     return {

@@ -21,6 +21,7 @@ from psvnet.methods import METHODS
 from psvnet.methods.base import Method
 from psvnet.metrics import collapse_reason, confusion_counts, metrics_from_counts, navigable
 from psvnet.train import TrainConfig, train
+from psvnet.train_config import checkpoint_rule
 from psvnet.train_monitor import mean_iou
 
 SIZE = (24, 80)
@@ -60,6 +61,19 @@ class BNMethod(Method):
     @torch.no_grad()
     def predict(self, batch: dict[str, torch.Tensor], head: str | None = None) -> dict[str, torch.Tensor]:
         return {"prob": self.net(batch["normals"] * 10.0 + 5.0).softmax(1)[:, 1]}
+
+
+class SelfMethod(BNMethod):
+    """BNMethod that also trains at 0 % labels, on a target read from the normals (a self-supervised stand-in)."""
+
+    name = "bn_self"
+
+    def forward(self, batch: dict[str, torch.Tensor], epoch: int) -> dict[str, torch.Tensor]:
+        target = (batch["normals"][:, 1] < -0.5).long()  # the road of the tiny frames faces straight up
+        return {"loss": torch.nn.functional.cross_entropy(self.net(batch["normals"] * 10.0 + 5.0), target)}
+
+    def trains_on(self, label_fraction: float) -> str:
+        return "all"
 
 
 @pytest.fixture()
@@ -123,6 +137,24 @@ def test_best_validation_checkpoint_is_kept(prepared: Path, tmp_path: Path, bn_m
     last = train(_config(prepared, tmp_path / "last", steps=12, batch_size=1, select="last", params={"lr": 0.5}))
     kept = torch.load(tmp_path / "last" / "model.pt", weights_only=False)["training"]
     assert kept["selected_epoch"] == last.history[-1]["epoch"] and kept["select"] == "last"
+
+
+def test_zero_label_run_keeps_its_last_weights_labelled_runs_the_best(prepared: Path, tmp_path: Path,
+                                                                      monkeypatch: pytest.MonkeyPatch) -> None:
+    """One checkpoint rule for every method: best validation for a labelled run, the last weights at 0 % (whose
+    validation labels are a monitor only), whatever ``select`` says."""
+    assert checkpoint_rule("best_val", 0.3, True) == "best_val"
+    assert checkpoint_rule("best_val", 0.0, True) == checkpoint_rule("best_val", 0.3, False) == "last"
+    assert checkpoint_rule("last", 0.3, True) == "last"
+    monkeypatch.setitem(METHODS, "bn_self", f"{__name__}:SelfMethod")
+    runs = {labels: train(_config(prepared, tmp_path / f"run{labels}", method="bn_self", labels=labels, steps=12,
+                                  batch_size=6, select="best_val", params={"lr": 0.5})) for labels in (0.0, 1.0)}
+    for labels, result in runs.items():
+        vals = [row["val_iou"] for row in result.history]
+        kept = torch.load(result.model, weights_only=False)["training"]
+        assert vals[-1] < max(vals)  # the curve's last point is not its best: the rule decides the weights kept
+        expected = result.history[-1]["epoch"] if labels == 0 else int(np.argmax(vals)) + 1
+        assert (kept["select"], kept["selected_epoch"]) == ("last" if labels == 0 else "best_val", expected)
 
 
 def test_batchnorm_recalibration_makes_eval_mode_agree_with_train_mode(prepared: Path, tmp_path: Path,

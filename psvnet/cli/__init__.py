@@ -19,6 +19,7 @@ COMMANDS = {
     "info": "psvnet.cli.info:info",
     "departures": "psvnet.cli.departures:departures",
     "seeds": "psvnet.cli.seeds:seeds",
+    "tune": "psvnet.cli.tune:tune",
 }
 
 
