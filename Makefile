@@ -27,8 +27,9 @@ demo: $(STAMP)
 # reproduce: the evidence run, `dvc repro` of params.yaml; its outputs are the committed evals/ and reports/.
 # One torch thread per process: float results (and so every training) do not depend on the machine's core count;
 # the committed outputs were computed so (OMP_NUM_THREADS=2 is faster on 2 cores, not bit-identical to them).
+# `make reproduce FORCE=1` reruns every stage (the run timed in one piece in the README).
 reproduce: $(STAMP)
-	OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 PATH="$(CURDIR)/.venv/bin:$$PATH" $(PY) -m psvnet.demo --evidence
+	OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 PATH="$(CURDIR)/.venv/bin:$$PATH" $(PY) -m psvnet.demo --evidence $(if $(FORCE),--force)
 
 test: $(STAMP)
 	PATH="$(CURDIR)/.venv/bin:$$PATH" $(PY) -m pytest -q -n 2 --dist loadfile

@@ -153,16 +153,18 @@ def run_quick(project: Path, workspace: Path, overlay: str | dict[str, Any] = QU
 STAGE_LINE = re.compile(r"^(Running stage|Stage) '([^']+)'")
 
 
-def run_evidence(project: Path) -> int:
-    """``dvc repro`` in ``project``, a ``[k/N] stage, elapsed`` line before each stage DVC runs or skips."""
+def run_evidence(project: Path, force: bool = False) -> int:
+    """``dvc repro`` in ``project`` (``force``: every stage, up to date or not: the run timed in one piece), a
+    ``[k/N] stage, elapsed`` line before each stage DVC runs or skips."""
     t_start = time.perf_counter()
     from dvc.repo import Repo
 
     with Repo(str(project)) as repo:
         n = len(repo.index.stages)
-    print(f"evidence run: dvc repro of {n} stages (params.yaml); DVC skips the stages that are up to date",
-          flush=True)
-    proc = subprocess.Popen(["dvc", "repro"], cwd=project, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+    print(f"evidence run: dvc repro of {n} stages (params.yaml); "
+          + ("every stage reruns (--force)" if force else "DVC skips the stages that are up to date"), flush=True)
+    proc = subprocess.Popen(["dvc", "repro", *(["--force"] if force else [])], cwd=project, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT,
                             text=True, bufsize=1)
     seen: set[str] = set()
     assert proc.stdout is not None
@@ -184,13 +186,14 @@ def run_evidence(project: Path) -> int:
 @click.option("--workspace", type=click.Path(file_okay=False, path_type=Path), default=Path(WORKSPACE),
               show_default=True, help="quick demo: the folder it builds afresh and runs in")
 @click.option("--overlay", default=QUICK_OVERLAY, show_default=True, help="quick demo: params overlay file")
-def main(evidence: bool, workspace: Path, overlay: str) -> None:
+@click.option("--force", is_flag=True, help="evidence run: rerun every stage, up to date or not")
+def main(evidence: bool, workspace: Path, overlay: str, force: bool) -> None:
     """Run the quick demo (default) or the evidence run, from the project root."""
     project = Path.cwd()
     for name in ("dvc.yaml", "params.yaml") + (() if evidence else (overlay,)):
         if not (project / name).is_file():
             raise click.UsageError(f"{project / name}: not found; run this from the project root")
-    sys.exit(run_evidence(project) if evidence else run_quick(project, workspace.resolve(), overlay))
+    sys.exit(run_evidence(project, force) if evidence else run_quick(project, workspace.resolve(), overlay))
 
 
 if __name__ == "__main__":

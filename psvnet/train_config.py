@@ -60,7 +60,7 @@ class TrainConfig:
     resume: bool = False
     val_fraction: float = 0.2
     val_every: int = 25
-    select: Select = "last"
+    select: Select = "best_val"
     monitor_frames: int = 8
     bn_frames: int = 16
     split: str = "train"

@@ -46,6 +46,18 @@ def rates(method: str, factor: float) -> dict[str, float]:
     return {key: float(f"{value * factor:.4g}") for key, value in START[method].items()}
 
 
+def labels_read(resolved: dict[str, Any], prior: str | None) -> dict[str, int]:
+    """The labelled frames a reference run's choice reads (``resolved``: its ``config.json``): ``training`` (its
+    labelled subset), ``validation``, ``prior`` (the frames behind the Net-I prior when the method has one: its
+    ``.json`` beside the ``.npy``, else 0) and ``distinct`` (the three together, each frame once)."""
+    sidecar = Path(prior).with_suffix(".json") if prior else None
+    prior_frames = (list(read_json(sidecar).get("frames") or []) if resolved["method"].startswith("psv")
+                    and sidecar is not None and sidecar.is_file() else [])
+    frames = [*resolved["labelled_frames"], *resolved["val_frames"], *prior_frames]
+    return {"training": len(resolved["labelled_frames"]), "validation": len(resolved["val_frames"]),
+            "prior": len(prior_frames), "distinct": len(set(frames))}
+
+
 def choose(tries: list[dict[str, Any]]) -> dict[str, Any]:
     """The try of the best validation mIoU; exact ties go to the factor nearest 1 (the published rate)."""
     return max(tries, key=lambda t: (t["val_miou"], -abs(t["factor"] - 1.0)))
@@ -55,21 +67,22 @@ def run_tuning(params_path: str | Path | None, dataset: str, methods: tuple[str,
                runs: str | Path, seed: int = 0) -> dict[str, Any]:
     """Train every method at every factor at :data:`REFERENCE_LABELS` on ``dataset``, score on validation, write
     ``out``. Returns ``{"dataset", "reference_labels", "factors", "seed", "split": "validation", "val_frames",
-    "labels_consumed", "tries": [{"method", "factor", "rates", "val_miou", "converged", "selected_step"}],
-    "chosen": {method: {"factor", "rates", "val_miou"}}}``."""
+    "labels_consumed": {method: :func:`labels_read`}, "tries": [{"method", "factor", "rates", "val_miou",
+    "converged", "selected_step"}], "chosen": {method: {"factor", "rates", "val_miou"}}}``."""
     out, runs = Path(out), Path(runs)
     tries: list[dict[str, Any]] = []
     val_frames: list[str] = []
-    labelled: dict[str, int] = {}
+    consumed: dict[str, dict[str, int]] = {}
     for method in methods:
         for factor in FACTORS:
             run = runs / method / f"x{factor:.3g}"
-            config = load_train_config(params_path, {"dataset": dataset, "method": method, "labels": REFERENCE_LABELS,
-                                                     "seed": seed, "out": str(run)}, rates(method, factor))
+            overrides = {"dataset": dataset, "method": method, "labels": REFERENCE_LABELS, "seed": seed,
+                         "out": str(run)}
+            config = load_train_config(params_path, overrides, rates(method, factor))
             train(config)
             resolved = read_json(run / "config.json")
             val_frames = list(resolved["val_frames"])
-            labelled[method] = len(resolved["labelled_frames"])
+            consumed[method] = labels_read(resolved, config.prior)
             if not val_frames:
                 raise ConfigError(f"tune: {run / 'config.json'} has no validation frames; raise train.common."
                                   "val_fraction (the tuning scores on validation only)")
@@ -86,7 +99,7 @@ def run_tuning(params_path: str | Path | None, dataset: str, methods: tuple[str,
         chosen[method] = {"factor": best["factor"], "rates": best["rates"], "val_miou": best["val_miou"]}
     result = {"dataset": dataset, "reference_labels": REFERENCE_LABELS, "factors": list(FACTORS), "seed": seed,
               "split": "validation", "val_frames": val_frames,
-              "labels_consumed": {m: {"training": labelled[m], "validation": len(val_frames)} for m in methods},
+              "labels_consumed": consumed,
               "tries": tries, "chosen": chosen}
     write_json(out, result)
     write_text(out.with_suffix(".md"), tuning_markdown(result))
@@ -96,13 +109,16 @@ def run_tuning(params_path: str | Path | None, dataset: str, methods: tuple[str,
 def tuning_markdown(result: dict[str, Any]) -> str:
     """The tries of :func:`run_tuning` and the choice per method, as Markdown."""
     labels = next(iter(result["labels_consumed"].values()))
+    prior = labels["prior"] or max(v["prior"] for v in result["labels_consumed"].values())
     lines = [f"Learning rates, {result['dataset']}: each method's published rates x {{1/3, 1, 3}}, trained at "
              f"{result['reference_labels']:.0%} labels (seed {result['seed']}), scored on the "
              f"{labels['validation']} validation frames (labels consumed: those, beside the "
-             f"{labels['training']} labelled training frames of the reference runs). Chosen: the best validation "
-             "mIoU.", "", "| method | factor | rates | validation mIoU | converged | chosen |", "|---|---|---|---|---|---|"]
+             f"{labels['training']} labelled training frames of the reference runs and, for PSV-Net, the prior's "
+             f"{prior}). Chosen: the best validation mIoU.", "",
+             "| method | factor | rates | validation mIoU | converged | chosen |", "|---|---|---|---|---|---|"]
     for t in result["tries"]:
         rate = ", ".join(f"{k} {v:g}" for k, v in t["rates"].items())
         mark = "yes" if result["chosen"][t["method"]]["factor"] == t["factor"] else ""
-        lines.append(f"| {t['method']} | {t['factor']:.3g} | {rate} | {t['val_miou']:.3f} | {t['converged']} | {mark} |")
+        lines.append(f"| {t['method']} | {t['factor']:.3g} | {rate} | {t['val_miou']:.3f} | {t['converged']} | "
+                     f"{mark} |")
     return "\n".join(lines) + "\n"

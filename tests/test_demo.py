@@ -112,3 +112,30 @@ def test_run_command_refuses_other_programs() -> None:
         demo.run_command("python -c 'print(1)'")
     assert demo.run_command("psvdata --version") == 0
     assert demo.run_command("psvnet no-such-command") == 2
+
+
+@pytest.mark.parametrize("force", [False, True])
+def test_evidence_run_passes_force_and_prints_a_line_per_stage(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                               capsys: pytest.CaptureFixture[str], force: bool) -> None:
+    """``make reproduce`` (``FORCE=1``: every stage reruns, the run timed in one piece) wraps ``dvc repro`` with a
+    ``[k/N] stage`` line before each stage DVC names."""
+    project = _project(tmp_path / "project")
+    (project / ".dvc").mkdir()
+    (project / ".dvc" / "config").write_text("[core]\n    no_scm = true\n")  # what `dvc init --no-scm` writes
+    calls: list[list[str]] = []
+
+    class FakeRepro:
+        __class_getitem__ = classmethod(lambda cls, item: cls)  # DVC's own imports annotate with Popen[...]
+
+        def __init__(self, args: list[str], **kw: Any) -> None:
+            calls.append(args)
+            self.stdout = iter(["Running stage 'synth':\n", "> psvdata synth\n", "Stage 'convert' didn't change\n"])
+
+        def wait(self) -> int:
+            return 0
+
+    monkeypatch.setattr(demo.subprocess, "Popen", FakeRepro)
+    assert demo.run_evidence(project, force) == 0
+    assert calls == [["dvc", "repro", "--force"] if force else ["dvc", "repro"]]
+    out = capsys.readouterr().out
+    assert "[  1/2] synth" in out and "[  2/2] convert" in out and ("every stage reruns" in out) == force

@@ -378,3 +378,31 @@ def test_a_flag_missing_from_a_table_row_is_no_flag() -> None:
     rows = pd.DataFrame([{"collapsed": False, "frame_independent": True}, {"collapsed": False}]).to_dict("records")
     assert flag_names(rows[0]) == ["frame-independent"] and flag_names(rows[1]) == []
     assert flag_names({"unconverged": True, "frame_independent": np.float64("nan")}) == ["unconverged"]
+
+
+def test_choices_section_states_each_methods_choice_and_the_labels_it_read(tmp_path: Path) -> None:
+    """The report lists every tuned choice with the labels it consumed, read from the committed tuning and
+    departure tables (`psvnet tune`, `psvnet departures`)."""
+    from psvnet.report.collect import committed_studies
+    from psvnet.report.readme import choices_section
+
+    (tmp_path / "tuning").mkdir()
+    (tmp_path / "departures").mkdir()
+    used = {"training": 14, "validation": 12, "prior": 0, "distinct": 26}
+    tuning = {"dataset": "kitti", "reference_labels": 0.3, "chosen": {
+        "sne": {"factor": 3.0, "rates": {"lr": 0.003}, "val_miou": 0.81},
+        "psvx": {"factor": 1 / 3, "rates": {"lr1": 0.0003333}, "val_miou": 0.74}},
+        "labels_consumed": {"sne": used, "psvx": {**used, "prior": 10, "distinct": 34}}}
+    (tmp_path / "tuning" / "kitti.json").write_text(json.dumps(tuning))
+    (tmp_path / "tuning" / "kitti.md").write_text("| method | factor |\n")
+    departures = {"labels_consumed": 12, "rows": [{"per_seed": [{"transfer_frames": 6}]}]}
+    (tmp_path / "departures" / "kitti.json").write_text(json.dumps(departures))
+    lines = choices_section(committed_studies([tmp_path], ["kitti", "cityscapes"], "tuning"),
+                            committed_studies([tmp_path], ["kitti", "cityscapes"], "departures"))
+    text = "\n".join(lines)
+    assert ("- sne: x3 (lr 0.003), validation mIoU 0.810; labels read by its choices: 14 labelled training "
+            "frames") in text
+    assert "beside the prior's 10 (34 distinct frames in all)" in text and "| method | factor |" in text
+    assert "its departures" in text and "6 of the target dataset's train + val frames" in text
+    assert "Cityscapes" not in text  # a dataset without a tuning table is left out
+    assert "Not measured" in "\n".join(choices_section({}, {}))

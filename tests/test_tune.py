@@ -23,6 +23,7 @@ def test_rates_scale_every_published_rate_and_ties_go_to_the_published_one() -> 
 
 def test_tune_trains_each_factor_and_scores_on_validation_only(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     params = write_tiny_psv_params(tmp_path, extra_train="  sne: {depth: 18}\n")
+    (tmp_path / "prior.json").write_text(json.dumps({"frames": ["a", "b", "c"]}))  # as `psvdata prior` writes it
     import psvdata.layout
     import psvnet.data
 
@@ -47,7 +48,8 @@ def test_tune_trains_each_factor_and_scores_on_validation_only(tmp_path: Path, m
             scored["per_image"]["iou"]["mean"])
     for method, chosen in table["chosen"].items():
         assert chosen["val_miou"] == max(t["val_miou"] for t in table["tries"] if t["method"] == method)
-    assert table["labels_consumed"]["sne"] == {"training": 1, "validation": 2}
+    assert table["labels_consumed"]["sne"] == {"training": 1, "validation": 2, "prior": 0, "distinct": 3}
+    assert table["labels_consumed"]["psv"] == {"training": 1, "validation": 2, "prior": 3, "distinct": 6}
     assert "| psv | 3 | lr1 0.003, decoder_lr 0.03, lr2 0.0003 |" in out.with_suffix(".md").read_text()
 
 
@@ -56,3 +58,21 @@ def test_tune_refuses_a_method_without_a_published_rate(tmp_path: Path) -> None:
     result = CliRunner().invoke(main, ["tune", "--dataset", "kitti", "--methods", "nope", "--out",
                                        str(tmp_path / "t.json"), "--params", str(params)])
     assert result.exit_code == 2 and "no published learning rate for method 'nope'" in result.output
+
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.parametrize("dataset", ["kitti", "cityscapes"])
+def test_the_profile_trains_with_the_committed_choice(dataset: str) -> None:
+    """params.yaml resolves every tuned method's rates on ``dataset`` to ``evals/tuning/<dataset>.json``'s choice,
+    and the choice is the best validation try of the committed table."""
+    from psvnet.train_config import load_train_config
+
+    table = json.loads((ROOT / "evals" / "tuning" / f"{dataset}.json").read_text())
+    assert table["split"] == "validation" and table["reference_labels"] == REFERENCE_LABELS
+    for method, chosen in table["chosen"].items():
+        tries = [t for t in table["tries"] if t["method"] == method]
+        assert [t["factor"] for t in tries] == list(FACTORS) and chosen["factor"] == choose(tries)["factor"]
+        config = load_train_config(ROOT / "params.yaml", {"dataset": dataset, "method": method})
+        assert {k: config.params.get(k) for k in chosen["rates"]} == chosen["rates"] == rates(method, chosen["factor"])

@@ -27,4 +27,5 @@ def tune(dataset: str, methods: str, out: Path, runs: Path, seed: int, params_pa
     names = tuple(m.strip() for m in methods.split(",") if m.strip())
     result = run_tuning(params_path, dataset, names, out, runs / dataset, seed)
     chosen = ", ".join(f"{m} x{c['factor']:.3g}" for m, c in result["chosen"].items())
-    click.echo(f"tune: {len(result['tries'])} tries on {dataset}; chosen {chosen} -> {out} and {out.with_suffix('.md')}")
+    click.echo(f"tune: {len(result['tries'])} tries on {dataset}; chosen {chosen} -> {out} and "
+               f"{out.with_suffix('.md')}")

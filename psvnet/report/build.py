@@ -51,15 +51,15 @@ from psvnet.report.collect import (
     ROW_NAMES,
     RunKey,
     collect,
+    committed_studies,
     key_for,
     percent,
     percent_text,
     prior_key,
     run_flags,
-    seed_studies,
     trained,
 )
-from psvnet.report.readme import readme
+from psvnet.report.readme import choices_section, readme
 from psvnet.report.routes import ROUTES_DIR, route_runs, route_section
 
 DataSource = Literal["synthetic", "real", "unknown"]
@@ -285,13 +285,15 @@ def report(sources: list[str | Path], out: str | Path, config: ReportConfig = Re
                "untrained": runs["untrained"], "dataflow": dataflow_info,
                "speed_methods": speed_table["present"], "files": sorted(p.name for p in [*written,
                                                                                          out / "README.md"])}
-    studies = seed_studies(list(sources), list(config.curve_datasets))
+    studies = committed_studies(list(sources), list(config.curve_datasets))
+    choices = choices_section(committed_studies(list(sources), list(config.curve_datasets), "tuning"),
+                              committed_studies(list(sources), list(config.curve_datasets), "departures"))
     summary["seed_claims"] = [{**c, "seeds": s["seeds"], "source": s["_path"]}
                               for s in studies.values() for c in s["comparisons"]]
     routes = route_runs(out / ROUTES_DIR)  # psvnet plan --route --world W --out reports/planner_route/W/...
     summary["routes"] = [r for r in routes if not r["missing"]]
     write_text(out / "README.md", readme(summary, curves, domain, ablation, speed_table, runs["frame"], config,
-                                         route_section(routes), studies))
+                                         route_section(routes), studies, choices))
     write_json(out / "summary.json", summary)
     steps.update()
     steps.close()

@@ -128,14 +128,15 @@ def collect(sources: list[str | Path]) -> tuple[dict[RunKey, dict[str, Any]], li
     return found, warnings
 
 
-def seed_studies(sources: list[str | Path], datasets: list[str]) -> dict[str, dict[str, Any]]:
-    """The ``psvnet seeds`` result of each dataset found as ``<source>/seeds/<dataset>.json`` under a source
-    folder (the first source that has it), with its tables (the ``.md`` beside it) as ``markdown``; datasets
-    without one are left out."""
+def committed_studies(sources: list[str | Path], datasets: list[str],
+                      folder: str = "seeds") -> dict[str, dict[str, Any]]:
+    """The committed study of each dataset found as ``<source>/<folder>/<dataset>.json`` under a source folder (the
+    first source that has it): ``psvnet seeds`` (``seeds``), ``psvnet tune`` (``tuning``), ``psvnet departures``
+    (``departures``), with its tables (the ``.md`` beside it) as ``markdown``; datasets without one are left out."""
     studies: dict[str, dict[str, Any]] = {}
     for dataset in datasets:
         for source in sources:
-            path = Path(source) / "seeds" / f"{dataset}.json"
+            path = Path(source) / folder / f"{dataset}.json"
             if path.is_file():
                 table = path.with_suffix(".md")
                 studies[dataset] = {**json.loads(path.read_text()), "_path": str(path),

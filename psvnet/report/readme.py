@@ -151,12 +151,44 @@ def seeds_section(studies: dict[str, dict[str, Any]]) -> list[str]:
     return lines
 
 
+def choices_section(tuning: dict[str, dict[str, Any]], departures: dict[str, dict[str, Any]]) -> list[str]:
+    """Every choice made on labelled frames (``psvnet tune``'s learning rates, ``psvnet departures``' settings), the
+    labels each method's choices read, and the tuning tables."""
+    lines = ["## Choices made on validation, and the labels they consumed", "",
+             "No choice reads the test split: learning rates (`psvnet tune`, one protocol for every method: its "
+             "published rates x {1/3, 1, 3} at one reference label fraction) and PSV-Net's departures "
+             "(`psvnet departures`) are scored on the validation frames every run holds out.", ""]
+    if not tuning:
+        return lines + ["Not measured: `psvnet tune --dataset D --out evals/tuning/D.json`.", ""]
+    for dataset, study in tuning.items():
+        lines += [f"### {_name(dataset)} (`{study['_path']}`)", ""]
+        for method, chosen in study["chosen"].items():
+            used = study["labels_consumed"][method]
+            rate = ", ".join(f"{k} {v:g}" for k, v in chosen["rates"].items())
+            text = (f"- {method}: x{chosen['factor']:.3g} ({rate}), validation mIoU {chosen['val_miou']:.3f}; labels "
+                    f"read by its choices: {used['training']} labelled training frames of the "
+                    f"{study['reference_labels']:.0%} reference runs and the {used['validation']} validation frames")
+            if used["prior"]:
+                text += f", beside the prior's {used['prior']} ({used['distinct']} distinct frames in all)"
+            extra = departures.get(dataset) if method == "psvx" else None
+            if extra:
+                transfer = next((s.get("transfer_frames") for r in extra["rows"] for s in r["per_seed"]
+                                 if s.get("transfer_frames")), None)
+                text += (f"; its departures (`{extra['_path']}`) the same {extra['labels_consumed']} validation "
+                         "frames" + (f" and {transfer} of the target dataset's train + val frames" if transfer else ""))
+            lines.append(text)
+        lines += ["", study["markdown"].rstrip(), ""]
+    return lines
+
+
 def readme(summary: dict[str, Any], curves: dict[str, pd.DataFrame], domain: dict[str, Any],
            ablation: dict[str, Any], speed: dict[str, Any], training: pd.DataFrame, config: Any,
-           routes: list[str] | None = None, studies: dict[str, dict[str, Any]] | None = None) -> str:
+           routes: list[str] | None = None, studies: dict[str, dict[str, Any]] | None = None,
+           choices: list[str] | None = None) -> str:
     """The Markdown text of ``reports/README.md`` (``training``: the frame of the per-run training table;
     ``routes``: the lines of :func:`psvnet.report.routes.route_section`; ``studies``: the ``psvnet seeds``
-    results by dataset, :func:`psvnet.report.collect.seed_studies`)."""
+    results by dataset, :func:`psvnet.report.collect.committed_studies`; ``choices``: the lines of
+    :func:`choices_section`)."""
     lines = ["# Results: PSV-Net and its baselines", "",
              f"These numbers were produced from {DATA_SOURCE_TEXT[summary['data_source']]}", "",
              f"{summary['n_evaluations']} evaluations were found. mIoU is the mean ± standard deviation over test "
@@ -234,6 +266,7 @@ def readme(summary: dict[str, Any], curves: dict[str, pd.DataFrame], domain: dic
 
     lines += _training_section(summary, training, config)
 
+    lines += choices or []
     lines += ["## The paper's claims, checked on our numbers", "",
               "**not established**: the comparison rests on a collapsed or unconverged evaluation (named in the "
               "claim), so it is no evidence either way.", ""]
