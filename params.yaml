@@ -36,7 +36,7 @@ datasets:                     # per-dataset training inputs: `psvnet train --dat
   kitti: {prepared: data/prepared/kitti, prior: data/priors/kitti.npy, input_size: [64, 208], runs: runs,
           psv: {vertices: 30}}
   cityscapes: {prepared: data/prepared/cityscapes, prior: data/priors/cityscapes.npy, input_size: [64, 128],
-               runs: runs, psv: {vertices: 50}}
+               runs: runs, psv: {vertices: 50, lr1: 0.003, decoder_lr: 0.03, lr2: 0.0003}}
   indoor: {prepared: data/prepared/indoor, prior: data/priors/indoor.npy, input_size: [96, 128], runs: runs,
            psv: {vertices: 30}}
   # Deployment in the outdoor route world (no baseline drives it; README "Navigating a new world" lists what
@@ -52,10 +52,13 @@ train:                        # psvnet train (psvnet/train.py: the budget rule, 
   # labelled training frames is held out for validation (curves, model selection) for every run.
   common: {steps: 200, epochs: null, batch_size: 2, seed: 0, label_seed: 0, device: cpu, num_workers: 0, monitor_frames: 8,
            val_fraction: 0.2, val_every: 25, bn_frames: 16, select: best_val}
+  # Learning rates (every method): one tuning protocol, `psvnet tune` (evals/tuning/, README "Learning rates"): the
+  # published rates x {1/3, 1, 3} at 30 % labels, chosen on validation; KITTI's choice here (INDOOR and the route
+  # worlds, which have no labels to tune on, take it too), Cityscapes' in datasets.cityscapes where it differs.
   # PSV-Net: Net-I trains the first 60 % of the run, then freezes (paper: 3 of 15 epochs; the demo's
   # short runs need ~100 Net-I steps to leave the prior). Checkpoint: the common rule (a 0 % run keeps its last).
   psv: {n_aux: 3, net1_base: 8, net1_levels: 3, decoder_kernel: 1, net2_base: 8, gcn_hidden: 64,
-        gcn_blocks: 2, net2_input: normals, lr1: 0.003, decoder_lr: 0.03, lr2: 0.0005, edge_weight: 0.02,
+        gcn_blocks: 2, net2_input: normals, lr1: 0.0003333, decoder_lr: 0.003333, lr2: 3.333e-05, edge_weight: 0.02,
         freeze_net1_at: 0.6,
         gumbel_start: 1.0, gumbel_end: 0.5, sigma: 0.3, mc_samples: 2, kl_weight: 1.0, ce_weight: 1.0,
         lambda_ssim: 0.8, lambda_mse: 0.2, render_mode: polygon, render_tau: 1.0, render_band: 8.0,
@@ -63,11 +66,11 @@ train:                        # psvnet train (psvnet/train.py: the budget rule, 
   # "PSV-Net, ours" (method psvx): every train.psv value, then these departures, adopted on validation
   # (`psvnet departures`, evals/departures/; README "Departures"). The paper-faithful row stays `psv`.
   psvx: {prior_mode: barrier, barrier_weight: 0.8, barrier_floor: 0.0, barrier_dilate: 1, net2_barrier: true,
-         barrier_colour: 0.03}
+         barrier_colour: 0.03, lr1: 0.003, decoder_lr: 0.03, lr2: 0.0003}
   # Baselines: their published recipes keep the checkpoint of the best validation score, the common rule above.
-  sne: {epochs: null, batch_size: null, depth: 18, pretrained: null, rgb_norm: imagenet, lr: 0.001, momentum: 0.9, weight_decay: 0.0005,
+  sne: {epochs: null, batch_size: null, depth: 18, pretrained: null, rgb_norm: imagenet, lr: 0.003, momentum: 0.9, weight_decay: 0.0005,
         lr_step_epochs: 25, lr_gamma: 0.9}
-  "off": {epochs: null, batch_size: null, variant: b0, embed_dim: 256, drop_path_rate: 0.1, rgb_norm: imagenet, lr: 0.001, momentum: 0.9,
+  "off": {epochs: null, batch_size: null, variant: b0, embed_dim: 256, drop_path_rate: 0.1, rgb_norm: imagenet, lr: 0.003, momentum: 0.9,
         weight_decay: 0.0005, lr_step_epochs: 25, lr_gamma: 0.9}
 
 evaluate: {split: test, head: null, fit: resize, threshold: 0.5, batch_size: 4, examples: 3, kitti_bev: true,

@@ -20,7 +20,7 @@ class OFFConfig(PixelwiseConfig):
 
     Paper profile: ``variant: b2`` (24.7 M parameters with the 256-channel head), trained from
     scratch as the released OFF-Net code does (``pretrained: null``), SGD lr 1e-3, momentum 0.9,
-    weight decay 5e-4, lr x 0.9 every 25 epochs (the defaults).
+    weight decay 5e-4, lr x 0.9 every 25 epochs (the defaults but the demo's tuned lr 3e-3).
 
     Attributes:
         variant: Mix Transformer variant (``b0``, ``b1``, ``b2``); demo b0 (3.7 M parameters).

@@ -35,14 +35,15 @@ class PixelwiseConfig:
     Attributes:
         pretrained: local ImageNet weights file of the encoder, or None (from scratch).
         rgb_norm: ``imagenet`` (standardise RGB with ImageNet mean/std) or ``none`` (feed [0, 1]).
-        lr, momentum, weight_decay: SGD settings (both published recipes).
+        lr, momentum, weight_decay: SGD settings (both published recipes: lr 1e-3; demo: x 3, chosen on validation
+            by ``psvnet tune`` for both baselines on both datasets, :mod:`psvnet.tune`).
         lr_step_epochs, lr_gamma: step-decay period (epochs of the whole training pool, converted to optimiser
             steps: see :meth:`PixelwiseMethod.make_schedulers`) and factor.
     """
 
     pretrained: str | None = None
     rgb_norm: RgbNorm = "imagenet"
-    lr: float = 1e-3
+    lr: float = 3e-3
     momentum: float = 0.9
     weight_decay: float = 5e-4
     lr_step_epochs: int = 25

@@ -111,9 +111,10 @@ class PSVConfig:
         net1_base, net1_levels: Net-I U-Net width and depth; decoder_kernel: D1's kernel size.
         net2_base: IFE width (16 = Pixel2Mesh); gcn_hidden, gcn_blocks: GCN width and residual blocks.
         net2_input: E2 input ``normals``, ``rgb`` or ``both``.
-        lr1, lr2: Adam learning rates of Net-I and Net-II.
+        lr1, lr2: Adam learning rates of Net-I and Net-II (demo: the paper's 1e-3 / 1e-4 x 1/3, chosen on KITTI's
+            validation frames by ``psvnet tune``, :mod:`psvnet.tune`).
         decoder_lr: Adam learning rate of D1 (None = ``lr1``); D1 has 9 weights and must learn two
-            colours quickly in the short demo schedule.
+            colours quickly in the short demo schedule: 10 x ``lr1``.
         edge_weight: weight of the edge-length regulariser of the polyline (Pixel2Mesh's edge loss:
             mean squared edge length over that of the evenly spaced initial polyline), which keeps
             the vertices spread along the boundary (moving them along it does not change L2).
@@ -173,9 +174,9 @@ class PSVConfig:
     gcn_hidden: int = 64
     gcn_blocks: int = 2
     net2_input: Net2Input = "normals"
-    lr1: float = 3e-3
-    decoder_lr: float | None = 0.03
-    lr2: float = 5e-4
+    lr1: float = 3.333e-4
+    decoder_lr: float | None = 3.333e-3
+    lr2: float = 3.333e-5
     edge_weight: float = 0.02
     freeze_net1_at: float = 0.6
     gumbel_start: float = 1.0
@@ -595,6 +596,9 @@ class PSVOursConfig(PSVConfig):
     net2_barrier: bool = True
     barrier_floor: float = 0.0
     barrier_colour: float = 0.03
+    lr1: float = 3e-3  # the paper's rates x 3, chosen on KITTI's validation frames (``psvnet tune``)
+    decoder_lr: float | None = 3e-2
+    lr2: float = 3e-4
 
 
 class PSVOursMethod(PSVMethod):

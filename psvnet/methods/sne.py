@@ -18,7 +18,8 @@ class SNEConfig(PixelwiseConfig):
 
     Paper profile: ``depth: 152`` (201 M parameters), ``pretrained``: a local torchvision
     ``resnet152`` ImageNet file if you have one (the paper used ImageNet weights; never downloaded),
-    SGD lr 1e-3, momentum 0.9, weight decay 5e-4, lr x 0.9 every 25 epochs (the defaults below).
+    SGD lr 1e-3, momentum 0.9, weight decay 5e-4, lr x 0.9 every 25 epochs (the defaults below but the demo's
+    tuned lr 3e-3).
 
     Attributes:
         depth: ResNet depth of both encoders (18, 34, 50, 101, 152); demo 18 (28.4 M parameters).
