@@ -151,11 +151,26 @@ def run_quick(project: Path, workspace: Path, overlay: str | dict[str, Any] = QU
 
 
 STAGE_LINE = re.compile(r"^(Running stage|Stage) '([^']+)'")
+PROGRESS_LINE = re.compile(r"^\[\s*(\d+)/(\d+)\] (\S+)  \(total ([0-9.]+) min\)$")
+EVIDENCE_TIMES = "reports/evidence_run_stage_times.csv"
+
+
+def progress_times(lines: list[str], total_min: float) -> str:
+    """CSV ``stage,ran,start_min,minutes`` from an evidence run's output ``lines`` (its ``[k/N] stage (total T
+    min)`` lines; 0.1 min resolution; ``ran``: 0 where DVC found the stage up to date), the run's total last."""
+    starts = [(m.group(3), float(m.group(4))) for m in map(PROGRESS_LINE.match, lines) if m]
+    skipped = {m.group(2) for m in map(STAGE_LINE.match, lines) if m and m.group(1) == "Stage"}
+    rows = ["stage,ran,start_min,minutes"]
+    for k, (stage, start) in enumerate(starts):
+        end = starts[k + 1][1] if k + 1 < len(starts) else total_min
+        rows.append(f"{stage},{int(stage not in skipped)},{start:.1f},{end - start:.1f}")
+    return "\n".join(rows + [f"total,,0.0,{total_min:.1f}"]) + "\n"
 
 
 def run_evidence(project: Path, force: bool = False) -> int:
     """``dvc repro`` in ``project`` (``force``: every stage, up to date or not: the run timed in one piece), a
-    ``[k/N] stage, elapsed`` line before each stage DVC runs or skips."""
+    ``[k/N] stage, elapsed`` line before each stage DVC runs or skips; the stage times go to
+    :data:`EVIDENCE_TIMES` (:func:`progress_times`) when it succeeds."""
     t_start = time.perf_counter()
     from dvc.repo import Repo
 
@@ -164,20 +179,25 @@ def run_evidence(project: Path, force: bool = False) -> int:
     print(f"evidence run: dvc repro of {n} stages (params.yaml); "
           + ("every stage reruns (--force)" if force else "DVC skips the stages that are up to date"), flush=True)
     proc = subprocess.Popen(["dvc", "repro", *(["--force"] if force else [])], cwd=project, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT,
-                            text=True, bufsize=1)
+                            stderr=subprocess.STDOUT, text=True, bufsize=1)
     seen: set[str] = set()
+    printed: list[str] = []
     assert proc.stdout is not None
     for line in proc.stdout:
         match = STAGE_LINE.match(line)
         if match and match.group(2) not in seen:
             seen.add(match.group(2))
             total = time.perf_counter() - t_start
-            print(f"[{len(seen):3d}/{n}] {match.group(2)}  (total {total / 60:.1f} min)", flush=True)
+            printed.append(f"[{len(seen):3d}/{n}] {match.group(2)}  (total {total / 60:.1f} min)")
+            print(printed[-1], flush=True)
+        printed.append(line.rstrip("\n"))
         print(line, end="", flush=True)
     status = proc.wait()
-    print(f"evidence run finished in {(time.perf_counter() - t_start) / 60:.1f} min (exit status {status}); "
-          "its outputs: evals/, reports/ (start with reports/README.md); commit them with `dvc commit` + git.")
+    minutes = (time.perf_counter() - t_start) / 60
+    if status == 0:
+        write_text(project / EVIDENCE_TIMES, progress_times(printed, minutes))
+    print(f"evidence run finished in {minutes:.1f} min (exit status {status}); its outputs: evals/, reports/ (start "
+          f"with reports/README.md; stage times: {EVIDENCE_TIMES}); commit them with `dvc commit` + git.")
     return status
 
 

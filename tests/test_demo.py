@@ -139,3 +139,15 @@ def test_evidence_run_passes_force_and_prints_a_line_per_stage(tmp_path: Path, m
     assert calls == [["dvc", "repro", "--force"] if force else ["dvc", "repro"]]
     out = capsys.readouterr().out
     assert "[  1/2] synth" in out and "[  2/2] convert" in out and ("every stage reruns" in out) == force
+    times = (project / demo.EVIDENCE_TIMES).read_text().splitlines()
+    assert times[0] == "stage,ran,start_min,minutes" and [t.split(",")[:2] for t in times[1:3]] == [
+        ["synth", "1"], ["convert", "0"]] and times[-1].startswith("total,,0.0,")
+
+
+def test_progress_times_reads_the_stage_starts_of_an_evidence_runs_output() -> None:
+    lines = ["evidence run: ...", "[  1/3] synth@kitti  (total 0.0 min)", "Running stage 'synth@kitti':", "x",
+             "[  2/3] convert@kitti  (total 2.5 min)", "Stage 'convert@kitti' didn't change, skipping",
+             "[  3/3] report  (total 2.6 min)", "Running stage 'report':"]
+    assert demo.progress_times(lines, 4.0).splitlines() == [
+        "stage,ran,start_min,minutes", "synth@kitti,1,0.0,2.5", "convert@kitti,0,2.5,0.1", "report,1,2.6,1.4",
+        "total,,0.0,4.0"]

@@ -39,3 +39,23 @@ def test_the_results_table_quotes_the_committed_metrics() -> None:
             assert cell.split()[0] == f"{mean:.3f}", (row[0], dataset, pct, cell, path)
             checked += 1
     assert checked >= 20
+
+
+TUNED = {"SNE-RoadSeg-18": "sne", "OFF-Net-b0": "off", "PSV-Net (paper)": "psv", "PSV-Net, ours": "psvx"}
+
+
+def test_the_tuning_table_quotes_the_committed_tries() -> None:
+    lines = (ROOT / "README.md").read_text().splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith("| method | x1/3 | x1 | x3 | chosen |"))
+    tables = {d: json.loads((ROOT / "evals" / "tuning" / f"{d}.json").read_text()) for d in ("kitti", "cityscapes")}
+    rows = [[c.strip() for c in line.strip("|").split("|")] for line in lines[start + 2:start + 6]]
+    assert {row[0] for row in rows} == set(TUNED)
+    for row in rows:
+        method = TUNED[row[0]]
+        for factor, cell in zip((1 / 3, 1.0, 3.0), row[1:4], strict=True):
+            quoted = [float(v) for v in cell.split(" / ")]
+            found = [next(t["val_miou"] for t in tables[d]["tries"] if t["method"] == method
+                          and abs(t["factor"] - factor) < 1e-9) for d in tables]
+            assert [f"{v:.3f}" for v in found] == [f"{v:.3f}" for v in quoted], (row[0], factor)
+        chosen = [tables[d]["chosen"][method]["factor"] for d in tables]
+        assert row[4] == " / ".join("x1/3" if abs(f - 1 / 3) < 1e-9 else f"x{f:g}" for f in chosen)
