@@ -33,7 +33,7 @@ datasets:
   kitti: {prepared: data/prepared/kitti, prior: data/priors/kitti.npy, input_size: [384, 1248], runs: runs,
           psv: {vertices: 30}}
   cityscapes: {prepared: data/prepared/cityscapes, prior: data/priors/cityscapes.npy, input_size: [512, 1024],
-               runs: runs, psv: {vertices: 50}}
+               runs: runs, psv: {vertices: 50, lr1: 0.001, decoder_lr: null, lr2: 0.0001}}
   indoor: {prepared: data/prepared/indoor, prior: data/priors/indoor.npy, input_size: [384, 512], runs: runs,
            psv: {vertices: 30}}
   # Deployment in the outdoor route world (no baseline drives it; README "Navigating a new world" lists what
@@ -58,7 +58,7 @@ train:                        # psvnet/train.py: budget rule, validation split, 
   # "PSV-Net, ours" (method psvx): every train.psv value, then these departures, adopted on validation
   # (`psvnet departures`, evals/departures/; README "Departures"). The paper-faithful row stays `psv`.
   psvx: {prior_mode: barrier, barrier_weight: 0.8, barrier_floor: 0.0, barrier_dilate: 1, net2_barrier: true,
-         barrier_colour: 0.03}
+         barrier_colour: 0.03, lr1: 0.001, decoder_lr: null, lr2: 0.0001}   # the paper's rates (demo: tuned)
   # SNE-RoadSeg's recipe: ImageNet ResNet encoders (a local torchvision file: pretrained), batch 2, SGD 1e-3,
   # lr x 0.9 every 25 epochs, "converges within ~200 epochs", checkpoint chosen on validation.
   sne: {epochs: 200, batch_size: 2, depth: 152, pretrained: null, rgb_norm: imagenet, lr: 0.001, momentum: 0.9, weight_decay: 0.0005,

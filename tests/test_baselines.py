@@ -229,7 +229,8 @@ def test_interface_settings() -> None:
         (opt,) = method.make_optimizers()
         assert isinstance(opt, torch.optim.SGD)
         group = opt.param_groups[0]
-        assert (group["lr"], group["momentum"], group["weight_decay"]) == (1e-3, 0.9, 5e-4)
+        base = 3e-3  # the published SGD 1e-3 x 3, the demo's tuned rate (psvnet tune)
+        assert (group["lr"], group["momentum"], group["weight_decay"]) == (base, 0.9, 5e-4)
         assert sum(p.numel() for p in group["params"]) == count_parameters(method)
         (sched,) = method.make_schedulers([opt])
         lrs = []
@@ -237,8 +238,8 @@ def test_interface_settings() -> None:
             lrs.append(opt.param_groups[0]["lr"])
             opt.step()
             sched.step()
-        assert lrs[24] == pytest.approx(1e-3) and lrs[25] == pytest.approx(0.9e-3)
-        assert lrs[50] == pytest.approx(0.81e-3)
+        assert lrs[24] == pytest.approx(base) and lrs[25] == pytest.approx(0.9 * base)
+        assert lrs[50] == pytest.approx(0.81 * base)
         for steps_per_epoch in (1, 12):  # a 1 % run of one frame and a 100 % run of 12 steps an epoch
             (opt,) = method.make_optimizers()
             (sched,) = method.make_schedulers([opt], steps_per_epoch=steps_per_epoch, full_epoch_steps=12)
@@ -247,7 +248,7 @@ def test_interface_settings() -> None:
                 path[epoch * steps_per_epoch] = opt.param_groups[0]["lr"]
                 opt.step()
                 sched.step()
-            assert path[288] == pytest.approx(1e-3) and path[300] == pytest.approx(0.9e-3)  # 25 epochs of 12 steps
+            assert path[288] == pytest.approx(base) and path[300] == pytest.approx(0.9 * base)  # 25 epochs of 12 steps
     assert isinstance(build_method("sne", {}, (64, 96)), SNERoadSegMethod)
     assert isinstance(build_method("off", {}, (64, 96)), OFFNetMethod)
     with pytest.raises(ConfigError, match="unknown keys"):

@@ -224,6 +224,7 @@ NOWHERE = {
     "psvnet info": ["{x}"],
     "psvnet departures": ["--dataset", "kitti", "--out", "{o}/d.md", "--runs", "{o}", "--params", "{x}"],
     "psvnet seeds": ["--dataset", "kitti", "--out", "{o}/s.json", "--runs", "{o}", "--params", "{x}"],
+    "psvnet tune": ["--dataset", "kitti", "--out", "{o}/t.json", "--runs", "{o}", "--params", "{x}"],
     "psvdata synth": ["kitti", "--out", "{o}", "--params", "{x}"],
     "psvdata convert": ["kitti", "--root", "{x}", "--out", "{o}"],
     "psvdata check": ["kitti", "{tmp}", "--params", "{x}"],

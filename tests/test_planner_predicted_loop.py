@@ -34,8 +34,11 @@ INDOOR = {"route": {"indoor": {
     "lookahead_m": 2.5, "goal_radius_m": 0.8, "max_steps": 40, "vehicle_width_m": 0.5, "vehicle_length_m": 0.6,
     "front_overhang_m": 0.3, "check_every_m": 0.05, "seeds": [0], "train_seeds": [100, 101],
     "frame_jitter_deg": 10.0}}}
+# The Adam rates this fixture was built with (the earlier demo defaults): at the profile's KITTI-tuned paper-row
+# rates (x 1/3 of the paper's) the few steps here leave Net-II at its start and the loop stops, as the evidence's
+# route worlds show for that row (README, "Deployment"); this test is about the loop, so it keeps its rates.
 TINY_PSV = {"vertices": 16, "net1_base": 4, "net1_levels": 2, "net2_base": 4, "gcn_hidden": 16, "gcn_blocks": 1,
-            "sigma": 0.3}
+            "sigma": 0.3, "lr1": 3e-3, "decoder_lr": 3e-2, "lr2": 5e-4}
 
 
 @pytest.fixture(scope="module")

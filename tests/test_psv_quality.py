@@ -22,6 +22,11 @@ def _mean_iou(pred: torch.Tensor, label: torch.Tensor) -> float:
     return float((inter / union).mean())
 
 
+# the Adam rates at which the thresholds below were measured (the earlier demo defaults): the test pins them, so
+# a change of the profile's tuned rates does not move it outside its measured distribution
+MEASURED_RATES = {"lr1": 3e-3, "decoder_lr": 3e-2, "lr2": 5e-4}
+
+
 @pytest.mark.slow
 def test_zero_label_training_beats_the_prior(tmp_path: Path) -> None:
     size = (48, 160)
@@ -32,7 +37,7 @@ def test_zero_label_training_beats_the_prior(tmp_path: Path) -> None:
     # Net-I trains 3 of the 10 epochs, every frame trains (no validation part: nothing is selected here)
     train(TrainConfig(prepared=str(prepared), out=str(tmp_path / "run"), prior=str(prior_path), steps=None,
                       epochs=10, batch_size=2, input_size=size, labels=0.0, monitor_frames=0, val_fraction=0.0,
-                      params={"sigma": 0.3, "freeze_net1_at": 0.3}))
+                      params={"sigma": 0.3, "freeze_net1_at": 0.3, **MEASURED_RATES}))
     method, _ = load_method(tmp_path / "run" / "model.pt")
     test = PreparedDataset(prepared, "test", size)
     batch = {k: torch.stack([test[i][k] for i in range(len(test))]) for k in ("normals", "rgb", "label")}
