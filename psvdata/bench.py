@@ -6,11 +6,12 @@ warm-up call of each, so that a change in machine load hits both alike):
 - ``sne_1242x375`` / ``sne_1280x720`` / ``sne_2048x1024``: :func:`psvdata.geometry.sne_normals` on a
   KITTI ``depth_u16`` frame, an ORFD ``dense_depth`` frame (synthetic road scenes of those sizes without
   the real files) and a synthetic road with Cityscapes intrinsics. Baseline: a direct port of the
-  published estimator (``F.conv2d`` for every difference), which gives bit-identical normals.
+  published estimator (``F.conv2d`` for every difference), whose normals ours equal to float32 round-off.
 - ``projection``: :func:`psvdata.geometry.lidar_to_depth` of a real HDL-64E scan (a synthetic 120k-point
   scan without the real files). Baseline: a per-point loop, timed on a subset and scaled to the scan.
 - ``densify_linear`` / ``densify_nearest``: :func:`psvdata.geometry.densify_depth` of that sparse map.
-  Baseline for linear: ``scipy.interpolate.LinearNDInterpolator`` evaluated on the whole image.
+  Baseline for linear: ``scipy.interpolate.LinearNDInterpolator`` (Qhull's triangulation) evaluated on the
+  whole image.
 - ``kitti_frame`` / ``cityscapes_frame``: one frame as the conversion reads, computes and writes it, on
   one core (KITTI: scan -> project -> linear densify -> SNE; Cityscapes 2048x1024: disparity -> depth ->
   SNE; each writes the depth PNG and the normals).
@@ -42,8 +43,9 @@ from psvdata.errors import ConfigError
 
 DEFAULT_REAL_ROOT = Path(__file__).resolve().parents[2] / "shared" / "data" / "real"
 SYNTHETIC_POINTS = 120_000
-TARGETS_MS = {"sne_1242x375": 20.0, "sne_1280x720": 40.0, "sne_2048x1024": 80.0, "projection": 3.0,
-              "densify_linear": 40.0, "kitti_frame": 150.0, "cityscapes_frame": 300.0, "synth_kitti_frame": 1000.0}
+TARGETS_MS = {"sne_1242x375": 10.0, "sne_1280x720": 25.0, "sne_2048x1024": 60.0, "projection": 3.0,
+              "densify_linear": 40.0, "kitti_frame": 100.0, "cityscapes_frame": 150.0, "synth_kitti_frame": 1000.0}
+"""Issue 26's targets (ms); the SNE rows also need >= 25x their baseline (``speedup`` in the JSON)."""
 # A typical Cityscapes camera (camera/*.json): intrinsics (px) and stereo baseline (m)
 CITYSCAPES_K = np.array([[2262.52, 0, 1096.98], [0, 2265.30, 513.137], [0, 0, 1]])
 CITYSCAPES_BASELINE = 0.209313

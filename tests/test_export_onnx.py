@@ -82,6 +82,7 @@ def test_bench_reports_onnxruntime_beside_pytorch() -> None:
 
 def test_sne_graph_matches_sne_normals_on_real_kitti_depth(tmp_path: Path, real_data: Path, checkpoint: Path) -> None:
     import cv2
+    from test_geometry_normals import assert_equal_to_float32_round_off
 
     from psvdata.geometry.normals import sne_normals
     from psvdata.readers.kitti import read_kitti_calib
@@ -97,7 +98,8 @@ def test_sne_graph_matches_sne_normals_on_real_kitti_depth(tmp_path: Path, real_
     reference = sne_normals(depth, K_real, horizon_mask=True)
     with torch.no_grad():
         traced = SNEGraph(True)(torch.from_numpy(depth)[None, None], torch.from_numpy(intrinsics))[0].numpy()
-    assert np.array_equal(traced, reference)  # the out-of-place transcription gives the same bits
+    # the transcription of the published torch ops vs the CPU kernel (angles by identities): float32 round-off
+    assert_equal_to_float32_round_off(traced, reference)
 
     export_onnx(checkpoint, tmp_path / "e2.onnx", depth.shape, sne_out=tmp_path / "sne.onnx", check=False)
     normals = onnx_session(tmp_path / "sne.onnx").run(["normals"], {"depth": depth[None, None],

@@ -10,6 +10,7 @@ import pytest
 from scipy.spatial import Delaunay
 
 from psvdata.geometry import densify_depth, lidar_to_depth
+from psvdata.geometry.delaunay import delaunay_triangles
 from psvdata.geometry.densify import hull_mask
 
 H, W = 40, 60
@@ -109,23 +110,35 @@ def test_real_scan_densified(real_data):
     assert set(np.unique(nearest)) <= set(np.unique(sparse))
 
 
-def test_linear_matches_scipy_griddata_on_random_values():
+def test_linear_equals_scipy_griddata_where_the_triangulation_is_unique():
+    """Random pixels with no four cocircular (checked exactly): the values are Qhull's interpolant's."""
     from scipy.interpolate import LinearNDInterpolator
+    from test_geometry_delaunay import assert_valid_delaunay
 
     rng = np.random.default_rng(3)
-    sparse, _ = _sparse_plane(seed=2, fraction=0.08)
-    rows, cols = np.nonzero(sparse)
+    h, w = 200, 300
+    for _ in range(20):
+        flat = rng.choice(h * w, 40, replace=False)
+        rows, cols = flat // w, flat % w
+        if assert_valid_delaunay(cols, rows, delaunay_triangles(cols, rows)) == 0:
+            break
+    else:
+        pytest.fail("no tie-free sample drawn")
+    sparse = np.zeros((h, w), np.float32)
     sparse[rows, cols] = rng.uniform(2.0, 60.0, rows.size).astype(np.float32)
     dense = densify_depth(sparse, "linear")
     ref = LinearNDInterpolator(np.stack([cols, rows], 1).astype(float), sparse[rows, cols].astype(float), fill_value=0)
-    v, u = np.mgrid[:H, :W]
-    expected = ref(np.stack([u.ravel(), v.ravel()], 1).astype(float)).reshape(H, W)
+    v, u = np.mgrid[:h, :w]
+    expected = ref(np.stack([u.ravel(), v.ravel()], 1).astype(float)).reshape(h, w)
     np.testing.assert_allclose(dense, expected, rtol=1e-5, atol=1e-5)
 
 
-def test_real_scan_linear_equals_scipy_linear_nd_interpolator(real_data):
-    """On a real HDL-64E scan (thousands of cocircular pixel quads) the values are scipy's own interpolant's."""
-    from scipy.interpolate import LinearNDInterpolator
+def test_real_scan_linear_is_the_interpolant_of_its_delaunay_triangulation(real_data):
+    """On a real HDL-64E scan (thousands of cocircular pixel quads, so the triangulation is not unique) the
+    values are the piecewise-linear interpolant over the triangulation used (matplotlib's interpolator, an
+    independent point-location and evaluation), and that triangulation is a valid Delaunay one."""
+    from matplotlib.tri import LinearTriInterpolator, Triangulation
+    from test_geometry_delaunay import assert_valid_delaunay
 
     root = real_data / "kitti_object" / "training"
     calib = _calib(root / "calib" / "000001.txt")
@@ -133,11 +146,14 @@ def test_real_scan_linear_equals_scipy_linear_nd_interpolator(real_data):
     sparse = lidar_to_depth(points, calib["P2"].reshape(3, 4), calib["R0_rect"].reshape(3, 3),
                             calib["Tr_velo_to_cam"].reshape(3, 4), 375, 1242)
     rows, cols = np.nonzero(sparse)
-    ref = LinearNDInterpolator(np.stack([cols, rows], 1).astype(float), sparse[rows, cols].astype(float), fill_value=0)
+    triangles = delaunay_triangles(cols, rows)
+    assert_valid_delaunay(cols, rows, triangles)
+    ref = LinearTriInterpolator(Triangulation(cols.astype(float), rows.astype(float), triangles),
+                                sparse[rows, cols].astype(float))
     v, u = np.mgrid[:375, :1242]
-    expected = ref(np.stack([u.ravel(), v.ravel()], 1).astype(float)).reshape(375, 1242).astype(np.float32)
+    expected = np.ma.filled(ref(u.astype(float), v.astype(float)), 0.0).astype(np.float32)
     dense = densify_depth(sparse, "linear")
-    np.testing.assert_allclose(dense, expected, rtol=1e-6, atol=0)
+    np.testing.assert_allclose(dense, expected, rtol=1e-5, atol=1e-4)
 
 
 @numba.njit(cache=False)
@@ -162,13 +178,14 @@ def _previous_raster(r_lo, r_hi, dx, dy, cj, rj, alpha, beta, gamma, dense):
 
 def _previous_linear(sparse: np.ndarray) -> np.ndarray:
     """The linear densification as it was before the fused kernel (numpy set-up of every triangle, then a
-    numba scan-conversion loop, then the hull mask): the reference the fused path must equal bit for bit."""
+    numba scan-conversion loop, then the hull mask), on the same triangulation: the reference the fused
+    path must equal bit for bit."""
     from psvdata.geometry.densify import _nearest
 
     depth = sparse.astype(np.float32)
     valid = depth > 0
     rows, cols = np.nonzero(valid)
-    simplices = Delaunay(np.stack([cols, rows], axis=1).astype(np.float64)).simplices
+    simplices = delaunay_triangles(cols, rows)
     vc, vr = cols[simplices].astype(np.int64), rows[simplices].astype(np.int64)
     z = depth[rows, cols].astype(np.float64)[simplices]
     area2 = (vc[:, 1] - vc[:, 0]) * (vr[:, 2] - vr[:, 0]) - (vr[:, 1] - vr[:, 0]) * (vc[:, 2] - vc[:, 0])

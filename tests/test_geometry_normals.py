@@ -254,16 +254,39 @@ def test_pca_normals_on_plane():
     assert (n[:, ~valid] == np.array([0, 0, -1.0])[:, None]).all()
 
 
-def test_bit_identical_to_published_conv2d_port(real_data):
+MAX_ANGLE_RAD = 1e-5  # issue 26, decision 2: the CPU kernel's angles within float32 round-off of the published ones
+
+
+def assert_equal_to_float32_round_off(ours: np.ndarray, ref: np.ndarray) -> float:
+    """Invalid pixels (exactly (0, 0, -1)) identical, every other normal within MAX_ANGLE_RAD; (3,...) arrays.
+    Returns the largest angle (rad)."""
+    invalid = (ref[0] == 0) & (ref[1] == 0) & (ref[2] == -1)
+    np.testing.assert_array_equal((ours[0] == 0) & (ours[1] == 0) & (ours[2] == -1), invalid)
+    a, b = (x[:, ~invalid].reshape(3, -1).T.astype(np.float64) for x in (ours, ref))
+    angle = np.arctan2(np.linalg.norm(np.cross(a, b), axis=1), (a * b).sum(axis=1))
+    assert angle.max(initial=0.0) <= MAX_ANGLE_RAD, angle.max()
+    return float(angle.max(initial=0.0))
+
+
+def test_equals_the_published_conv2d_port_to_float32_round_off(real_data):
+    """Every real depth frame (KITTI's three SNE-RoadSeg depths with the horizon mask, two ORFD dense depths):
+    the same invalid pixels as a direct ``F.conv2d`` port of the published estimator, angles within 1e-5 rad
+    (measured: <= 1.6e-6)."""
     from psvdata.bench import sne_conv2d_reference
 
-    root = real_data / "kitti_road" / "testing"
-    depth = read_png_u16(root / "depth_u16" / "um_000000.png").astype(np.float32) / 1000.0
-    depth = depth[150:260, 300:700]  # a crop across the horizon and the LiDAR edge
-    k = _calib(root / "calib" / "um_000000.txt")["P2"].reshape(3, 4)[:, :3].copy()
-    k[0, 2] -= 300
-    k[1, 2] -= 150
-    np.testing.assert_array_equal(sne_normals(depth, k, horizon_mask=True), sne_conv2d_reference(depth, k))
+    frames = []
+    for root in (real_data / "kitti_road" / "testing", real_data / "kitti_road_extra"):
+        for png in sorted((root / "depth_u16").glob("*.png")):
+            k = _calib(root / "calib" / f"{png.stem}.txt")["P2"].reshape(3, 4)[:, :3]
+            frames.append((read_png_u16(png).astype(np.float32) / 1000.0, k, True))
+    orfd = real_data / "orfd" / "testing" / "y0613_1242"
+    for calib_file in sorted((orfd / "calib").glob("*.txt"))[:2]:
+        depth = read_png_u16(orfd / "dense_depth" / f"{calib_file.stem}.png").astype(np.float32) / 256.0
+        frames.append((depth, _calib(calib_file)["cam_K"].reshape(3, 3), False))
+    assert len(frames) == 5
+    for depth, k, mask in frames:
+        ref = sne_conv2d_reference(depth, k, horizon_mask=mask)
+        assert_equal_to_float32_round_off(sne_normals(depth, k, horizon_mask=mask), np.asarray(ref))
 
 
 def _holey_depth(seed: int, shape=(37, 53)) -> np.ndarray:
@@ -278,7 +301,8 @@ def _holey_depth(seed: int, shape=(37, 53)) -> np.ndarray:
 
 @pytest.mark.parametrize("horizon_mask", [False, True])
 def test_torch_path_matches_cpu_kernel(horizon_mask):
-    """The torch ops (the path of GPU batches, run here on CPU) and the fused CPU kernel give the same bits."""
+    """The torch ops (the path of GPU batches, run here on CPU; bit-identical to the published port) and the
+    fused CPU kernel: the same invalid pixels, angles within float32 round-off, on holes, NaNs and overflows."""
     from psvdata.geometry.normals import _intrinsics_torch, _sne_torch
 
     k2 = np.array([[250.0, 0, 20.0], [0, 260.0, 14.0], [0, 0, 1]])
@@ -287,7 +311,8 @@ def test_torch_path_matches_cpu_kernel(horizon_mask):
     ours = sne_normals(batch, torch.from_numpy(ks), horizon_mask=horizon_mask)
     ref = _sne_torch(batch, *_intrinsics_torch(torch.from_numpy(ks), 2), horizon_mask=horizon_mask)
     assert (ref[:, 2] == -1).float().mean() > 0.1 and (ref[:, 2] != -1).float().mean() > 0.1
-    torch.testing.assert_close(ours, ref, rtol=0, atol=0)
+    for i in range(2):
+        assert_equal_to_float32_round_off(ours[i].numpy(), ref[i].numpy())
 
 
 def test_bands_do_not_change_the_result(monkeypatch):
@@ -295,7 +320,7 @@ def test_bands_do_not_change_the_result(monkeypatch):
     import psvdata.geometry.normals as normals
 
     depth = _holey_depth(3)
-    monkeypatch.setattr(normals, "_BAND_ELEMENTS", 10**9)
+    monkeypatch.setattr(normals, "_BAND_ROWS_PIXELS", 10**9)
     whole = sne_normals(depth, K, horizon_mask=True)
-    monkeypatch.setattr(normals, "_BAND_ELEMENTS", 1)
+    monkeypatch.setattr(normals, "_BAND_ROWS_PIXELS", 1)
     np.testing.assert_array_equal(sne_normals(depth, K, horizon_mask=True), whole)

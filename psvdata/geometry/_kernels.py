@@ -1,10 +1,10 @@
 """Fused numba kernels of the geometry hot paths (compiled on first use, cached on disk).
 
-The SNE and densification kernels repeat the float operations of the torch / numpy code they replace
-in the same order and precision (float32 where that code is float32, no fast-math, no fused
-multiply-add), so results are bit-identical; the tests compare them. Square roots and angles are left
-to torch: on CPU torch takes them from MKL's vector math library, whose float32 results are not always
-the correctly rounded ones that numba would give. The projection kernel applies data-spec section 1's
+The densification kernels repeat the float operations of the numpy code they replace in the same order
+and precision (no fast-math, no fused multiply-add), so results are bit-identical; the tests compare
+them. The SNE kernel repeats the published estimator's float32 operations up to its angles, which it
+takes by algebraic identities (square roots only): its normals equal the published ones to float32
+round-off, <= 1e-5 rad (issue 26, decision 2; tested). The projection kernel applies data-spec section 1's
 rule point by point in float64 (tested against a per-point reference on real scans).
 
 Each kernel is compiled for the array types its caller passes (explicit signatures) when this module
@@ -21,37 +21,54 @@ import numpy as np
 _JIT = {"cache": True, "nogil": True, "error_model": "numpy"}  # numpy error model: x / 0 gives inf or NaN
 
 # The 8 neighbours of the SNE estimator as (row, column) offsets, in the order of its difference kernels
+SNE_PI32 = np.float32(3.141592657)  # the published constant, as float32 (== float32(pi))
+SNE_SMALL_RATIO = np.float32(2.0 ** -8)  # below it |ny / nx|, phi is formed as published (its sine's sign)
 SNE_NEIGHBOURS = np.array([(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)], np.int64)
 
 
-@numba.njit("i8(f4[:, ::1], f4, f4, f4, f4, b1, i8, i8, i4[::1], f4[::1], f4[::1], f4[::1], f4[::1], f4[::1])", **_JIT)
-def sne_candidates(depth, fx, fy, cx, cy, horizon_mask, r0, n, live, nx, ny, ratio, nz, sq):
-    """SNE steps 1-5 up to the square roots, for the rows ``r0 .. r0+n-1`` of ``depth``, kept only at the
-    pixels that can be valid.
+@numba.njit("void(f4[::1], f4[::1], f4[::1])", **_JIT)
+def _cos_sin_atan(t, cos_out, sin_out):
+    """``cos(atan t)``, ``sin(atan t)`` from square roots only (no angle), elementwise: ``1 / sqrt(1 + t^2)``
+    and ``t / sqrt(1 + t^2)``, through ``u = 1 / t`` where ``|t| > 1`` (so ``t = +-inf`` gives ``(0, +-1)``
+    and nothing overflows); NaN stays NaN. Branch-free, so the loop vectorises. All (W,) float32."""
+    one = np.float32(1.0)
+    for j in range(t.shape[0]):
+        x = t[j]
+        big = abs(x) > one
+        u = one / x if big else x
+        root = np.sqrt(one + u * u)
+        cos_out[j] = abs(u) / root if big else one / root
+        sin_out[j] = (one if x > 0 else -one) / root if big else u / root
 
-    A pixel whose 3x3 window of the inverse depth holds an infinity has NaN gradients (the published
-    ``F.conv2d`` multiplies ``inf * 0``), so its normal is invalid whatever follows; the others ("live")
-    are written in scan order to the first ``count`` entries of the outputs.
+
+@numba.njit("void(f4[:, ::1], f4, f4, f4, f4, b1, i8, i8, f4[:, :, :])", **_JIT)
+def sne_band(depth, fx, fy, cx, cy, horizon_mask, r0, n, out):
+    """The SNE estimator (steps 1-7 of :func:`psvdata.geometry.normals.sne_normals`) for the image rows
+    ``r0 .. r0+n-1`` in one pass, angles by identities instead of trigonometry (issue 26, decision 2).
+
+    Steps 1-5 repeat the published float32 operations in their order (inverse depth, gradients, the 8
+    candidates ``nz_q = (nx dX + ny dY) / dZ``, normalised and summed with NaN -> 0; the normalisation
+    multiplies by ``1 / |.|`` instead of dividing three times), a row at a time so that the loops over the
+    columns vectorise. Steps 6-7 use ``phi = atan(ny / nx) + pi`` and ``theta = -atan(T)`` only through
+    their cosines and sines, which are algebraic (:func:`_cos_sin_atan`):
+    ``n = (sin(atan T) cos(atan r), sin(atan T) sin(atan r), cos(atan T))`` with ``r = ny / nx`` and
+    ``T = -(Sx cos(atan r) + Sy sin(atan r)) / Sz``. Where ``|r| < 2^-8`` the sine of phi is near 0 and its
+    sign decides step 7's flip: there phi is formed as published (float32 ``atan(r) + pi``). The normals
+    agree with the published estimator's to float32 round-off (<= 1e-5 rad, tested on the real frames); a
+    pixel whose 3x3 window holds an infinite inverse depth (the published ``F.conv2d`` gives NaN gradients
+    there) and every NaN normal are exactly ``(0, 0, -1)``, as published.
 
     Args:
         depth: (H,W) float32 Z-depth in metres, 0 = invalid (NaN allowed); rows ``r0-1 .. r0+n`` are read.
         fx, fy, cx, cy: float32 intrinsics. horizon_mask: step 2's KITTI mask.
         r0, n: the band's first image row and its number of rows.
-        live: (n*W,) int32 output: flat index ``r * W + j`` in the band of each live pixel.
-        nx, ny: (n*W,) float32 outputs ``fx Gu``, ``fy Gv``; ratio: (n*W,) ``ny / nx`` (phi's atan argument).
-        nz, sq: (8*n*W,) float32 outputs, 8 per live pixel in the neighbour order: ``nz_q`` and
-            ``nx^2 + ny^2 + nz_q^2`` (whose square roots torch takes: its float32 sqrt is the published one,
-            which is not always the correctly rounded value that numba would give).
-
-    Returns:
-        count: the number of live pixels.
+        out: (3,n,W) float32 output, the band's unit normals.
     """
     h, w = depth.shape
     a = max(0, r0 - 1)
     m = min(h, r0 + n + 1) - a
-    # X, Y, Z, inverse depth of image rows a .. a+m-1, zero-padded by one pixel (padded row = row - r0 + 1)
     off = r0 - a
-    shape = (n + 2, w + 2)
+    shape = (n + 2, w + 2)  # rows r0-1 .. r0+n, one zero pixel of padding around (padded row = row - r0 + 1)
     X = np.zeros(shape, np.float32)
     Y = np.zeros(shape, np.float32)
     Z = np.zeros(shape, np.float32)
@@ -62,8 +79,9 @@ def sne_candidates(depth, fx, fy, cx, cy, horizon_mask, r0, n, live, nx, ny, rat
     for k in range(m):
         i = k + 1 - off
         v = np.float32(a + k)
+        src, xr, yr, zr, dr, br = depth[a + k], X[i, 1:], Y[i, 1:], Z[i, 1:], D[i, 1:], bad[i, 1:]
         for j in range(w):
-            z = depth[a + k, j]
+            z = src[j]
             y = z * (v - cy) / fx
             x = z * (np.float32(j) - cx) / fx
             above = horizon_mask and y <= zero
@@ -71,97 +89,60 @@ def sne_candidates(depth, fx, fy, cx, cy, horizon_mask, r0, n, live, nx, ny, rat
             y = zero if above else y
             z = zero if z != z else z
             d = one / z
-            X[i, j + 1] = x
-            Y[i, j + 1] = y
-            Z[i, j + 1] = z
-            D[i, j + 1] = d
-            bad[i, j + 1] = np.uint8(abs(d) == np.inf)
-    count = 0
+            xr[j] = x
+            yr[j] = y
+            zr[j] = z
+            dr[j] = d
+            br[j] = np.uint8(abs(d) == np.inf)
+    rows = np.empty((11, w), np.float32)  # one row's temporaries
+    px, py, pxy, sx, sy, sz, cos_r, sin_r, cos_t, sin_t, t = (rows[0], rows[1], rows[2], rows[3], rows[4], rows[5],
+                                                              rows[6], rows[7], rows[8], rows[9], rows[10])
     for r in range(n):
         i = r + 1
+        d_left, d_right, d_up, d_down = D[i, :w], D[i, 2:], D[i - 1, 1:], D[i + 1, 1:]
         for j in range(w):
-            c = j + 1
-            if (bad[i - 1, c - 1] | bad[i - 1, c] | bad[i - 1, c + 1] | bad[i, c - 1] | bad[i, c]
-                    | bad[i, c + 1] | bad[i + 1, c - 1] | bad[i + 1, c] | bad[i + 1, c + 1]):
-                continue
-            px = (D[i, c + 1] - D[i, c - 1]) * fx
-            py = (D[i + 1, c] - D[i - 1, c]) * fy
-            pxy = px * px + py * py
-            for q in range(8):  # the neighbours in the order of the published difference kernels
-                di = SNE_NEIGHBOURS[q, 0]
-                dj = SNE_NEIGHBOURS[q, 1]
-                dz = Z[i, c] - Z[i + di, c + dj]
-                z = (px * (X[i, c] - X[i + di, c + dj]) + py * (Y[i, c] - Y[i + di, c + dj])) / dz
-                nz[8 * count + q] = z
-                sq[8 * count + q] = pxy + z * z
-            live[count] = r * w + j
-            nx[count] = px
-            ny[count] = py
-            ratio[count] = py / px
-            count += 1
-    return count
-
-
-@numba.njit("void(f4[::1], f4[::1], f4[::1], f4[::1], f4[::1], f4[::1], f4[::1])", **_JIT)
-def sne_sums(nx, ny, nz, norm, sum_x, sum_y, sum_z):
-    """SNE step 5: sum over the 8 neighbours of the unit candidates ``(nx, ny, nz_q) / norm_q``, NaN -> 0.
-
-    Args:
-        nx, ny: (count,) float32. nz, norm: (8*count,) float32, 8 per pixel. sum_x, sum_y, sum_z: (count,)
-            float32 outputs.
-    """
-    zero = np.float32(0.0)
-    for k in range(nx.shape[0]):
-        sx = zero
-        sy = zero
-        sz = zero
-        for q in range(8):
-            d = norm[8 * k + q]
-            ux = nx[k] / d
-            uy = ny[k] / d
-            uz = nz[8 * k + q] / d
-            sx += zero if ux != ux else ux
-            sy += zero if uy != uy else uy
-            sz += zero if uz != uz else uz
-        sum_x[k] = sx
-        sum_y[k] = sy
-        sum_z[k] = sz
-
-
-@numba.njit("void(f4[::1], f4[::1], f4[::1], f4[::1], f4[::1], f4[::1])", **_JIT)
-def sne_tangent(sum_x, sum_y, sum_z, cos_phi, sin_phi, out):
-    """SNE step 6: ``out = (Sx cos(phi) + Sy sin(phi)) / Sz`` (the argument of theta's atan); all (count,)."""
-    for k in range(out.shape[0]):
-        out[k] = (sum_x[k] * cos_phi[k] + sum_y[k] * sin_phi[k]) / sum_z[k]
-
-
-@numba.njit("void(i4[::1], f4[::1], f4[::1], f4[::1], f4[::1], f4[:, :, :])", **_JIT)
-def sne_finish(live, sin_t, cos_t, cos_phi, sin_phi, out):
-    """SNE steps 6-7: ``n = (sin t cos p, sin t sin p, cos t)``, NaN -> (0, 0, -1), flipped where ``ny > 0``.
-
-    Args:
-        live: (count,) int32 flat band index of each live pixel (:func:`sne_sums`).
-        sin_t, cos_t, cos_phi, sin_phi: (count,) float32 at the live pixels.
-        out: (3,n,W) float32 output; every pixel that is not live is invalid, ``(0, 0, -1)``.
-    """
-    w = out.shape[2]
-    zero = np.float32(0.0)
-    one = np.float32(1.0)
-    out[0] = zero
-    out[1] = zero
-    out[2] = -one
-    for k in range(live.shape[0]):
-        r = live[k] // w
-        j = live[k] - r * w
-        cz = cos_t[k]
-        invalid = cz != cz
-        cx = zero if invalid else sin_t[k] * cos_phi[k]
-        cy = zero if invalid else sin_t[k] * sin_phi[k]
-        cz = -one if invalid else cz
-        sign = -one if cy > zero else one
-        out[0, r, j] = cx * sign
-        out[1, r, j] = cy * sign
-        out[2, r, j] = cz * sign
+            px[j] = (d_right[j] - d_left[j]) * fx
+            py[j] = (d_down[j] - d_up[j]) * fy
+            pxy[j] = px[j] * px[j] + py[j] * py[j]
+            sx[j] = zero
+            sy[j] = zero
+            sz[j] = zero
+        xc, yc, zc = X[i, 1:], Y[i, 1:], Z[i, 1:]
+        for q in range(8):  # the neighbours in the order of the published difference kernels
+            iq, c0 = i + SNE_NEIGHBOURS[q, 0], 1 + SNE_NEIGHBOURS[q, 1]
+            xq, yq, zq = X[iq, c0:], Y[iq, c0:], Z[iq, c0:]
+            for j in range(w):
+                nz = (px[j] * (xc[j] - xq[j]) + py[j] * (yc[j] - yq[j])) / (zc[j] - zq[j])
+                inv = one / np.sqrt(pxy[j] + nz * nz)
+                ux = px[j] * inv
+                uy = py[j] * inv
+                uz = nz * inv
+                sx[j] += zero if ux != ux else ux
+                sy[j] += zero if uy != uy else uy
+                sz[j] += zero if uz != uz else uz
+        for j in range(w):
+            t[j] = py[j] / px[j]
+        _cos_sin_atan(t, cos_r, sin_r)
+        for j in range(w):
+            if abs(t[j]) < SNE_SMALL_RATIO:  # rare: phi as published, for the sign of its sine
+                phi = np.float64(np.float32(np.arctan(t[j])) + SNE_PI32)
+                cos_r[j] = np.float32(-np.cos(phi))
+                sin_r[j] = np.float32(-np.sin(phi))
+        for j in range(w):
+            t[j] = -(sx[j] * cos_r[j] + sy[j] * sin_r[j]) / sz[j]
+        _cos_sin_atan(t, cos_t, sin_t)
+        b_up, b_mid, b_down = bad[i - 1], bad[i], bad[i + 1]
+        o0, o1, o2 = out[0, r], out[1, r], out[2, r]
+        for j in range(w):
+            poisoned = (b_up[j] | b_up[j + 1] | b_up[j + 2] | b_mid[j] | b_mid[j + 1] | b_mid[j + 2] | b_down[j]
+                        | b_down[j + 1] | b_down[j + 2])
+            nx_out = sin_t[j] * cos_r[j]
+            ny_out = sin_t[j] * sin_r[j]
+            invalid = poisoned != 0 or cos_t[j] != cos_t[j]
+            sign = -one if ny_out > zero else one
+            o0[j] = zero if invalid else nx_out * sign
+            o1[j] = zero if invalid else ny_out * sign
+            o2[j] = -one if invalid else cos_t[j] * sign
 
 
 @numba.njit("void(i4[:, ::1], i8[::1], i8[::1], f4[::1], f4[:, ::1])", **_JIT)

@@ -6,8 +6,10 @@ Rules (decided here, tested in ``tests/test_geometry_densify.py``):
   centres of the valid (non-zero) pixels. It is computed exactly in integer arithmetic, so pixels on
   the hull boundary are inside. Everything outside the hull is 0; in particular nothing is filled above
   the top LiDAR row, as in SNE-RoadSeg's published KITTI depth.
-- ``linear``: piecewise-linear interpolation over the Delaunay triangulation (Qhull, as
-  ``scipy.interpolate.griddata(method="linear")``) of the valid pixel centres, evaluated at every hull
+- ``linear``: piecewise-linear interpolation over a Delaunay triangulation of the valid pixel centres
+  (:func:`psvdata.geometry.delaunay.delaunay_triangles`: exact integer predicates, a documented
+  deterministic tie-break where cocircular pixels make it non-unique; where it is unique, the
+  triangulation of Qhull and so of ``scipy.interpolate.griddata(method="linear")``), evaluated at every hull
   pixel. The triangles are scan-converted here with exact integer edge functions (a pixel centre on an
   edge shared by two triangles takes either value: they agree up to float rounding) instead of scipy's
   point location, whose per-triangle LAPACK calls crawl when the BLAS thread pool is oversubscribed.
@@ -24,10 +26,10 @@ from __future__ import annotations
 import cv2
 import numpy as np
 from scipy import ndimage
-from scipy.spatial import Delaunay
 
 from psvdata.geometry._checks import check_depth2d
 from psvdata.geometry._kernels import finish_linear, raster_delaunay
+from psvdata.geometry.delaunay import delaunay_triangles
 
 METHODS = ("linear", "nearest", "none")
 
@@ -75,7 +77,7 @@ def _rasterise_linear(rows: np.ndarray, cols: np.ndarray, values: np.ndarray, sh
     allowed by its three edge functions (integer arithmetic); inside, the value is the triangle's plane
     (one numba loop over the triangles, set-up included: :func:`psvdata.geometry._kernels.raster_delaunay`).
     """
-    simplices = Delaunay(np.stack([cols, rows], axis=1).astype(np.float64)).simplices
+    simplices = delaunay_triangles(cols, rows)
     dense = np.full(shape, np.nan, dtype=np.float32)
     raster_delaunay(np.ascontiguousarray(simplices, dtype=np.int32), cols.astype(np.int64), rows.astype(np.int64),
                     np.ascontiguousarray(values, dtype=np.float32), dense)

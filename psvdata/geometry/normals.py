@@ -21,10 +21,9 @@ from psvdata.geometry._checks import check_depth2d
 # order of the published estimator's difference kernels (row-major over the 3x3 window, centre skipped).
 _NEIGHBOURS = ((0, 0), (0, 1), (0, 2), (1, 0), (1, 2), (2, 0), (2, 1), (2, 2))
 _PI32 = float(np.float32(3.141592657))  # the published constant, as float32 (== float32(pi))
-# Elements per CPU band: below torch's intra-op grain size (32768) every torch op runs serially in its
-# thread, so bands run in parallel on a small thread pool without OpenMP barriers (which thrash when
-# the cores are shared) and each band's temporaries stay in the CPU cache.
-_BAND_ELEMENTS = 32768
+# Pixels per CPU band: bands run in parallel on a small thread pool (the kernel releases the GIL), and each
+# band's padded rows (5 float32 arrays) stay in the CPU cache.
+_BAND_ROWS_PIXELS = 32768
 
 
 def _intrinsics_torch(K: Any, batch: int) -> tuple[torch.Tensor, ...]:
@@ -64,11 +63,13 @@ def sne_normals(depth: Any, K: Any, *, horizon_mask: bool = False) -> Any:
     6. ``theta = -atan((Sx cos(phi) + Sy sin(phi)) / Sz)``; ``n = (sin t cos p, sin t sin p, cos t)``.
     7. Pixels with a NaN normal become exactly ``(0, 0, -1)``; every normal with ``ny > 0`` is negated.
 
-    The result is bit-identical to a direct ``F.conv2d`` port of the published estimator
-    (:func:`psvdata.bench.sne_conv2d_reference`, tested). On CPU a fused numba kernel computes steps
-    1-5 and torch the angles, in bands of rows on ``torch.get_num_threads()`` threads (set it to 1 inside
-    ``--jobs`` worker processes); on other devices (GPU batches) everything runs in torch ops, with the
-    same result. Not differentiable (the input is detached).
+    On CPU one fused numba kernel (:func:`psvdata.geometry._kernels.sne_band`) computes every step, in
+    bands of rows on ``torch.get_num_threads()`` threads (set it to 1 inside ``--jobs`` worker processes),
+    with the angles of steps 6-7 taken by algebraic identities; its normals equal those of a direct
+    ``F.conv2d`` port of the published estimator (:func:`psvdata.bench.sne_conv2d_reference`) to float32
+    round-off (<= 1e-5 rad), invalid pixels identical (issue 26, decision 2; tested). On other devices (GPU
+    batches) the torch ops of :func:`_sne_torch` run, bit-identical to that port. Not differentiable (the
+    input is detached).
 
     Args:
         depth: Z-depth in metres, 0 = invalid: numpy (H,W) or torch (B,1,H,W).
@@ -96,44 +97,23 @@ def _sne_banded(
 ) -> torch.Tensor:
     """SNE of (B,1,H,W) float32 depth: the numba kernel on CPU, :func:`_sne_torch` on other devices.
 
-    On CPU the image is cut into bands of rows run on ``torch.get_num_threads()`` threads; per band the
-    fused numba kernels of :mod:`psvdata.geometry._kernels` do the arithmetic and torch the square roots
-    and angles (the float32 functions of the published estimator), both only at the "live" pixels: a pixel
-    whose 3x3 window holds an invalid depth has NaN gradients in the published estimator and ends as
-    ``(0, 0, -1)`` whatever follows (about half of a KITTI frame, above the horizon and the LiDAR's
-    reach). Each band's arrays stay in the CPU cache and its torch tensors are below torch's intra-op
-    grain size (no OpenMP barriers, which thrash when the cores are shared). The estimator is a 3x3
-    stencil, so the result is bit-identical to the whole image in one piece (tested).
+    On CPU the image is cut into bands of rows run on ``torch.get_num_threads()`` threads, each band one
+    call of the fused kernel :func:`psvdata.geometry._kernels.sne_band` (which releases the GIL). The
+    estimator is a 3x3 stencil, so the result is bit-identical to the whole image in one piece (tested).
     """
     b, _, h, w = depth.shape
     if depth.device.type != "cpu":
         return _sne_torch(depth, fx, fy, cx, cy, horizon_mask=horizon_mask)
     z = depth.contiguous().numpy()
     k = [t.reshape(b).numpy() for t in (fx, fy, cx, cy)]
-    band = max(1, _BAND_ELEMENTS // w)
+    band = max(1, _BAND_ROWS_PIXELS // w)
     out = np.empty((b, 3, h, w), dtype=np.float32)
     tasks = [(i, r0) for i in range(b) for r0 in range(0, h, band)]
 
     def run(task: tuple[int, int]) -> None:
         i, r0 = task
         n = min(h, r0 + band) - r0
-        live = np.empty(n * w, np.int32)
-        nx, ny, ratio = (np.empty(n * w, np.float32) for _ in range(3))
-        nz, sq = np.empty(8 * n * w, np.float32), np.empty(8 * n * w, np.float32)
-        count = _kernels.sne_candidates(z[i, 0], k[0][i], k[1][i], k[2][i], k[3][i], horizon_mask, r0, n, live, nx,
-                                        ny, ratio, nz, sq)
-        # torch's float32 functions (the published ones) at the live pixels only: the others are invalid anyway
-        norm = sq[:8 * count]
-        for part in torch.from_numpy(norm).split(_BAND_ELEMENTS):  # each below the grain size: no nested OpenMP
-            torch.sqrt_(part)
-        sx, sy, sz = (np.empty(count, np.float32) for _ in range(3))
-        _kernels.sne_sums(nx[:count], ny[:count], nz[:8 * count], norm, sx, sy, sz)
-        phi = torch.atan(torch.from_numpy(ratio[:count])).add_(_PI32)
-        cos_phi, sin_phi = torch.cos(phi).numpy(), torch.sin(phi).numpy()
-        _kernels.sne_tangent(sx, sy, sz, cos_phi, sin_phi, sx)
-        theta = torch.atan(torch.from_numpy(sx)).neg_()
-        _kernels.sne_finish(live[:count], torch.sin(theta).numpy(), torch.cos(theta).numpy(), cos_phi, sin_phi,
-                            out[i, :, r0:r0 + n])
+        _kernels.sne_band(z[i, 0], k[0][i], k[1][i], k[2][i], k[3][i], horizon_mask, r0, n, out[i, :, r0:r0 + n])
 
     workers = min(torch.get_num_threads(), len(tasks))
     if workers <= 1:
