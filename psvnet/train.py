@@ -298,7 +298,7 @@ class _Run:
                                                       max(1, self.steps_per_epoch), full_epoch_steps)
         self.warnings = self.method.schedule_warnings(self.epochs, self.steps_per_epoch) if self.epochs else []
         self.select = checkpoint_rule(config.select, config.labels, bool(self.val))
-        if config.select == "best_val" and not self.val:
+        if self.select != config.select and config.labels > 0:  # a 0 % run keeps its last weights by rule: no warning
             self.warnings.append("select best_val without validation frames: the last weights are kept")
         full = PreparedDataset(prepared, config.split, self.size)  # labels visible: monitors only
         self.monitor = stack_frames(full, [i for i in self.frames if has_label[i]][: config.monitor_frames])
@@ -459,7 +459,7 @@ class _Run:
                 row[key] = value
         self.method.train()
         val = row.get("val_iou")
-        if val is not None and (self.selected is None or val > self.selected["val_iou"]):
+        if self.select == "best_val" and val is not None and (self.selected is None or val > self.selected["val_iou"]):
             self.selected = {"epoch": row["epoch"], "step": row["step"], "val_iou": val,
                              "state_dict": copy.deepcopy(self.method.state_dict())}
 

@@ -204,3 +204,24 @@ def test_report_lists_route_runs_and_shows_a_failed_route_as_failed(tmp_path) ->
     assert "| outdoor | predicted | - | missing" in text
     assert "0 of 2 routes reached the goal without collision." in text
     assert route_section(route_runs(tmp_path / "nothing")) == []
+
+
+def test_route_test_seeds_were_never_driven_while_choosing_and_never_trained_on() -> None:
+    """The route worlds' test routes (``seeds``) are neither training routes nor a route driven by the committed
+    search that chose the settings (``reports/planner_route_seeds/W/search``, ``train_seed_*``): the
+    configuration was chosen on routes 0-2, so the reported routes are 3-5 (issue 30, one selection rule)."""
+    from pathlib import Path
+
+    import yaml
+
+    root = Path(__file__).resolve().parents[1]
+    for profile in ("params.yaml", "params-paper.yaml"):
+        route = yaml.safe_load((root / profile).read_text())["planner"]["route"]
+        for world in ("outdoor", "indoor"):
+            test = set(route[world]["seeds"])
+            driven = {s for f in (root / "reports" / "planner_route_seeds" / world).rglob("summary.json")
+                      if "heldout" not in str(f) for s in json.loads(f.read_text())["seeds"]}
+            assert test and not test & set(route[world]["train_seeds"]), (profile, world)
+            assert not test & driven, (profile, world, sorted(test & driven))
+    assert {0, 1, 2} <= {s for f in (root / "reports" / "planner_route_seeds" / "outdoor" / "search").glob(
+        "*/summary.json") for s in json.loads(f.read_text())["seeds"]}  # the search is there to be checked

@@ -155,6 +155,9 @@ def test_zero_label_run_keeps_its_last_weights_labelled_runs_the_best(prepared: 
         assert vals[-1] < max(vals)  # the curve's last point is not its best: the rule decides the weights kept
         expected = result.history[-1]["epoch"] if labels == 0 else int(np.argmax(vals)) + 1
         assert (kept["select"], kept["selected_epoch"]) == ("last" if labels == 0 else "best_val", expected)
+        # the rule, not a fallback: no warning at 0 %, and no copy of the best weights carried in the files
+        assert not any("best_val" in w for w in json.loads((result.out / "config.json").read_text())["warnings"])
+        assert (torch.load(result.out / "last.pt", weights_only=False)["selected"] is None) == (labels == 0)
 
 
 def test_batchnorm_recalibration_makes_eval_mode_agree_with_train_mode(prepared: Path, tmp_path: Path,

@@ -54,7 +54,7 @@ WORLD_DEFAULTS: dict[str, dict[str, Any]] = {'outdoor': {'planner': {'arc_length
              'feature_every_m': 0.35,
              'wall_height_m': [2.0, 5.0],
              'max_steps': 80,
-             'seeds': [0, 1, 2],
+             'seeds': [3, 4, 5],
              'train_seeds': [100, 101, 102, 103],
              'frame_jitter_deg': 6.0,
              'depth_scale': 256.0},
@@ -95,7 +95,7 @@ WORLD_DEFAULTS: dict[str, dict[str, Any]] = {'outdoor': {'planner': {'arc_length
             'vehicle_length_m': 0.6,
             'front_overhang_m': 0.3,
             'check_every_m': 0.05,
-            'seeds': [0, 1, 2],
+            'seeds': [3, 4, 5],
             'train_seeds': [100, 101, 102, 103, 104, 105],
             'frame_jitter_deg': 10.0,
             'depth_scale': 1000.0}}
