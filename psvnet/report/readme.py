@@ -258,7 +258,12 @@ def readme(summary: dict[str, Any], curves: dict[str, pd.DataFrame], domain: dic
 
     lines += ["## Inference speed", ""]
     if speed["markdown"]:
-        lines += [speed["markdown"], f"The paper reports {PSV_FPS:g} frames/s for PSV-Net on an RTX 2080 Super. "
+        lines += [speed["markdown"], "What is timed: `Method.predict` on a batch of one already at the input size "
+                  "(for PSV-Net E2 alone, as the paper times it; the baselines their whole network), the `speed` "
+                  "stage's short run. The whole robot path from a raw depth frame (SNE at full resolution, resize, "
+                  "E2, the mask rendered at label size: `psvnet.Predictor`) is slower; its figures are in "
+                  "`docs/speed.md`, from `make bench` (`evals/bench_model.json`, `end_to_end`). "
+                  f"The paper reports {PSV_FPS:g} frames/s for PSV-Net on an RTX 2080 Super. "
                   "Ours is measured on the machine that ran `psvnet bench` (see `speed.csv`).", ""]
     else:
         lines += ["No inference-speed measurements were given (`psvnet bench --json PATH`, then "
