@@ -4,8 +4,8 @@
 departures studies, ``speed.json``) and the committed route summaries, into a temporary folder, and its
 ``README.md`` must equal the committed ``reports/README.md`` line for line: every table, claim verdict,
 interval and flag of the report is recomputed from the files it cites. The only inputs a clean clone lacks
-are the data-flow figure's checkpoint and prepared frames (not in git); the lines about that figure are the
-only ones left out of the comparison. A report edited by hand, a ``dvc repro`` committed without its
+are the data-flow figure's checkpoint and prepared frames and the qualitative examples' images (not in git);
+the lines about those are the only ones left out of the comparison. A report edited by hand, a ``dvc repro`` committed without its
 report, or a change to the report code whose output was not regenerated fails here.
 """
 
@@ -17,12 +17,15 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-DATAFLOW_WORDS = ("data-flow", "dataflow", "Every expected evaluation was found",
-                  "The report renders what exists; these expected inputs were not found:")
+# lines about inputs a clean clone lacks: the data-flow figure's checkpoint, the qualitative examples' images
+NOT_IN_GIT = ("data-flow", "dataflow", "Every expected evaluation was found",
+              "The report renders what exists; these expected inputs were not found:", ": no examples",
+              "examples: none saved")
 
 
 def _compared(text: str) -> list[str]:
-    return [line for line in text.splitlines() if line.strip() and not any(w in line for w in DATAFLOW_WORDS)]
+    return [line for line in text.splitlines()
+            if line.strip() and line != "Notes:" and not any(w in line for w in NOT_IN_GIT)]
 
 
 def test_the_committed_report_is_recomputed_from_the_committed_evaluations(tmp_path: Path) -> None:
