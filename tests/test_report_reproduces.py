@@ -5,8 +5,8 @@ departures studies, ``speed.json``) and the committed route summaries, into a te
 ``README.md`` must equal the committed ``reports/README.md`` line for line: every table, claim verdict,
 interval and flag of the report is recomputed from the files it cites. The only inputs a clean clone lacks
 are the data-flow figure's checkpoint and prepared frames and the qualitative examples' images (not in git);
-the lines about those are the only ones left out of the comparison. A report edited by hand, a ``dvc repro`` committed without its
-report, or a change to the report code whose output was not regenerated fails here.
+the lines about those are the only ones left out of the comparison. A report edited by hand, a ``dvc repro``
+committed without its report, or a change to the report code whose output was not regenerated fails here.
 """
 
 from __future__ import annotations
@@ -35,6 +35,7 @@ def test_the_committed_report_is_recomputed_from_the_committed_evaluations(tmp_p
     result = subprocess.run([str(Path(sys.executable).with_name("psvnet")), "report", "--runs", "evals", "--out",
                              str(out), "--speed", "evals/speed.json"], cwd=ROOT, capture_output=True, text=True)
     assert result.returncode == 0, result.stderr[-3000:]
-    ours, committed = _compared((out / "README.md").read_text()), _compared((ROOT / "reports" / "README.md").read_text())
+    ours = _compared((out / "README.md").read_text())
+    committed = _compared((ROOT / "reports" / "README.md").read_text())
     differing = [(a, b) for a, b in zip(ours, committed, strict=False) if a != b]
     assert len(ours) == len(committed) and not differing, differing[:3] or (len(ours), len(committed))
